@@ -1,0 +1,175 @@
+"""``swarmdrl``: train, evaluate, report and benchmark from the command line.
+
+swarmdrl train CONFIG [--set key=value ...] [--seeds K] [--resume | --overwrite]
+swarmdrl eval RUN_DIR [--episodes N] [--checkpoint final|latest] [--stochastic]
+swarmdrl report DIR [DIR ...] [--out FOLDER]
+swarmdrl bench ENV --envs E --steps S [--set param=value ...] [--json]
+swarmdrl envs | configs
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from swarmdrl.validation import ConfigError
+
+
+def _train(args: argparse.Namespace) -> int:
+    from swarmdrl.experiments.config import load_config
+    from swarmdrl.experiments.seeds import run_seeds
+    from swarmdrl.experiments.train import train
+
+    overrides = list(args.set)
+    if args.seeds is not None:
+        overrides.append(f"run.seeds={args.seeds}")
+    if args.device is not None:
+        overrides.append(f'run.device="{args.device}"')
+    cfg = load_config(args.config, overrides)
+    progress = not args.no_progress
+    if cfg.run.seeds == 1:
+        summary = train(cfg, resume=args.resume, overwrite=args.overwrite, progress=progress)
+        print(json.dumps(summary, indent=2))
+        return 0
+    summaries, report = run_seeds(
+        cfg, resume=args.resume, overwrite=args.overwrite, progress=progress
+    )
+    for s in summaries:
+        print(f"{s['run_dir']}: {s['agent_steps']} agent-steps, final {s['final']}")
+    print(f"report: {report}")
+    print((report / "summary.md").read_text())
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from swarmdrl.experiments.evaluate import evaluate_run
+
+    result = evaluate_run(
+        Path(args.run_dir), args.episodes, args.checkpoint, not args.stochastic,
+        args.envs, args.seed, args.device,
+    )  # fmt: skip
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return 0
+    print(f"{result['run_dir']} ({args.checkpoint}, {result['agent_steps']} agent-steps), "
+          f"{result['episodes']} episodes:")  # fmt: skip
+    for k, m in result["metrics"].items():
+        print(f"  {k:>12}: {m['mean']:10.4g} ± {m['std']:.3g}   [{m['min']:.4g}, {m['max']:.4g}]")
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from swarmdrl.experiments.report import write_report
+
+    out = Path(args.out) if args.out else Path(args.dirs[0]) / "report"
+    write_report([Path(d) for d in args.dirs], out, args.points)
+    print(f"wrote {out}/curves.png, curves.csv, summary.csv, summary.md\n")
+    print((out / "summary.md").read_text())
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from swarmdrl.experiments.bench import bench_env
+    from swarmdrl.experiments.config import apply_overrides
+
+    if args.threads is not None:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    params = apply_overrides({}, args.set)
+    result = bench_env(args.env, args.envs, args.steps, args.seed, **params)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(f"{result['env']}: E={result['num_envs']} N={result['num_agents']}: "
+              f"{result['agent_steps_per_s']:,.0f} agent-steps/s, "
+              f"{result['env_steps_per_s']:,.0f} env-steps/s")  # fmt: skip
+    return 0
+
+
+def _envs(args: argparse.Namespace) -> int:
+    from swarmdrl.envs import env_class, registered
+    from swarmdrl.validation import describe_fields
+
+    for env_id in registered():
+        cls = env_class(env_id)
+        doc = (sys.modules[cls.__module__].__doc__ or env_id).strip().splitlines()[0]
+        print(doc)
+        for name, tp, default, doc in describe_fields(cls.Params):
+            print(f"    {name} = {default!r}  ({tp}) {doc}")
+    print("gym:ID: any Gymnasium environment with a Box observation and discrete actions")
+    return 0
+
+
+def _configs(args: argparse.Namespace) -> int:
+    from swarmdrl.experiments.config import packaged_configs
+
+    print("\n".join(packaged_configs()))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="swarmdrl", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    t = sub.add_parser("train", help="train from a config (a path or a packaged config name)")
+    t.add_argument("config")
+    t.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config value, e.g. ppo.lr=1e-3 or env.params.num_agents=4",
+    )
+    t.add_argument("--seeds", type=int, help="number of seeds (run.seeds)")
+    t.add_argument("--device", help="torch device, e.g. cuda (run.device)")
+    t.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    t.add_argument("--overwrite", action="store_true", help="discard an earlier run of this name")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.set_defaults(fn=_train)
+
+    e = sub.add_parser("eval", help="evaluate a run's checkpoint")
+    e.add_argument("run_dir")
+    e.add_argument("--episodes", type=int, default=20)
+    e.add_argument("--checkpoint", default="final", choices=["final", "latest"])
+    e.add_argument("--stochastic", action="store_true", help="sample actions (default: greedy)")
+    e.add_argument("--envs", type=int, help="environments in parallel (default: as trained)")
+    e.add_argument("--seed", type=int, help="evaluation seed (default: run seed + 10000)")
+    e.add_argument("--device")
+    e.add_argument("--json", action="store_true")
+    e.set_defaults(fn=_eval)
+
+    r = sub.add_parser("report", help="curves and tables over seeds and runs")
+    r.add_argument("dirs", nargs="+", help="run folders or folders of seed runs")
+    r.add_argument("--out", help="report folder (default: FIRST_DIR/report)")
+    r.add_argument("--points", type=int, default=50, help="points per curve")
+    r.set_defaults(fn=_report)
+
+    b = sub.add_parser("bench", help="environment throughput under random actions")
+    b.add_argument("env")
+    b.add_argument("--envs", type=int, default=16)
+    b.add_argument("--steps", type=int, default=1000)
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--threads", type=int, help="torch threads")
+    b.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE")
+    b.add_argument("--json", action="store_true")
+    b.set_defaults(fn=_bench)
+
+    sub.add_parser("envs", help="list environments and their parameters").set_defaults(fn=_envs)
+    sub.add_parser("configs", help="list packaged configs").set_defaults(fn=_configs)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except (ConfigError, FileNotFoundError, FileExistsError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

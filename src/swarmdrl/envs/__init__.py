@@ -1,0 +1,95 @@
+"""Swarm environments on one batched protocol, made by versioned name.
+
+>>> env = make("reach-v0", num_envs=16, seed=0, num_agents=8)
+>>> pz = make_pettingzoo("reach", num_agents=4)      # latest version, PettingZoo form
+>>> cart = make("gym:CartPole-v1", num_envs=8)        # any discrete Gymnasium env, N = 1
+"""
+
+from __future__ import annotations
+
+import importlib
+import re
+from typing import Any
+
+from swarmdrl.envs.core import BatchedEnv, check_batched_env
+from swarmdrl.validation import ConfigError, build, close_matches_hint
+
+__all__ = [
+    "BatchedEnv",
+    "check_batched_env",
+    "make",
+    "make_pettingzoo",
+    "register",
+    "registered",
+]
+
+# name-vN -> "module:Class"; classes are imported on first use so that an environment's
+# heavy simulator (MuJoCo, highway-env) is only needed when that environment is made.
+_REGISTRY: dict[str, str] = {}
+
+
+def register(env_id: str, entry_point: str) -> None:
+    """Register a :class:`BatchedEnv` subclass under a versioned ``name-vN`` id.
+
+    The class must accept ``(num_envs, seed, params)`` and define ``Params``, a dataclass
+    of its parameters (see :mod:`swarmdrl.validation`).
+    """
+    if not re.fullmatch(r"[a-z0-9_]+(-[a-z0-9_]+)*-v\d+", env_id):
+        raise ValueError(f"env_id: {env_id!r} must look like 'name-v0'")
+    _REGISTRY[env_id] = entry_point
+
+
+def registered() -> list[str]:
+    """All registered environment ids (Gymnasium ids are reached as ``gym:ID``)."""
+    return sorted(_REGISTRY)
+
+
+def resolve(name: str) -> str:
+    """Versioned id for ``name`` (``"reach"`` -> the latest ``"reach-vN"``)."""
+    if name in _REGISTRY:
+        return name
+    versions = [k for k in _REGISTRY if re.fullmatch(re.escape(name) + r"-v\d+", k)]
+    if versions:
+        return max(versions, key=lambda k: int(k.rsplit("-v", 1)[1]))
+    valid = registered()
+    raise ConfigError(
+        f"env name: unknown environment {name!r}{close_matches_hint(name, valid)} "
+        f"(valid: {', '.join(valid)}, or 'gym:ID' for a Gymnasium environment)"
+    )
+
+
+def env_class(name: str) -> type[BatchedEnv]:
+    module, cls = _REGISTRY[resolve(name)].split(":")
+    return getattr(importlib.import_module(module), cls)
+
+
+def make(name: str, num_envs: int = 1, seed: int | None = None, **params: Any) -> BatchedEnv:
+    """Make ``num_envs`` environments of ``name`` batched in one object.
+
+    Args:
+        name: a registered id (``"reach-v0"``, or ``"reach"`` for the latest version) or
+            ``"gym:ID"`` for a discrete-action Gymnasium environment (one agent each).
+        num_envs: ``E``, the number of environments simulated together.
+        seed: seeds the whole batch; the same seed gives the same trajectories.
+        **params: environment parameters; unknown names raise a
+            :class:`~swarmdrl.validation.ConfigError` listing the valid ones.
+    """
+    if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
+        raise ConfigError(f"num_envs: got {num_envs!r}, allowed: an integer >= 1")
+    if name.startswith("gym:"):
+        from swarmdrl.envs.gym import GymnasiumEnv
+
+        return GymnasiumEnv(name[4:], num_envs=num_envs, seed=seed, **params)
+    env_id = resolve(name)
+    cls = env_class(env_id)
+    return cls(num_envs=num_envs, seed=seed, params=build(cls.Params, params, f"{env_id} params"))
+
+
+def make_pettingzoo(name: str, seed: int | None = None, **params: Any):
+    """One environment of ``name`` as a PettingZoo ``ParallelEnv`` (see :func:`make`)."""
+    from swarmdrl.envs.pettingzoo import PettingZooEnv
+
+    return PettingZooEnv(make(name, num_envs=1, seed=seed, **params))
+
+
+register("reach-v0", "swarmdrl.envs.reach:ReachEnv")

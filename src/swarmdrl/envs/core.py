@@ -1,0 +1,160 @@
+"""The batched multi-agent protocol every swarmdrl environment speaks.
+
+One object simulates ``E`` independent environments of ``N`` agents each. All arrays are
+batched as ``[E, N, ...]``; all agents share one observation space and one action space
+(a swarm with a shared policy), given per agent.
+
+``reset(seed=None) -> (obs, info)``
+    ``obs``: float32 ``[E, N, *obs_shape]``.
+``step(actions) -> (obs, reward, terminated, truncated, info)``
+    ``actions``: int ``[E, N, B]`` for ``B`` action branches (``MultiDiscrete``);
+    ``reward``: float32 ``[E, N]``; ``terminated`` / ``truncated``: bool ``[E, N]``.
+
+Conventions (a trainer relies on them; :func:`check_batched_env` enforces them):
+
+* **Active mask.** ``env.active`` (bool ``[E, N]``) says which agents act on the current
+  observation. An agent that has left the task (reached its goal, crashed) reports
+  ``terminated`` once and is inactive until its environment resets: its actions are
+  ignored, its rewards are 0 and its flags stay False.
+* **Auto-reset.** When an environment's episode ends (``done[e]``: every agent is
+  terminated, truncated or inactive), the returned ``obs[e]`` is the first observation of
+  its next episode and ``info["final_obs"][e]`` the last observation of the finished one
+  (to bootstrap values on truncation). An environment that can only reset on the next
+  step (``autoreset = "next_step"``, as Gymnasium's vectorised environments) marks all
+  its agents inactive for that one step instead.
+* **Episode metrics.** When any episode ends, ``info["episode"]`` maps metric names
+  (``reward``: mean per-agent return, ``length``: decision steps, and env-specific ones)
+  to ``[E]`` arrays valid where ``info["_episode"]`` (bool ``[E]``) is True. Trainers log
+  these, not their own sums, so wrappers control what is reported.
+* **Executed actions.** An environment (or a wrapper such as a safety layer) that
+  replaces some actions puts the actions it really executed in
+  ``info["executed_action"]`` (``[E, N, B]``) and a bool ``[E, N]`` mask of replaced ones in
+  ``info["action_replaced"]``; trainers learn from the executed actions.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+
+Info = dict[str, Any]
+
+
+class BatchedEnv(ABC):
+    """Base class of batched swarm environments. See the module docstring for the protocol."""
+
+    #: ``name-vN`` under which the environment is registered.
+    env_id: ClassVar[str] = ""
+    num_envs: int
+    num_agents: int
+    observation_space: spaces.Box
+    action_space: spaces.MultiDiscrete
+    #: ``"same_step"`` or ``"next_step"`` (see the module docstring).
+    autoreset: str = "same_step"
+
+    @abstractmethod
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, Info]:
+        """Reset all ``E`` environments; ``seed`` makes the whole batch reproducible."""
+
+    @abstractmethod
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Info]:
+        """Advance all environments by one decision step (see module docstring)."""
+
+    @property
+    @abstractmethod
+    def active(self) -> np.ndarray:
+        """bool ``[E, N]``: agents that act on the current observation."""
+
+    def get_state(self) -> dict[str, Any]:
+        """Everything needed to continue exactly from here (for checkpoint/resume).
+
+        Environments that cannot snapshot themselves raise ``NotImplementedError``;
+        a resumed run then starts fresh episodes instead.
+        """
+        raise NotImplementedError(f"{type(self).__name__} does not support get_state()")
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        """Restore a state returned by :meth:`get_state`."""
+        raise NotImplementedError(f"{type(self).__name__} does not support set_state()")
+
+    def close(self) -> None:  # noqa: B027 (optional hook: most envs hold nothing to free)
+        """Release simulator resources."""
+
+    @property
+    def num_branches(self) -> int:
+        return len(self.action_space.nvec)
+
+    def sample_actions(self, rng: np.random.Generator) -> np.ndarray:
+        """Uniform random actions, int64 ``[E, N, B]``."""
+        nvec = np.asarray(self.action_space.nvec)
+        return (rng.random((self.num_envs, self.num_agents, len(nvec))) * nvec).astype(np.int64)
+
+    def check_actions(self, actions: np.ndarray) -> np.ndarray:
+        """Validate shape and range of a batch of actions; return them as int64."""
+        actions = np.asarray(actions)
+        expected = (self.num_envs, self.num_agents, self.num_branches)
+        if actions.shape != expected:
+            raise ValueError(f"actions: expected shape {expected} [E, N, B], got {actions.shape}")
+        actions = actions.astype(np.int64, copy=False)
+        nvec = np.asarray(self.action_space.nvec)
+        if (actions < 0).any() or (actions >= nvec).any():
+            raise ValueError(f"actions: each branch b must lie in [0, nvec[b]) with nvec={nvec}")
+        return actions
+
+
+def wrap_step_info(
+    info: Info,
+    done: np.ndarray,
+    final_obs: np.ndarray | None,
+    metrics: dict[str, np.ndarray] | None,
+) -> Info:
+    """Add the protocol's ``final_obs`` / ``episode`` / ``_episode`` keys to ``info``."""
+    if done.any():
+        info["final_obs"] = final_obs
+        info["episode"] = metrics
+        info["_episode"] = done.copy()
+    return info
+
+
+def check_batched_env(env: BatchedEnv, steps: int = 50, seed: int = 0) -> None:
+    """Assert that ``env`` follows the batched protocol (shapes, dtypes, masks, auto-reset).
+
+    Raises:
+        AssertionError: describing the first violation found.
+    """
+    E, N = env.num_envs, env.num_agents
+    obs_shape = env.observation_space.shape
+    assert isinstance(env.observation_space, spaces.Box), "observation_space must be a Box"
+    assert isinstance(env.action_space, spaces.MultiDiscrete), "action_space must be MultiDiscrete"
+    obs, info = env.reset(seed=seed)
+    assert isinstance(info, dict), "reset must return (obs, info)"
+    assert obs.shape == (E, N, *obs_shape), f"obs shape {obs.shape} != {(E, N, *obs_shape)}"
+    assert obs.dtype == np.float32, f"obs dtype {obs.dtype} != float32"
+    assert env.active.shape == (E, N) and env.active.dtype == np.bool_, "active must be bool [E, N]"
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        was_active = env.active.copy()
+        obs, rew, term, trunc, info = env.step(env.sample_actions(rng))
+        assert obs.shape == (E, N, *obs_shape) and obs.dtype == np.float32, "bad obs"
+        assert np.isfinite(obs).all(), "obs contains NaN or inf"
+        assert rew.shape == (E, N) and rew.dtype == np.float32, "reward must be float32 [E, N]"
+        assert term.shape == trunc.shape == (E, N), "terminated/truncated must be [E, N]"
+        assert term.dtype == trunc.dtype == np.bool_, "terminated/truncated must be bool"
+        assert not (rew[~was_active] != 0).any(), "inactive agents must get zero reward"
+        assert not (term | trunc)[~was_active].any(), "inactive agents must not report done"
+        if "_episode" in info:
+            done = info["_episode"]
+            assert done.shape == (E,), "_episode must be bool [E]"
+            assert info["final_obs"].shape == obs.shape, "final_obs must match obs"
+            for key in ("reward", "length"):
+                assert key in info["episode"], f"info['episode'] lacks {key!r}"
+                assert info["episode"][key].shape == (E,), f"episode[{key!r}] must be [E]"
+            if env.autoreset == "same_step":
+                assert env.active[done].all(), "a reset environment must start all agents active"
+            else:
+                assert not env.active[done].any(), "next-step reset: agents inactive one step"

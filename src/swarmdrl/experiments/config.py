@@ -1,0 +1,173 @@
+"""Experiment configuration: a TOML file validated into dataclasses.
+
+A config has three tables, ``[run]``, ``[env]`` (with ``[env.params]``) and ``[ppo]``;
+every key is checked (unknown keys name their close valid neighbours; wrong types and
+ranges name the field and what is allowed) before anything runs.
+
+    [run]
+    name = "reach-ppo"
+    total_agent_steps = 200_000
+
+    [env]
+    name = "reach-v0"
+    num_envs = 16
+    params = { num_agents = 8 }
+
+    [ppo]
+    lr = 3e-4
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from swarmdrl.algos.ppo import PPOConfig
+from swarmdrl.envs import env_class, resolve
+from swarmdrl.validation import ConfigError, build, param
+
+
+@dataclass
+class RunConfig:
+    """How a run is executed and recorded."""
+
+    name: str = param("run", doc="run name: results go to out_dir/name/seed_K")
+    out_dir: str = param("runs", doc="root folder of run directories")
+    seed: int = param(0, ge=0, doc="seed of the first run; seed runs use seed, seed+1, ...")
+    seeds: int = param(1, ge=1, doc="number of seeds to run")
+    workers: int = param(2, ge=1, doc="parallel processes for seed runs")
+    executor: str = param("process", doc="seed executor: 'process' or 'serial'")
+    total_agent_steps: int = param(100_000, ge=1, doc="training budget in active agent-steps")
+    device: str = param("cpu", doc="torch device: 'cpu', 'cuda' or 'cuda:N'")
+    threads: int = param(1, ge=1, doc="torch CPU threads per run")
+    checkpoint_every: int = param(10, ge=1, doc="updates between checkpoints")
+    tensorboard: bool = param(True, doc="also log to TensorBoard (run_dir/tb)")
+
+    def validate(self, where: str) -> None:
+        if not re.fullmatch(r"cpu|cuda(:\d+)?", self.device):
+            raise ConfigError(
+                f"{where}.device: got {self.device!r}, allowed: 'cpu', 'cuda', 'cuda:N'"
+            )
+        if self.executor not in ("process", "serial"):
+            raise ConfigError(
+                f"{where}.executor: got {self.executor!r}, allowed: 'process', 'serial'"
+            )
+        if not re.fullmatch(r"[\w.-]+", self.name):
+            raise ConfigError(f"{where}.name: got {self.name!r}, allowed: letters, digits, _ . -")
+
+
+@dataclass
+class EnvConfig:
+    """Which environment, how many copies, and its parameters."""
+
+    name: str = param("reach-v0", doc="environment id (see `swarmdrl envs`) or gym:ID")
+    num_envs: int = param(16, ge=1, doc="environments simulated together (E)")
+    params: dict = param(default_factory=dict, doc="environment parameters")
+
+    def validate(self, where: str) -> None:
+        if self.name.startswith("gym:"):
+            return
+        self.name = resolve(self.name)
+        build(env_class(self.name).Params, self.params, f"{where}.params")
+
+
+@dataclass
+class ExperimentConfig:
+    """A whole experiment: ``[run]``, ``[env]`` and ``[ppo]``."""
+
+    run: RunConfig = field(default_factory=RunConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value as TOML (numbers, booleans, lists, quoted strings), else a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Apply ``section.key=value`` overrides (``env.params.num_agents=4``) to ``data``."""
+    for item in overrides:
+        if "=" not in item:
+            raise ConfigError(f"--set: expected key=value, got {item!r}")
+        key, value = item.split("=", 1)
+        parts = key.strip().split(".")
+        node = data
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {key}: {p!r} is not a table")
+        node[parts[-1]] = parse_value(value.strip())
+    return data
+
+
+def packaged_configs() -> list[str]:
+    """Names of the configs shipped with swarmdrl (``swarmdrl train NAME``)."""
+    folder = resources.files("swarmdrl.experiments") / "configs"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def find_config(path_or_name: str) -> Path:
+    """A config file path, or the path of a packaged config named ``path_or_name``."""
+    path = Path(path_or_name)
+    if path.is_file():
+        return path
+    folder = resources.files("swarmdrl.experiments") / "configs"
+    candidate = folder / f"{path_or_name.removesuffix('.toml')}.toml"
+    if candidate.is_file():
+        return Path(str(candidate))
+    raise ConfigError(
+        f"config: no file {path_or_name!r} and no packaged config of that name "
+        f"(packaged: {', '.join(packaged_configs())})"
+    )
+
+
+def load_config(path_or_name: str | Path, overrides: list[str] | None = None) -> ExperimentConfig:
+    """Read, override and validate a config (see the module docstring)."""
+    path = find_config(str(path_or_name))
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    return config_from_dict(apply_overrides(data, overrides or []))
+
+
+def config_from_dict(data: dict[str, Any]) -> ExperimentConfig:
+    return build(ExperimentConfig, data, "")
+
+
+def to_toml(data: dict[str, Any]) -> str:
+    """Write a nested dict of scalars, lists and tables as TOML (round-trips with tomllib)."""
+
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int | float):
+            return repr(v)
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
+        raise TypeError(f"cannot write {v!r} as TOML")
+
+    lines: list[str] = []
+    for section, table in data.items():
+        lines.append(f"[{section}]")
+        for k, v in table.items():
+            if v is not None:  # TOML has no null: absent means the default (None)
+                lines.append(f"{k} = {value(v)}")
+        lines.append("")
+    return "\n".join(lines)

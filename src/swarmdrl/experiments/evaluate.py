@@ -1,0 +1,96 @@
+"""Evaluating a trained policy: run N episodes and summarise their metrics."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from swarmdrl.algos.ppo import ActorCritic
+from swarmdrl.envs.core import BatchedEnv
+from swarmdrl.experiments.train import FINAL, LATEST, load_checkpoint, load_run_config, make_env
+from swarmdrl.io import write_csv, write_json
+
+
+@torch.inference_mode()
+def evaluate(
+    policy: ActorCritic,
+    env: BatchedEnv,
+    episodes: int,
+    deterministic: bool = True,
+    seed: int = 0,
+    device: str = "cpu",
+) -> list[dict[str, Any]]:
+    """Run ``policy`` on ``env`` until ``episodes`` episodes have finished.
+
+    Returns:
+        the metrics of the first ``episodes`` finished episodes (``info["episode"]``).
+    """
+    torch.manual_seed(seed)
+    obs, _ = env.reset(seed=seed)
+    M = env.num_envs * env.num_agents
+    rows: list[dict[str, Any]] = []
+    while len(rows) < episodes:
+        flat = torch.as_tensor(obs.reshape(M, -1), dtype=torch.float32, device=device)
+        actions = policy.act(flat, deterministic).cpu().numpy()
+        obs, _, _, _, info = env.step(actions.reshape(env.num_envs, env.num_agents, -1))
+        if "_episode" in info:
+            for e in np.flatnonzero(info["_episode"]):
+                rows.append({k: np.asarray(v[e]).item() for k, v in info["episode"].items()})
+    return rows[:episodes]
+
+
+def summarise(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Mean, std, min and max of every metric over the episodes."""
+    out = {}
+    for key in rows[0] if rows else ():
+        vals = np.array([r[key] for r in rows], float)
+        out[key] = {"mean": vals.mean(), "std": vals.std(), "min": vals.min(), "max": vals.max()}
+    return {k: {s: float(v) for s, v in d.items()} for k, d in out.items()}
+
+
+def evaluate_run(
+    run_dir: Path,
+    episodes: int = 20,
+    checkpoint: str = "final",
+    deterministic: bool = True,
+    num_envs: int | None = None,
+    seed: int | None = None,
+    device: str | None = None,
+) -> dict[str, Any]:
+    """Evaluate a run's checkpoint; writes ``eval_<checkpoint>.csv`` / ``.json`` there."""
+    run_dir = Path(run_dir)
+    cfg = load_run_config(run_dir)
+    if num_envs is not None:
+        cfg.env.num_envs = num_envs
+    device = device or cfg.run.device
+    ckpt = {"final": FINAL, "latest": LATEST}.get(checkpoint)
+    if ckpt is None:
+        raise ValueError(f"checkpoint: got {checkpoint!r}, allowed: 'final', 'latest'")
+    path = run_dir / ckpt
+    if not path.exists():
+        raise FileNotFoundError(
+            f"{path} not found: has the run finished? (try --checkpoint latest)"
+        )
+    state = load_checkpoint(path, device)
+    seed = cfg.run.seed + 10_000 if seed is None else seed  # unseen episodes
+    env = make_env(cfg, seed)
+    policy = ActorCritic(
+        int(np.prod(env.observation_space.shape)), [int(n) for n in env.action_space.nvec], cfg.ppo
+    ).to(device)
+    policy.load_state_dict(state["ppo"]["policy"])
+    rows = evaluate(policy, env, episodes, deterministic, seed, device)
+    env.close()
+    result = {
+        "run_dir": str(run_dir),
+        "checkpoint": checkpoint,
+        "agent_steps": state["ppo"]["agent_steps"],
+        "episodes": len(rows),
+        "deterministic": deterministic,
+        "metrics": summarise(rows),
+    }
+    write_csv(run_dir / f"eval_{checkpoint}.csv", rows, list(rows[0]))
+    write_json(run_dir / f"eval_{checkpoint}.json", result)
+    return result

@@ -1,0 +1,128 @@
+"""Aggregating runs: learning curves as mean +/- std over seeds, and summary tables.
+
+A *run* is a folder with ``episodes.csv``; a *group* is a folder of runs (``seed_*``).
+Each folder given becomes one curve / one table row, so several groups (methods) can be
+compared in one figure.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+from swarmdrl.io import atomic_write, write_csv, write_text
+
+SKIP = {"update", "agent_step", "env"}
+
+
+def find_runs(folder: Path) -> list[Path]:
+    """The run folders in ``folder`` (itself if it is one)."""
+    folder = Path(folder)
+    if (folder / "episodes.csv").exists():
+        return [folder]
+    runs = sorted(p.parent for p in folder.glob("*/episodes.csv"))
+    if not runs:
+        raise FileNotFoundError(f"{folder}: no episodes.csv in it or in its sub-folders")
+    return runs
+
+
+def read_episodes(run: Path) -> dict[str, np.ndarray]:
+    """Columns of a run's ``episodes.csv`` as float arrays."""
+    with (run / "episodes.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return {}
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def binned_curve(steps: np.ndarray, values: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """Mean of ``values`` of episodes ending in each interval ``(grid[i-1], grid[i]]``;
+    empty intervals repeat the previous value (NaN before the first episode)."""
+    idx = np.searchsorted(grid, steps, side="left")
+    sums = np.bincount(idx, values, minlength=len(grid) + 1)[: len(grid)]
+    counts = np.bincount(idx, minlength=len(grid) + 1)[: len(grid)]
+    out = np.full(len(grid), np.nan)
+    have = counts > 0
+    out[have] = sums[have] / counts[have]
+    for i in range(1, len(out)):  # forward fill
+        if np.isnan(out[i]):
+            out[i] = out[i - 1]
+    return out
+
+
+def group_curves(runs: list[Path], points: int = 50) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Common agent-step grid ``[points]`` and, per metric, curves ``[seeds, points]``."""
+    data = [read_episodes(r) for r in runs]
+    data = [d for d in data if d]
+    if not data:
+        raise ValueError(f"no finished episodes in {', '.join(map(str, runs))}")
+    end = min(d["agent_step"].max() for d in data)  # cover only steps every seed reached
+    grid = np.linspace(end / points, end, points)
+    metrics = [k for k in data[0] if k not in SKIP]
+    curves = {
+        m: np.stack([binned_curve(d["agent_step"], d[m], grid) for d in data]) for m in metrics
+    }
+    return grid, curves
+
+
+def final_values(run: Path, frac: float = 0.1) -> dict[str, float]:
+    """Mean of each metric over the last ``frac`` of a run's episodes."""
+    d = read_episodes(run)
+    n = max(1, int(len(d["agent_step"]) * frac))
+    return {k: float(v[-n:].mean()) for k, v in d.items() if k not in SKIP}
+
+
+def write_report(folders: list[Path], out: Path, points: int = 50) -> Path:
+    """Write ``curves.png`` (one panel per metric, mean +/- std over seeds),
+    ``curves.csv``, ``summary.csv`` and ``summary.md`` into ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    groups = {Path(f).name: find_runs(Path(f)) for f in folders}
+    curves = {name: group_curves(runs, points) for name, runs in groups.items()}
+    metrics = list(next(iter(curves.values()))[1])
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.4), squeeze=False)
+    curve_rows = []
+    for name, (grid, per_metric) in curves.items():
+        for ax, m in zip(axes[0], metrics, strict=True):
+            if m not in per_metric:
+                continue
+            mean, std = np.nanmean(per_metric[m], 0), np.nanstd(per_metric[m], 0)
+            n = per_metric[m].shape[0]
+            ax.plot(grid, mean, label=f"{name} ({n} seed{'s' * (n > 1)})")
+            ax.fill_between(grid, mean - std, mean + std, alpha=0.25)
+            ax.set_title(m)
+            ax.set_xlabel("agent steps")
+            for x, mu, sd in zip(grid, mean, std, strict=True):
+                curve_rows.append({"group": name, "metric": m, "agent_step": int(x),
+                                   "mean": mu, "std": sd, "seeds": n})  # fmt: skip
+    axes[0][0].legend(fontsize=8)
+    fig.tight_layout()
+    atomic_write(out / "curves.png", lambda f: fig.savefig(f, format="png", dpi=110))
+    plt.close(fig)
+    write_csv(
+        out / "curves.csv", curve_rows, ["group", "metric", "agent_step", "mean", "std", "seeds"]
+    )
+
+    rows = []
+    for name, runs in groups.items():
+        finals = [final_values(r) for r in runs]
+        row = {"group": name, "seeds": len(runs)}
+        for m in metrics:
+            vals = np.array([f[m] for f in finals if m in f])
+            row[f"{m}_mean"], row[f"{m}_std"] = float(vals.mean()), float(vals.std())
+        rows.append(row)
+    fields = ["group", "seeds"] + [f"{m}_{s}" for m in metrics for s in ("mean", "std")]
+    write_csv(out / "summary.csv", rows, fields)
+    md = ["| group | seeds | " + " | ".join(metrics) + " |", "|---" * (len(metrics) + 2) + "|"]
+    for r in rows:
+        cells = [f"{r[f'{m}_mean']:.4g} ± {r[f'{m}_std']:.2g}" for m in metrics]
+        md.append(f"| {r['group']} | {r['seeds']} | " + " | ".join(cells) + " |")
+    note = "Final values: mean over the last 10% of each seed's episodes; ± is the std over seeds."
+    write_text(out / "summary.md", "\n".join(md) + "\n\n" + note + "\n")
+    return out

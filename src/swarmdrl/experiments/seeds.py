@@ -1,0 +1,46 @@
+"""The seed runner: K seeds of one config, in parallel, then one aggregate report."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from swarmdrl.experiments.config import ExperimentConfig
+from swarmdrl.experiments.executors import get_executor
+from swarmdrl.experiments.report import write_report
+from swarmdrl.experiments.train import run_dir_for, train, with_seed
+
+
+@dataclass
+class SeedJob:
+    cfg: ExperimentConfig
+    resume: bool
+    overwrite: bool
+    position: int
+    progress: bool
+
+
+def _run(job: SeedJob) -> dict[str, Any]:  # module level: picklable for worker processes
+    return train(job.cfg, resume=job.resume, overwrite=job.overwrite,
+                 progress=job.progress, position=job.position)  # fmt: skip
+
+
+def run_seeds(
+    cfg: ExperimentConfig,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> tuple[list[dict[str, Any]], Path]:
+    """Train ``cfg.run.seeds`` seeds (``seed``, ``seed + 1``, ...) with ``cfg.run.executor``
+    over ``cfg.run.workers`` processes, then write ``out_dir/name/report``.
+
+    Returns:
+        the per-seed summaries and the report folder.
+    """
+    seeds = [cfg.run.seed + i for i in range(cfg.run.seeds)]
+    jobs = [SeedJob(with_seed(cfg, s), resume, overwrite, i, progress) for i, s in enumerate(seeds)]
+    summaries = get_executor(cfg.run.executor, cfg.run.workers).map(_run, jobs)
+    group = run_dir_for(cfg).parent
+    report_dir = write_report([group], group / "report")
+    return summaries, report_dir
