@@ -369,7 +369,9 @@ class PPO:
                         (value - b_ret[mb]).pow(2), (v_clip - b_ret[mb]).pow(2)
                     ).mean()
                 ent = entropy.mean()
-                loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * ent
+                loss = pg_loss + cfg.vf_coef * v_loss
+                if cfg.ent_coef:  # a zero coefficient would still cost a backward pass
+                    loss = loss - cfg.ent_coef * ent
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm, foreach=True)

@@ -38,8 +38,8 @@ def read_episodes(run: Path) -> dict[str, np.ndarray]:
 
 
 def binned_curve(steps: np.ndarray, values: np.ndarray, grid: np.ndarray) -> np.ndarray:
-    """Mean of ``values`` of episodes ending in each interval ``(grid[i-1], grid[i]]``;
-    empty intervals repeat the previous value (NaN before the first episode)."""
+    """Mean of ``values`` of episodes ending in each interval ``(grid[i-1], grid[i]]``
+    (the first: ``<= grid[0]``); empty intervals repeat the previous value."""
     idx = np.searchsorted(grid, steps, side="left")
     sums = np.bincount(idx, values, minlength=len(grid) + 1)[: len(grid)]
     counts = np.bincount(idx, minlength=len(grid) + 1)[: len(grid)]
@@ -58,8 +58,10 @@ def group_curves(runs: list[Path], points: int = 50) -> tuple[np.ndarray, dict[s
     data = [d for d in data if d]
     if not data:
         raise ValueError(f"no finished episodes in {', '.join(map(str, runs))}")
-    end = min(d["agent_step"].max() for d in data)  # cover only steps every seed reached
-    grid = np.linspace(end / points, end, points)
+    # cover only the steps every seed reached, from where each has finished an episode
+    start = max(d["agent_step"].min() for d in data)
+    end = min(d["agent_step"].max() for d in data)
+    grid = np.linspace(start, end, points)
     metrics = [k for k in data[0] if k not in SKIP]
     curves = {
         m: np.stack([binned_curve(d["agent_step"], d[m], grid) for d in data]) for m in metrics

@@ -1,0 +1,76 @@
+import tomllib
+
+import pytest
+
+from swarmdrl.experiments.config import (
+    apply_overrides,
+    config_from_dict,
+    load_config,
+    packaged_configs,
+    to_toml,
+)
+from swarmdrl.validation import ConfigError
+
+
+def write(tmp_path, text):
+    path = tmp_path / "c.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ("[ppo]\nlrr = 0.1\n", r"ppo: unknown key 'lrr'; did you mean 'lr'\?.*valid keys"),
+        ("[rnu]\nseed = 1\n", r"config: unknown key 'rnu'; did you mean 'run'\?"),
+        ("[ppo]\nlr = -1.0\n", r"ppo\.lr: got -1\.0, allowed: > 0"),
+        ("[ppo]\ngamma = 1.5\n", r"ppo\.gamma: got 1\.5, allowed: >= 0 and <= 1"),
+        ("[ppo]\nepochs = 'four'\n", r"ppo\.epochs: got 'four' \(str\), allowed: an integer"),
+        (
+            "[ppo]\nactivation = 'gelu'\n",
+            r"ppo\.activation: got 'gelu', allowed: one of 'tanh', 'relu'",
+        ),
+        ("[ppo]\nhidden = [64, true]\n", r"ppo\.hidden\[1\]: .*allowed: an integer"),
+        ("[run]\ndevice = 'gpu'\n", r"run\.device: got 'gpu', allowed: 'cpu', 'cuda', 'cuda:N'"),
+        ("[env]\nname = 'rech'\n", r"unknown environment 'rech'; did you mean 'reach-v0'"),
+        (
+            "[env]\nparams = { speeed = 2.0 }\n",
+            r"env\.params: unknown key 'speeed'; did you mean 'speed'",
+        ),
+        ("[env]\nnum_envs = 0\n", r"env\.num_envs: got 0, allowed: >= 1"),
+        ("[ppo\n", r"not valid TOML"),
+    ],
+)
+def test_bad_configs_fail_with_a_message_naming_the_field(tmp_path, text, message):
+    with pytest.raises(ConfigError, match=message):
+        load_config(write(tmp_path, text))
+
+
+def test_overrides_are_parsed_as_toml_values(tmp_path):
+    cfg = load_config(
+        write(tmp_path, "[run]\nname = 'x'\n"),
+        ["ppo.lr=1e-3", "ppo.hidden=[32, 32]", "env.params.num_agents=4", "run.name=y",
+         "run.total_agent_steps=2e5", "ppo.norm_adv=false"],
+    )  # fmt: skip
+    assert cfg.ppo.lr == 1e-3 and cfg.ppo.hidden == [32, 32] and cfg.ppo.norm_adv is False
+    assert cfg.env.params == {"num_agents": 4} and cfg.run.name == "y"
+    assert cfg.run.total_agent_steps == 200_000 and isinstance(cfg.run.total_agent_steps, int)
+    with pytest.raises(ConfigError, match="expected key=value"):
+        apply_overrides({}, ["ppo.lr"])
+
+
+def test_env_name_is_resolved_to_its_version_and_config_round_trips():
+    cfg = config_from_dict({"env": {"name": "reach", "params": {"num_agents": 3}}})
+    assert cfg.env.name == "reach-v0"
+    again = config_from_dict(tomllib.loads(to_toml(cfg.to_dict())))
+    assert again == cfg
+
+
+@pytest.mark.parametrize("name", packaged_configs())
+def test_packaged_configs_load(name):
+    assert load_config(name).run.total_agent_steps > 0
+
+
+def test_unknown_config_name_lists_packaged_configs():
+    with pytest.raises(ConfigError, match="packaged: .*reach_ppo"):
+        load_config("no_such_config")

@@ -1,0 +1,143 @@
+"""Training runs end to end: files, resume after a kill, seed runner, eval, report, CLI."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from swarmdrl.cli import main
+from swarmdrl.experiments.config import load_config
+from swarmdrl.experiments.evaluate import evaluate_run
+from swarmdrl.experiments.report import write_report
+from swarmdrl.experiments.seeds import run_seeds
+from swarmdrl.experiments.train import FINAL, LATEST, RunExistsError, load_checkpoint, train
+
+SMALL = [
+    "env.num_envs=4",
+    "env.params.num_agents=4",
+    "ppo.num_steps=32",
+    "ppo.minibatch_size=256",
+    "run.total_agent_steps=6000",
+    "run.checkpoint_every=2",
+]
+
+
+def small_cfg(tmp_path, *more):
+    return load_config("reach_ppo", [*SMALL, f'run.out_dir="{tmp_path}"', *more])
+
+
+def rows(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_run_writes_its_results_and_refuses_to_overwrite_them(tmp_path):
+    cfg = small_cfg(tmp_path)
+    summary = train(cfg, progress=False)
+    run = Path(summary["run_dir"])
+    assert summary["agent_steps"] >= 6000
+    for name in ("config.toml", "episodes.csv", "updates.csv", "summary.json", LATEST, FINAL):
+        assert (run / name).exists(), name
+    assert list((run / "tb").iterdir()), "no TensorBoard events"
+    eps = rows(run / "episodes.csv")
+    assert {"update", "agent_step", "env", "reward", "length", "arrivals"} <= set(eps[0])
+    assert len(rows(run / "updates.csv")) == summary["updates"]
+    assert load_config(run / "config.toml") == cfg  # the recorded config reproduces the run
+    with pytest.raises(RunExistsError, match="--resume"):
+        train(cfg, progress=False)
+    train(cfg, progress=False, overwrite=True)
+
+
+def test_killed_run_resumes_to_the_same_result_as_an_uninterrupted_one(tmp_path):
+    args = [*SMALL, "env.num_envs=16", "run.total_agent_steps=100000", "run.checkpoint_every=3",
+            "run.tensorboard=false"]  # fmt: skip
+    sets = [x for a in args for x in ("--set", a)]
+
+    def cli(out, *extra):
+        cmd = [sys.executable, "-m", "swarmdrl.cli", "train", "reach_ppo", *sets,
+               "--set", f'run.out_dir="{out}"', "--no-progress", *extra]  # fmt: skip
+        return cmd
+
+    run_a = tmp_path / "a" / "reach-ppo" / "seed_0"
+    proc = subprocess.Popen(cli(tmp_path / "a"), stdout=subprocess.DEVNULL)
+    deadline = time.time() + 120
+
+    def past_checkpoint():  # rows logged after the checkpoint must be discarded on resume
+        updates = run_a / "updates.csv"
+        return (run_a / LATEST).exists() and len(updates.read_text().splitlines()) >= 5
+
+    while not past_checkpoint() and time.time() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not (run_a / "summary.json").exists(), "the run finished before it was killed"
+    killed_at = load_checkpoint(run_a / LATEST)["ppo"]["agent_steps"]
+    assert 0 < killed_at < 100_000
+    subprocess.run(cli(tmp_path / "a", "--resume"), check=True, stdout=subprocess.DEVNULL)
+    subprocess.run(cli(tmp_path / "b"), check=True, stdout=subprocess.DEVNULL)
+    run_b = tmp_path / "b" / "reach-ppo" / "seed_0"
+
+    a, b = (json.loads((r / "summary.json").read_text()) for r in (run_a, run_b))
+    assert a["agent_steps"] == b["agent_steps"] and a["updates"] == b["updates"]
+    # every episode identical (env state, RNGs and optimiser were restored exactly)
+    assert (run_a / "episodes.csv").read_text() == (run_b / "episodes.csv").read_text()
+    pa, pb = (load_checkpoint(r / FINAL)["ppo"]["policy"] for r in (run_a, run_b))
+    assert all(torch.equal(pa[k], pb[k]) for k in pa)
+    result = evaluate_run(run_a, episodes=8)
+    assert result["metrics"]["arrivals"]["mean"] > 2  # a working policy (random: ~0.5)
+
+
+def test_seed_runner_runs_seeds_in_processes_and_aggregates(tmp_path):
+    cfg = small_cfg(tmp_path, "run.seeds=2", "run.workers=2", "run.tensorboard=false")
+    summaries, report = run_seeds(cfg, progress=False)
+    assert [s["seed"] for s in summaries] == [0, 1]
+    assert summaries[0]["final"] != summaries[1]["final"]  # seeds really differ
+    for name in ("curves.png", "curves.csv", "summary.csv", "summary.md"):
+        assert (report / name).stat().st_size > 0
+    summary = rows(report / "summary.csv")
+    assert summary[0]["seeds"] == "2" and float(summary[0]["arrivals_std"]) >= 0
+    assert "| reach-ppo | 2 |" in (report / "summary.md").read_text()
+
+
+def test_report_compares_several_groups(tmp_path):
+    for lr in ("1e-3", "1e-4"):
+        train(small_cfg(tmp_path, f"run.name=lr{lr}", "run.tensorboard=false"), progress=False)
+    out = write_report([tmp_path / "lr1e-3", tmp_path / "lr1e-4" / "seed_0"], tmp_path / "cmp")
+    groups = [r["group"] for r in rows(out / "summary.csv")]
+    assert groups == ["lr1e-3", "seed_0"]
+    curve = [r for r in rows(out / "curves.csv") if r["metric"] == "reward"]
+    assert len(curve) == 2 * 50
+
+
+def test_cli_train_eval_report_bench(tmp_path, capsys):
+    sets = [x for a in [*SMALL, f'run.out_dir="{tmp_path}"'] for x in ("--set", a)]
+    assert main(["train", "reach_ppo", *sets, "--no-progress"]) == 0
+    run = tmp_path / "reach-ppo" / "seed_0"
+    assert main(["eval", str(run), "--episodes", "5", "--json"]) == 0
+    out = capsys.readouterr().out
+    assert json.loads(out[out.rindex('{\n  "run_dir"') :])["episodes"] == 5
+    assert (run / "eval_final.json").exists()
+    assert main(["report", str(run.parent)]) == 0
+    assert (run.parent / "report" / "curves.png").exists()
+    capsys.readouterr()
+    assert main(["bench", "reach", "--envs", "4", "--steps", "50", "--json"]) == 0
+    bench = json.loads(capsys.readouterr().out)
+    assert {"agent_steps_per_s", "env_steps_per_s", "num_envs", "num_agents"} <= set(bench)
+    assert bench["num_envs"] == 4 and bench["num_agents"] == 8
+    assert main(["train", "reach_ppo", "--set", "ppo.lrr=1"]) == 2
+    assert "did you mean 'lr'" in capsys.readouterr().err
+    assert main(["train", "reach_ppo", *sets]) == 2  # exists: refuses, loses nothing
+    assert "--resume" in capsys.readouterr().err
+    assert main(["envs"]) == 0 and "num_agents" in capsys.readouterr().out
+
+
+def test_cli_entry_point_is_installed():
+    out = subprocess.run(["swarmdrl", "--help"], capture_output=True, text=True, env=os.environ)
+    assert out.returncode == 0 and "train" in out.stdout
