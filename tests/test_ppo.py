@@ -7,7 +7,7 @@ import torch
 
 from swarmdrl.algos.ppo import PPO, ActorCritic, PPOConfig, log_prob, log_prob_entropy, sample
 from swarmdrl.envs import make
-from swarmdrl.envs.core import BatchedEnv
+from swarmdrl.envs.core import BatchedWrapper, check_batched_env
 
 from .conftest import CounterEnv
 
@@ -73,20 +73,8 @@ def test_multidiscrete_branches_of_unequal_size():
     torch.testing.assert_close(ent, torch.full((4000,), math.log(30.0)))
 
 
-class ReplaceBranch0(BatchedEnv):
+class ReplaceBranch0(BatchedWrapper):
     """A safety-layer stand-in: always executes 0 on branch 0 and says so."""
-
-    def __init__(self, env):
-        self.env = env
-        for k in ("num_envs", "num_agents", "observation_space", "action_space", "env_id"):
-            setattr(self, k, getattr(env, k))
-
-    @property
-    def active(self):
-        return self.env.active
-
-    def reset(self, seed=None):
-        return self.env.reset(seed)
 
     def step(self, actions):
         executed = actions.copy()
@@ -113,35 +101,27 @@ def test_trainer_learns_from_executed_actions_and_counts_replacements():
     assert ppo.learn()["replaced_frac"] == frac
 
 
-class VoteAndBonus(BatchedEnv):
+class VoteAndBonus(BatchedWrapper):
     """A curriculum stand-in: one extra action branch (a vote among 4 lessons) and a
     bonus of 10 on an episode's last step, kept out of the reported episode reward."""
 
     def __init__(self, env):
         from gymnasium import spaces
 
-        self.env = env
-        for k in ("num_envs", "num_agents", "observation_space", "env_id"):
-            setattr(self, k, getattr(env, k))
+        super().__init__(env)
         self.action_space = spaces.MultiDiscrete([*env.action_space.nvec, 4])
         self.votes = np.zeros(4, np.int64)
-
-    @property
-    def active(self):
-        return self.env.active
-
-    def reset(self, seed=None):
-        return self.env.reset(seed)
 
     def step(self, actions):
         active = self.env.active.copy()
         self.votes += np.bincount(actions[..., -1][active], minlength=4)
         obs, rew, term, trunc, info = self.env.step(actions[..., :-1])
-        rew = rew + 10.0 * (term | trunc)
+        rew = (rew + 10.0 * (term | trunc)).astype(np.float32)
         return obs, rew, term, trunc, info
 
 
 def test_extra_branch_and_end_of_episode_reward_need_no_trainer_change():
+    check_batched_env(VoteAndBonus(CounterEnv()), steps=20)
     env = VoteAndBonus(CounterEnv(num_envs=2, num_agents=3, length=5, leave_at=2))
     ppo = PPO(env, PPOConfig(num_steps=10), seed=0)
     episodes = ppo.collect()

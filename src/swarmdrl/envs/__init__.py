@@ -11,11 +11,12 @@ import importlib
 import re
 from typing import Any
 
-from swarmdrl.envs.core import BatchedEnv, check_batched_env
+from swarmdrl.envs.core import BatchedEnv, BatchedWrapper, check_batched_env
 from swarmdrl.validation import ConfigError, build, close_matches_hint
 
 __all__ = [
     "BatchedEnv",
+    "BatchedWrapper",
     "check_batched_env",
     "make",
     "make_pettingzoo",

@@ -107,6 +107,42 @@ class BatchedEnv(ABC):
         return actions
 
 
+class BatchedWrapper(BatchedEnv):
+    """Base of wrappers (a safety layer, a curriculum): forwards everything to ``env``.
+
+    Subclasses override what they change, e.g. ``step`` to replace actions or add a
+    reward, or ``action_space`` to add a branch.
+    """
+
+    def __init__(self, env: BatchedEnv):
+        self.env = env
+        self.env_id = env.env_id
+        self.num_envs, self.num_agents = env.num_envs, env.num_agents
+        self.observation_space, self.action_space = env.observation_space, env.action_space
+        self.autoreset = env.autoreset
+
+    @property
+    def active(self) -> np.ndarray:
+        return self.env.active
+
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, Info]:
+        return self.env.reset(seed=seed)
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Info]:
+        return self.env.step(actions)
+
+    def get_state(self) -> dict[str, Any]:
+        return {"env": self.env.get_state()}
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self.env.set_state(state["env"])
+
+    def close(self) -> None:
+        self.env.close()
+
+
 def wrap_step_info(
     info: Info,
     done: np.ndarray,
