@@ -94,3 +94,4 @@ def make_pettingzoo(name: str, seed: int | None = None, **params: Any):
 
 
 register("reach-v0", "swarmdrl.envs.reach:ReachEnv")
+register("walljump-v0", "swarmdrl.envs.walljump.env:WallJumpEnv")

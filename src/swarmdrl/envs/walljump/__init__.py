@@ -1,0 +1,1 @@
+"""The collective wall-jumping task of chapter 3, on MuJoCo."""

@@ -1,0 +1,118 @@
+"""Physics and protocol of walljump-v0 (MuJoCo)."""
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test
+
+from swarmdrl.envs import check_batched_env, make, make_pettingzoo
+
+FORWARD_JUMP = np.array([2, 1, 1, 1])  # forward, no side, no turn, jump
+IDLE = np.array([1, 1, 1, 0])
+
+
+def lone_robot(wall_height):
+    env = make("walljump", num_envs=1, seed=0, num_agents=1, arrivals_to_finish=1,
+               wall_height=wall_height, goal_jitter=0.0, max_steps=3000)  # fmt: skip
+    env.place(0, [[-6.0, 0.0, 0.5]], yaw=0.0)  # facing the wall (+x)
+    return env
+
+
+def drive(env, action, steps):
+    """Apply one action to every robot; return x positions [steps, N] and episodes."""
+    xs, episodes = [], []
+    acts = np.broadcast_to(action, (1, env.num_agents, 4))
+    for _ in range(steps):
+        _, _, _, _, info = env.step(acts)
+        xs.append(env.qpos.reshape(env.num_agents, 4)[:, 0].copy())
+        if "_episode" in info:
+            episodes.append({k: v[0] for k, v in info["episode"].items()})
+            break
+    return np.array(xs), episodes
+
+
+def test_a_lone_robot_jumps_a_1m_wall_and_reaches_the_goal():
+    env = lone_robot(1.0)
+    _, episodes = drive(env, FORWARD_JUMP, 400)
+    assert episodes and episodes[0]["arrivals"] == 1
+    assert episodes[0]["reward"] > 0.9
+
+
+def test_a_lone_robot_cannot_cross_a_2m_wall():
+    env = lone_robot(2.0)
+    xs, episodes = drive(env, FORWARD_JUMP, 1500)
+    assert not episodes
+    assert xs.max() < -0.5 - 0.5 + 0.05  # pressed against the wall's near face, no further
+
+
+def staircase():
+    """A 4-3-2-1 staircase of 10 robots against the wall, and a climber 8 m away."""
+    xyz = [[-1.01 * (i + 1), 0.0, 0.5 + layer] for layer, n in enumerate((4, 3, 2, 1))
+           for i in range(n)]  # fmt: skip
+    xyz = [[x - 0.5, y, z] for x, y, z in xyz]  # the wall's near face is at x = -0.5
+    return np.array([*xyz, [-9.0, 0.0, 0.5]])
+
+
+def test_a_staircase_of_10_robots_stands_and_a_robot_climbs_it_over_a_5m_wall():
+    env = make("walljump", num_envs=1, seed=0, num_agents=11, arrivals_to_finish=1,
+               wall_height=5.0, goal_jitter=0.0)  # fmt: skip
+    start = staircase()
+    env.place(0, start, yaw=0.0)
+    idle = np.broadcast_to(IDLE, (1, 11, 4))
+    for _ in range(100):  # 10 s
+        env.step(idle)
+    pos = env.qpos.reshape(11, 4)[:, :3]
+    drift = np.linalg.norm(pos[:10] - start[:10], axis=1)
+    assert drift.max() < 0.05, f"staircase drifted {drift.max():.3f} m"
+    assert env.overhead[0, [0, 1, 2, 4, 5, 7]].all()  # robots under others hold still
+    acts = np.array(idle)
+    acts[0, 10] = FORWARD_JUMP  # only the climber moves
+    for _ in range(300):
+        _, _, _, _, info = env.step(acts)
+        if "_episode" in info:
+            break
+    assert "_episode" in info and info["episode"]["arrivals"][0] == 1, "the climber did not cross"
+
+
+def test_random_robots_stay_in_the_arena_never_pass_the_wall_and_stay_finite():
+    env = make("walljump", num_envs=1, seed=1, wall_height=5.0, max_steps=2500)
+    rng = np.random.default_rng(1)
+    lx, ly = env.lx, env.ly
+    for _ in range(10_000):
+        obs, rew, *_ = env.step(env.sample_actions(rng))
+        assert np.isfinite(obs).all() and np.isfinite(rew).all()
+        q = env.qpos.reshape(1, -1, 4)
+        out = env.active  # parked (arrived) robots are outside by design
+        assert (np.abs(q[..., 0][out]) <= lx).all() and (np.abs(q[..., 1][out]) <= ly).all()
+        assert (q[..., 0][out] < -0.5 + 0.05).all(), "a robot got into or through the wall"
+        # soft contacts (time constant 2 x 0.02 s) let a landing sink by some cm, not through
+        assert (q[..., 2] > 0.3).all(), "a robot sank into the floor"
+
+
+def test_same_seed_same_trajectory():
+    def run(seed):
+        env = make("walljump", num_envs=2, seed=seed, wall_height=1.0)
+        rng = np.random.default_rng(5)
+        return np.stack([env.step(env.sample_actions(rng))[0] for _ in range(60)])
+
+    np.testing.assert_array_equal(run(3), run(3))
+    assert not np.array_equal(run(3), run(4))
+
+
+def test_walljump_follows_the_protocol_and_the_pettingzoo_api():
+    env = make("walljump", num_envs=3, seed=0, wall_height=1.0, max_steps=40)
+    check_batched_env(env, steps=90)
+    parallel_api_test(make_pettingzoo("walljump", seed=0, max_steps=30), num_cycles=60)
+
+
+def test_wall_height_is_set_per_environment_for_the_next_episode():
+    env = make("walljump", num_envs=3, seed=0, max_steps=5)
+    env.set_wall_height([0, 2], [1.0, 3.0])
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        _, _, _, _, info = env.step(env.sample_actions(rng))
+    assert info["episode"]["wall_height"].tolist() == [5.0, 5.0, 5.0]  # the old episode
+    np.testing.assert_allclose(env.wall_height, [1.0, 5.0, 3.0])
+    top = env.mocap[:, env.ids.wall_mocap, 2] + 5.0  # WALL_DEPTH / 2
+    np.testing.assert_allclose(top, [1.0, 5.0, 3.0])
+    with pytest.raises(ValueError, match="height"):
+        env.set_wall_height([0], 12.0)
