@@ -1,8 +1,12 @@
-import numpy as np
-import pytest
-import torch
+import os
 
-from swarmdrl.envs.core import BatchedEnv, wrap_step_info
+os.environ.setdefault("MUJOCO_GL", "egl")  # before anything imports mujoco
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import torch  # noqa: E402
+
+from swarmdrl.envs.core import BatchedEnv, wrap_step_info  # noqa: E402
 
 torch.set_num_threads(1)
 

@@ -116,3 +116,29 @@ def test_wall_height_is_set_per_environment_for_the_next_episode():
     np.testing.assert_allclose(top, [1.0, 5.0, 3.0])
     with pytest.raises(ValueError, match="height"):
         env.set_wall_height([0], 12.0)
+
+
+def test_the_scripted_staircase_demo_gets_12_robots_over_a_5m_wall():
+    from swarmdrl.envs.walljump.scripted import staircase_demo
+
+    env = make("walljump", num_envs=1, seed=0, wall_height=5.0)
+    policy = staircase_demo(env)
+    for _ in range(600):
+        _, _, _, _, info = env.step(policy(None))
+        if "_episode" in info:
+            break
+    assert info["episode"]["arrivals"][0] == 12
+    assert info["episode"]["reward"][0] > 0.4  # thesis: STACL converges to ~0.43
+
+
+def test_render_writes_a_gif_of_the_scripted_demo(tmp_path):
+    from PIL import Image
+
+    from swarmdrl.experiments.render import render_clip
+
+    out = render_clip("walljump", "scripted", tmp_path / "clip.gif", steps=6, every=2, view="top")
+    with Image.open(out["out"]) as im:
+        assert im.n_frames == out["frames"] == 4 and im.size == (480, 360)
+        im.seek(im.n_frames - 1)
+        pixels = np.asarray(im.convert("RGB")).reshape(-1, 3)
+        assert len(np.unique(pixels, axis=0)) > 10  # a real picture, not a blank

@@ -89,6 +89,17 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _render(args: argparse.Namespace) -> int:
+    from swarmdrl.experiments.config import apply_overrides
+    from swarmdrl.experiments.render import render_clip
+
+    params = apply_overrides({}, args.set)
+    result = render_clip(args.env, args.policy, args.out, args.steps, args.every, args.view,
+                         seed=args.seed, params=params)  # fmt: skip
+    print(json.dumps(result, indent=2))
+    return 0
+
+
 def _envs(args: argparse.Namespace) -> int:
     from swarmdrl.envs import env_class, registered
     from swarmdrl.validation import describe_fields
@@ -157,6 +168,17 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", action="store_true")
     b.set_defaults(fn=_bench)
 
+    v = sub.add_parser("render", help="a GIF of one episode of a policy")
+    v.add_argument("env")
+    v.add_argument("--policy", default="random", help="RUN_DIR, 'random' or 'scripted'")
+    v.add_argument("--out", default="clip.gif")
+    v.add_argument("--steps", type=int, default=600, help="decision steps at most")
+    v.add_argument("--every", type=int, default=2, help="a frame every k decision steps")
+    v.add_argument("--view", default="side", choices=["side", "top"])
+    v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE")
+    v.set_defaults(fn=_render)
+
     sub.add_parser("envs", help="list environments and their parameters").set_defaults(fn=_envs)
     sub.add_parser("configs", help="list packaged configs").set_defaults(fn=_configs)
     return p
@@ -166,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.fn(args)
-    except (ConfigError, FileNotFoundError, FileExistsError) as e:
+    except (ConfigError, FileNotFoundError, FileExistsError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
 

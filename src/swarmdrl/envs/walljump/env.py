@@ -137,6 +137,7 @@ class WallJumpEnv(BatchedEnv):
         self.on_ground = np.zeros((E, N), bool)
         self.overhead = np.zeros((E, N), bool)
         self.support_vz = np.zeros((E, N))
+        self._renderer: mujoco.Renderer | None = None
         self._reset_envs(np.arange(E))
         self._sense(None)
 
@@ -248,6 +249,31 @@ class WallJumpEnv(BatchedEnv):
                 self.rng.bit_generator.state = val
             elif k not in ("qpos", "qvel", "mocap"):
                 setattr(self, k, np.array(val, copy=True))
+
+    def render(
+        self, env: int = 0, view: str = "side", size: tuple[int, int] = (360, 480)
+    ) -> np.ndarray:
+        """An RGB frame ``[H, W, 3]`` of environment ``env`` (MuJoCo's offscreen renderer:
+        set ``MUJOCO_GL=egl`` on a machine without a display). ``view``: ``"side"`` (from
+        behind the robots' start, looking across the wall) or ``"top"``."""
+        if view not in ("side", "top"):
+            raise ValueError(f"view: got {view!r}, allowed: 'side', 'top'")
+        if self._renderer is None or (self._renderer.height, self._renderer.width) != size:
+            self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, size[0])
+            self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, size[1])
+            self._renderer = mujoco.Renderer(self.model, *size)
+            self._render_data = mujoco.MjData(self.model)
+        data = self.batch.get_data(env, self._render_data)
+        mujoco.mj_forward(self.model, data)
+        cam = mujoco.MjvCamera()
+        if view == "top":
+            cam.lookat[:] = [0.0, 0.0, 0.0]
+            cam.distance, cam.elevation, cam.azimuth = 1.25 * self.p.arena_length, -90.0, 90.0
+        else:
+            cam.lookat[:] = [-4.0, 0.0, 2.0]
+            cam.distance, cam.elevation, cam.azimuth = 34.0, -25.0, 30.0
+        self._renderer.update_scene(data, camera=cam)
+        return self._renderer.render()
 
     # -- internals ------------------------------------------------------------------------
     def _reset_envs(self, ids: np.ndarray) -> None:

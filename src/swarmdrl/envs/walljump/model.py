@@ -83,13 +83,13 @@ def build_model(
   <worldbody>
     <light pos="0 0 60" dir="0 0 -1" directional="true"/>
     <geom name="floor" type="plane" size="{lx + 60} {ly + 60} 0.1" material="grid" friction="0.5"/>
-    <geom name="bound_n" type="box" size="{lx} 0.5 3" pos="0 {ly + 0.5} 3" priority="1" friction="0 0 0" rgba="0.4 0.3 0.3 1"/>
-    <geom name="bound_s" type="box" size="{lx} 0.5 3" pos="0 {-ly - 0.5} 3" priority="1" friction="0 0 0" rgba="0.4 0.3 0.3 1"/>
-    <geom name="bound_e" type="box" size="0.5 {ly} 3" pos="{lx + 0.5} 0 3" priority="1" friction="0 0 0" rgba="0.4 0.3 0.3 1"/>
-    <geom name="bound_w" type="box" size="0.5 {ly} 3" pos="{-lx - 0.5} 0 3" priority="1" friction="0 0 0" rgba="0.4 0.3 0.3 1"/>
+    <geom name="bound_n" type="box" size="{lx} 0.5 3" pos="0 {ly + 0.5} 3" priority="1" condim="1" friction="0 0 0" rgba="0.4 0.3 0.3 1"/>
+    <geom name="bound_s" type="box" size="{lx} 0.5 3" pos="0 {-ly - 0.5} 3" priority="1" condim="1" friction="0 0 0" rgba="0.4 0.3 0.3 1"/>
+    <geom name="bound_e" type="box" size="0.5 {ly} 3" pos="{lx + 0.5} 0 3" priority="1" condim="1" friction="0 0 0" rgba="0.4 0.3 0.3 1"/>
+    <geom name="bound_w" type="box" size="0.5 {ly} 3" pos="{-lx - 0.5} 0 3" priority="1" condim="1" friction="0 0 0" rgba="0.4 0.3 0.3 1"/>
     <body name="wall" mocap="true" pos="0 0 {5 - WALL_DEPTH / 2}">
       <geom name="wall" type="box" size="{wall_thickness / 2} {ly} {WALL_DEPTH / 2}"
-            priority="1" friction="0 0 0" rgba="0.8 0.5 0.3 1"/>
+            priority="1" condim="1" friction="0 0 0" rgba="0.8 0.5 0.3 1"/>
     </body>
     <body name="goal" mocap="true" pos="{lx - gx - 2} 0 {GOAL_HEIGHT / 2}">
       <geom name="goal" type="box" size="{gx} {gy} {GOAL_HEIGHT / 2}" contype="0"
