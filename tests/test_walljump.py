@@ -142,3 +142,16 @@ def test_render_writes_a_gif_of_the_scripted_demo(tmp_path):
         im.seek(im.n_frames - 1)
         pixels = np.asarray(im.convert("RGB")).reshape(-1, 3)
         assert len(np.unique(pixels, axis=0)) > 10  # a real picture, not a blank
+
+
+def test_state_snapshot_continues_identically():
+    env = make("walljump", num_envs=2, seed=0, wall_height=1.0)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        env.step(env.sample_actions(rng))
+    state = env.get_state()
+    actions = [env.sample_actions(rng) for _ in range(40)]
+    first = np.stack([env.step(a)[0] for a in actions])
+    env.set_state(state)
+    second = np.stack([env.step(a)[0] for a in actions])
+    np.testing.assert_array_equal(first, second)
