@@ -81,6 +81,11 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
             return value
         raise ConfigError(f"{where}: got {value!r}, allowed: {_describe(tp)}")
     if origin in (Union, types.UnionType):
+        arms = [a for a in get_args(tp) if a is not type(None)]
+        if value is None and len(arms) < len(get_args(tp)):
+            return None
+        if len(arms) == 1:  # X | None: X's own, more precise, error
+            return _coerce(value, arms[0], where)
         for arg in get_args(tp):
             try:
                 return _coerce(value, arg, where)

@@ -70,6 +70,12 @@ class BatchedEnv(ABC):
     def active(self) -> np.ndarray:
         """bool ``[E, N]``: agents that act on the current observation."""
 
+    def reset_envs(self, env_ids: np.ndarray, **params: Any) -> np.ndarray:
+        """Start new episodes now in environments ``env_ids`` (int ``[n]``), with the
+        given reset-time parameters for them from now on (a curriculum's lesson, e.g.
+        ``wall_height=2.0``); returns their first observations ``[n, N, *obs_shape]``."""
+        raise NotImplementedError(f"{type(self).__name__} does not support reset_envs()")
+
     def get_state(self) -> dict[str, Any]:
         """Everything needed to continue exactly from here (for checkpoint/resume).
 
@@ -132,6 +138,9 @@ class BatchedWrapper(BatchedEnv):
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Info]:
         return self.env.step(actions)
+
+    def reset_envs(self, env_ids: np.ndarray, **params: Any) -> np.ndarray:
+        return self.env.reset_envs(env_ids, **params)
 
     def get_state(self) -> dict[str, Any]:
         return {"env": self.env.get_state()}

@@ -1,6 +1,7 @@
 """Experiment configuration: a TOML file validated into dataclasses.
 
-A config has three tables, ``[run]``, ``[env]`` (with ``[env.params]``) and ``[ppo]``;
+A config has the tables ``[run]``, ``[env]`` (with ``[env.params]``), ``[ppo]`` and,
+optionally, ``[curriculum]`` (see :mod:`swarmdrl.curriculum`);
 every key is checked (unknown keys name their close valid neighbours; wrong types and
 ranges name the field and what is allowed) before anything runs.
 
@@ -28,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from swarmdrl.algos.ppo import PPOConfig
+from swarmdrl.curriculum import CurriculumConfig
 from swarmdrl.envs import env_class, resolve
 from swarmdrl.validation import ConfigError, build, param
 
@@ -83,6 +85,14 @@ class ExperimentConfig:
     run: RunConfig = field(default_factory=RunConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
+    curriculum: CurriculumConfig | None = param(None, doc="lessons and teacher (optional)")
+
+    def validate(self, where: str) -> None:
+        if self.curriculum is None or self.env.name.startswith("gym:"):
+            return
+        params = env_class(self.env.name).Params
+        for i, lesson in enumerate(self.curriculum.lessons):
+            build(params, {**self.env.params, **lesson}, f"curriculum.lessons[{i}]")
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -165,6 +175,8 @@ def to_toml(data: dict[str, Any]) -> str:
 
     lines: list[str] = []
     for section, table in data.items():
+        if table is None:  # an optional table that is absent
+            continue
         lines.append(f"[{section}]")
         for k, v in table.items():
             if v is not None:  # TOML has no null: absent means the default (None)

@@ -9,8 +9,17 @@ import numpy as np
 import torch
 
 from swarmdrl.algos.ppo import ActorCritic
+from swarmdrl.curriculum import CurriculumWrapper, NoCurriculum
+from swarmdrl.envs import make
 from swarmdrl.envs.core import BatchedEnv
-from swarmdrl.experiments.train import FINAL, LATEST, load_checkpoint, load_run_config, make_env
+from swarmdrl.experiments.train import (
+    BEST,
+    FINAL,
+    LATEST,
+    load_checkpoint,
+    load_run_config,
+    make_env,
+)
 from swarmdrl.io import write_csv, write_json
 
 
@@ -59,16 +68,23 @@ def evaluate_run(
     num_envs: int | None = None,
     seed: int | None = None,
     device: str | None = None,
+    env_params: dict[str, Any] | None = None,
+    tag: str = "",
 ) -> dict[str, Any]:
-    """Evaluate a run's checkpoint; writes ``eval_<checkpoint>.csv`` / ``.json`` there."""
+    """Evaluate a run's checkpoint; writes ``eval_<checkpoint><tag>.csv`` / ``.json``.
+
+    Without ``env_params`` the run's own environment (and curriculum) is used; with them,
+    every episode runs with those parameters (a flexibility test: ``wall_height=6.0``),
+    without the curriculum (a vote branch of the policy is ignored).
+    """
     run_dir = Path(run_dir)
     cfg = load_run_config(run_dir)
     if num_envs is not None:
         cfg.env.num_envs = num_envs
     device = device or cfg.run.device
-    ckpt = {"final": FINAL, "latest": LATEST}.get(checkpoint)
+    ckpt = {"final": FINAL, "latest": LATEST, "best": BEST}.get(checkpoint)
     if ckpt is None:
-        raise ValueError(f"checkpoint: got {checkpoint!r}, allowed: 'final', 'latest'")
+        raise ValueError(f"checkpoint: got {checkpoint!r}, allowed: 'final', 'latest', 'best'")
     path = run_dir / ckpt
     if not path.exists():
         raise FileNotFoundError(
@@ -76,7 +92,7 @@ def evaluate_run(
         )
     state = load_checkpoint(path, device)
     seed = cfg.run.seed + 10_000 if seed is None else seed  # unseen episodes
-    env = make_env(cfg, seed)
+    env = make_env(cfg, seed) if env_params is None else make_fixed(cfg, seed, env_params)
     policy = ActorCritic(
         int(np.prod(env.observation_space.shape)), [int(n) for n in env.action_space.nvec], cfg.ppo
     ).to(device)
@@ -91,6 +107,19 @@ def evaluate_run(
         "deterministic": deterministic,
         "metrics": summarise(rows),
     }
-    write_csv(run_dir / f"eval_{checkpoint}.csv", rows, list(rows[0]))
-    write_json(run_dir / f"eval_{checkpoint}.json", result)
+    result["env_params"] = env_params or {}
+    write_csv(run_dir / f"eval_{checkpoint}{tag}.csv", rows, list(rows[0]))
+    write_json(run_dir / f"eval_{checkpoint}{tag}.json", result)
     return result
+
+
+def make_fixed(cfg, seed: int, env_params: dict[str, Any]):
+    """The run's environment with ``env_params`` in every episode, accepting (and
+    ignoring) the lesson votes of a STACL policy."""
+    params = {**cfg.env.params, **env_params}
+    env = make(cfg.env.name, num_envs=cfg.env.num_envs, seed=seed, **params)
+    if cfg.curriculum is None or cfg.curriculum.teacher != "stacl":
+        return env
+    teacher = NoCurriculum(1, 0)
+    teacher.vote_branch = len(cfg.curriculum.lessons)  # keep the policy's action layout
+    return CurriculumWrapper(env, teacher, [env_params])

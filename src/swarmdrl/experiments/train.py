@@ -6,7 +6,8 @@ Run folder layout (``out_dir/name/seed_K``)::
     episodes.csv         one row per finished episode (update, agent_step, env, metrics)
     updates.csv          one row per PPO update (losses, KL, samples/s, ...)
     tb/                  TensorBoard events
-    checkpoints/latest.pt, checkpoints/final.pt
+    checkpoints/latest.pt, final.pt, best.pt (best mean reward of the last 50 episodes
+                         on the target lesson, judged at each checkpoint)
     summary.json         final numbers, written when the run completes
 """
 
@@ -24,6 +25,7 @@ import torch
 from tqdm import tqdm
 
 from swarmdrl.algos.ppo import PPO
+from swarmdrl.curriculum import CurriculumWrapper, make_teacher
 from swarmdrl.envs import make
 from swarmdrl.experiments.config import ExperimentConfig, config_from_dict, to_toml
 from swarmdrl.experiments.recorder import Recorder
@@ -31,6 +33,7 @@ from swarmdrl.io import atomic_write, write_json, write_text
 
 LATEST = "checkpoints/latest.pt"
 FINAL = "checkpoints/final.pt"
+BEST = "checkpoints/best.pt"
 
 
 class RunExistsError(FileExistsError):
@@ -57,8 +60,39 @@ def load_run_config(run_dir: Path) -> ExperimentConfig:
     return config_from_dict(tomllib.loads((run_dir / "config.toml").read_text()))
 
 
-def make_env(cfg: ExperimentConfig, seed: int):
-    return make(cfg.env.name, num_envs=cfg.env.num_envs, seed=seed, **cfg.env.params)
+def make_env(cfg: ExperimentConfig, seed: int, curriculum: bool = True):
+    """The run's batched environment, under its curriculum if it has one (and
+    ``curriculum``)."""
+    env = make(cfg.env.name, num_envs=cfg.env.num_envs, seed=seed, **cfg.env.params)
+    if cfg.curriculum is None or not curriculum:
+        return env
+    teacher = make_teacher(cfg.curriculum, cfg.run.total_agent_steps, seed)
+    return CurriculumWrapper(env, teacher, cfg.curriculum.lessons)
+
+
+class BestTracker:
+    """Mean episode reward of the last ``window`` episodes on the target lesson (all
+    episodes without a curriculum): the criterion of ``checkpoints/best.pt``."""
+
+    def __init__(self, cfg: ExperimentConfig, window: int = 50, best: float = -np.inf):
+        cur = cfg.curriculum
+        self.target = None if cur is None else cur.target % len(cur.lessons)
+        self.window, self.best, self.recent = window, best, []
+
+    def add(self, episodes: list[dict[str, Any]]) -> None:
+        rs = [
+            e["reward"] for e in episodes if self.target is None or e.get("lesson") == self.target
+        ]
+        self.recent = (self.recent + rs)[-self.window :]
+
+    def improved(self) -> bool:
+        if len(self.recent) < min(self.window, 10):
+            return False
+        score = float(np.mean(self.recent))
+        if score > self.best:
+            self.best = score
+            return True
+        return False
 
 
 def seed_everything(seed: int) -> None:
@@ -107,10 +141,12 @@ def train(
         env, cfg.ppo, seed=seed, device=cfg.run.device, total_agent_steps=cfg.run.total_agent_steps
     )
     rows_kept = None
+    best = BestTracker(cfg)
     if resume and ckpt_path.exists():
         state = load_checkpoint(ckpt_path, cfg.run.device)
         ppo.load_state_dict(state["ppo"])
         rows_kept = state["rows"]
+        best = BestTracker(cfg, best=state.get("best", -np.inf))
         random.setstate(state["python_rng"])
         np.random.set_state(state["numpy_rng"])  # noqa: NPY002
         torch.set_rng_state(state["torch_rng"])
@@ -135,6 +171,7 @@ def train(
                 "numpy_rng": np.random.get_state(),  # noqa: NPY002
                 "torch_rng": torch.get_rng_state(),
                 "config": cfg.to_dict(),
+                "best": best.best,
             },
         )
 
@@ -147,6 +184,7 @@ def train(
             stats["samples_per_s"] = (ppo.agent_steps - before) / (time.perf_counter() - t0)
             rec.log(ppo.updates, ppo.agent_steps, episodes, stats)
             recent = (recent + episodes)[-100:]
+            best.add(episodes)
             bar.update(min(ppo.agent_steps, total) - bar.n)
             if recent:
                 bar.set_postfix(
@@ -156,6 +194,8 @@ def train(
                     refresh=False,
                 )
             if ppo.updates % cfg.run.checkpoint_every == 0:
+                if best.improved():
+                    checkpoint(run_dir / BEST)
                 checkpoint(run_dir / LATEST)
         checkpoint(run_dir / LATEST)
         checkpoint(run_dir / FINAL)

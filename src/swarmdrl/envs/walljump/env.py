@@ -159,6 +159,20 @@ class WallJumpEnv(BatchedEnv):
             raise ValueError(f"height: allowed 0 .. {WALL_DEPTH - 1} m, got {height}")
         self.next_wall_height[np.asarray(env_ids)] = height
 
+    def reset_envs(self, env_ids: np.ndarray, **params: Any) -> np.ndarray:
+        """New episodes now in ``env_ids``; ``wall_height`` (m), if given, holds for them
+        from now on. Returns their observations ``[n, N, obs_dim]``."""
+        unknown = set(params) - {"wall_height"}
+        if unknown:
+            raise ConfigError(
+                f"reset_envs: unknown parameter {sorted(unknown)} (allowed: wall_height)"
+            )
+        ids = np.asarray(env_ids, np.int64)
+        if "wall_height" in params:
+            self.set_wall_height(ids, params["wall_height"])
+        self._reset_envs(ids)
+        return self._sense(ids)
+
     def place(self, env: int, xyz: np.ndarray, yaw: float | np.ndarray = 0.0) -> np.ndarray:
         """Put the robots of environment ``env`` at ``xyz`` (``[N, 3]`` centres, m) with
         headings ``yaw`` (rad), at rest, and return the fresh observations ``[N, obs]``

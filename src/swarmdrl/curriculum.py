@@ -1,0 +1,253 @@
+"""Curricula: teachers that choose each environment's lesson for its next episode.
+
+A *lesson* is a set of environment parameters applied when an episode starts (for wall
+jumping: ``{"wall_height": 1.0}``); a teacher only sees lesson indices, episode rewards
+and agent-step counts, so nothing here is specific to an environment. Four teachers
+(thesis chapter 3):
+
+* ``none``: the target lesson only (plain RL);
+* ``manual``: a fixed schedule of agent-steps per lesson (thesis: 1M, 2M, 2M, 5M),
+  scaled to the run's budget;
+* ``random``: a uniformly random lesson per episode;
+* ``stacl``: Self-Teaching Automatic Curriculum Learning (thesis Algorithm 3). Every
+  agent votes for a lesson at every step through one more action branch; the vote
+  counts ``L[n]`` of an episode give the next lesson ``~ softmax(L / tau)``; at an
+  episode's last step every agent gets ``r_s = R_i^k - R_{i-1}^k``, the change of the
+  episode reward on the episode's lesson ``k`` since that lesson's previous episode
+  (Eq. 3.4), so the policy learns to vote for the lessons it progresses on.
+
+:class:`CurriculumWrapper` applies a teacher to any batched environment that can reset
+chosen environments with given parameters (``reset_envs``), so any trainer, ours or one
+on the PettingZoo form, trains under a curriculum unchanged. Episode metrics gain
+``lesson`` and ``lesson_bonus`` (``r_s``); the reported ``reward`` never includes ``r_s``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from gymnasium import spaces
+
+from swarmdrl.envs.core import BatchedEnv, BatchedWrapper, Info
+from swarmdrl.validation import ConfigError, param
+
+
+@dataclass
+class CurriculumConfig:
+    """The ``[curriculum]`` table of a config."""
+
+    teacher: Literal["none", "manual", "random", "stacl"] = param("stacl", doc="teacher")
+    lessons: list[dict] = param(default_factory=list, doc="environment parameters per lesson")
+    target: int = param(-1, doc="index of the target lesson (default: the last)")
+    tau: float = param(1.0, gt=0, doc="STACL Boltzmann temperature")
+    manual_steps: list[float] = param(
+        default_factory=lambda: [1e6, 2e6, 2e6, 5e6],
+        doc="manual: agent-steps per lesson, scaled to the run's budget",
+    )
+
+    def validate(self, where: str) -> None:
+        if not self.lessons:
+            raise ConfigError(f"{where}.lessons: at least one lesson (a table of env params)")
+        if not -len(self.lessons) <= self.target < len(self.lessons):
+            raise ConfigError(
+                f"{where}.target: got {self.target}, allowed: -{len(self.lessons)} .. "
+                f"{len(self.lessons) - 1}"
+            )
+        if self.teacher == "manual" and len(self.manual_steps) != len(self.lessons):
+            raise ConfigError(
+                f"{where}.manual_steps: got {len(self.manual_steps)} entries, allowed: one per "
+                f"lesson ({len(self.lessons)})"
+            )
+
+
+class Teacher:
+    """Chooses lessons. Subclasses override :meth:`choose` (and :meth:`bonus`)."""
+
+    #: size of the extra action branch the agents vote with (0: none)
+    vote_branch: int = 0
+
+    def __init__(self, num_lessons: int, target: int, seed: int | None = None):
+        self.num_lessons = num_lessons
+        self.target = target % num_lessons
+        self.rng = np.random.default_rng(seed)
+
+    def first(self, n: int, agent_steps: int = 0) -> np.ndarray:
+        """Lessons of the first episodes of ``n`` environments."""
+        return self.choose(np.zeros((n, self.num_lessons)), agent_steps)
+
+    def choose(self, votes: np.ndarray, agent_steps: int) -> np.ndarray:
+        """Next lessons ``[n]`` given the episodes' vote counts ``[n, lessons]``."""
+        raise NotImplementedError
+
+    def bonus(self, lessons: np.ndarray, rewards: np.ndarray) -> np.ndarray:
+        """Reward ``[n]`` added at the last step of episodes on ``lessons`` that earned
+        ``rewards`` (the reported episode rewards)."""
+        return np.zeros(len(lessons))
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.rng.bit_generator.state = state["rng"]
+
+
+class NoCurriculum(Teacher):
+    """Always the target lesson."""
+
+    def choose(self, votes: np.ndarray, agent_steps: int) -> np.ndarray:
+        return np.full(len(votes), self.target)
+
+
+class RandomCurriculum(Teacher):
+    """A uniformly random lesson for every episode."""
+
+    def choose(self, votes: np.ndarray, agent_steps: int) -> np.ndarray:
+        return self.rng.integers(0, self.num_lessons, len(votes))
+
+
+class ManualCurriculum(Teacher):
+    """Lesson ``k`` while the agent-steps lie in the k-th interval of ``steps`` (scaled
+    so that the intervals add up to ``total_agent_steps``)."""
+
+    def __init__(self, num_lessons: int, target: int, steps: list[float],
+                 total_agent_steps: float, seed: int | None = None):  # fmt: skip
+        super().__init__(num_lessons, target, seed)
+        steps = np.asarray(steps, float)
+        self.ends = np.cumsum(steps) * total_agent_steps / steps.sum()
+
+    def choose(self, votes: np.ndarray, agent_steps: int) -> np.ndarray:
+        k = min(int(np.searchsorted(self.ends, agent_steps, side="right")), self.num_lessons - 1)
+        return np.full(len(votes), k)
+
+
+class STACL(Teacher):
+    """Self-Teaching Automatic Curriculum Learning (see the module docstring)."""
+
+    def __init__(self, num_lessons: int, target: int, tau: float = 1.0, seed: int | None = None):
+        super().__init__(num_lessons, target, seed)
+        self.vote_branch = num_lessons
+        self.tau = tau
+        self.last_reward = np.full(num_lessons, np.nan)  # R_{i-1}^k per lesson
+
+    def first(self, n: int, agent_steps: int = 0) -> np.ndarray:
+        return self.rng.integers(0, self.num_lessons, n)  # thesis: random at first
+
+    def choose(self, votes: np.ndarray, agent_steps: int) -> np.ndarray:
+        logits = votes / self.tau
+        p = np.exp(logits - logits.max(1, keepdims=True))
+        p /= p.sum(1, keepdims=True)
+        u = self.rng.random((len(votes), 1))
+        return np.minimum((p.cumsum(1) < u).sum(1), self.num_lessons - 1)
+
+    def bonus(self, lessons: np.ndarray, rewards: np.ndarray) -> np.ndarray:
+        out = np.zeros(len(lessons))
+        for i, (k, r) in enumerate(zip(lessons, rewards, strict=True)):  # few episodes end at once
+            prev = self.last_reward[k]
+            out[i] = 0.0 if np.isnan(prev) else r - prev
+            self.last_reward[k] = r
+        return out
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**super().state_dict(), "last_reward": self.last_reward.copy()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.last_reward = np.array(state["last_reward"])
+
+
+def make_teacher(cfg: CurriculumConfig, total_agent_steps: int, seed: int | None = None) -> Teacher:
+    n = len(cfg.lessons)
+    if cfg.teacher == "none":
+        return NoCurriculum(n, cfg.target, seed)
+    if cfg.teacher == "random":
+        return RandomCurriculum(n, cfg.target, seed)
+    if cfg.teacher == "manual":
+        return ManualCurriculum(n, cfg.target, cfg.manual_steps, total_agent_steps, seed)
+    return STACL(n, cfg.target, cfg.tau, seed)
+
+
+@dataclass
+class _Progress:
+    agent_steps: int = 0
+    lesson: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    votes: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+
+class CurriculumWrapper(BatchedWrapper):
+    """Runs ``env`` under ``teacher``, restarting each finished episode on its next lesson.
+
+    The environment must implement ``reset_envs(env_ids, **lesson_params) -> obs`` (see
+    :meth:`swarmdrl.envs.core.BatchedEnv.reset_envs`).
+    """
+
+    def __init__(self, env: BatchedEnv, teacher: Teacher, lessons: list[dict[str, Any]]):
+        super().__init__(env)
+        self.teacher, self.lessons = teacher, [dict(x) for x in lessons]
+        if teacher.vote_branch:
+            nvec = [*env.action_space.nvec, teacher.vote_branch]
+            self.action_space = spaces.MultiDiscrete(nvec)
+        self.progress = _Progress(
+            lesson=np.zeros(env.num_envs, np.int64),
+            votes=np.zeros((env.num_envs, teacher.num_lessons)),
+        )
+
+    def _start(self, ids: np.ndarray, lessons: np.ndarray) -> np.ndarray:
+        """Restart environments ``ids`` on ``lessons``; their first observations."""
+        obs = np.empty((len(ids), self.num_agents, *self.observation_space.shape), np.float32)
+        for k in np.unique(lessons):  # one call per lesson, not per environment
+            sel = lessons == k
+            obs[sel] = self.env.reset_envs(ids[sel], **self.lessons[k])
+        self.progress.lesson[ids] = lessons
+        self.progress.votes[ids] = 0.0
+        return obs
+
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, Info]:
+        obs, info = self.env.reset(seed=seed)
+        if seed is not None:
+            self.teacher.rng = np.random.default_rng(seed + 1)
+        ids = np.arange(self.num_envs)
+        obs = self._start(ids, self.teacher.first(self.num_envs, self.progress.agent_steps))
+        return obs, info
+
+    def step(self, actions: np.ndarray):
+        actions = self.check_actions(actions)
+        active = self.env.active
+        pr = self.progress
+        pr.agent_steps += int(active.sum())
+        if self.teacher.vote_branch:
+            votes = actions[..., -1]
+            for n in range(self.teacher.num_lessons):  # a few lessons, vectorised over E x N
+                pr.votes[:, n] += ((votes == n) & active).sum(1)
+            actions = actions[..., :-1]
+        obs, reward, term, trunc, info = self.env.step(actions)
+        if "_episode" in info:
+            ids = np.flatnonzero(info["_episode"])
+            done_lessons = pr.lesson[ids].copy()
+            bonus = self.teacher.bonus(done_lessons, info["episode"]["reward"][ids])
+            last = (term | trunc)[ids]  # the agents acting on the episode's last step
+            reward = reward.copy()
+            reward[ids] += (bonus[:, None] * last).astype(np.float32)
+            episode = dict(info["episode"])
+            episode["lesson"] = pr.lesson.copy()
+            episode["lesson_bonus"] = np.zeros(self.num_envs, np.float32)
+            episode["lesson_bonus"][ids] = bonus
+            info = {**info, "episode": episode}
+            obs = obs.copy()
+            obs[ids] = self._start(ids, self.teacher.choose(pr.votes[ids], pr.agent_steps))
+        return obs, reward, term, trunc, info
+
+    def get_state(self) -> dict[str, Any]:
+        pr = self.progress
+        return {
+            "env": self.env.get_state(),
+            "teacher": self.teacher.state_dict(),
+            "progress": (pr.agent_steps, pr.lesson.copy(), pr.votes.copy()),
+        }
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        self.env.set_state(state["env"])
+        self.teacher.load_state_dict(state["teacher"])
+        steps, lesson, votes = state["progress"]
+        self.progress = _Progress(steps, np.array(lesson), np.array(votes))

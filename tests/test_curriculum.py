@@ -1,0 +1,170 @@
+"""Teachers on a stub environment with known episode rewards, and the wrapper forms."""
+
+import numpy as np
+import pytest
+from gymnasium import spaces
+from pettingzoo.test import parallel_api_test
+
+from swarmdrl.curriculum import (
+    STACL,
+    CurriculumWrapper,
+    ManualCurriculum,
+    NoCurriculum,
+    RandomCurriculum,
+)
+from swarmdrl.envs import make
+from swarmdrl.envs.core import BatchedEnv, wrap_step_info
+from swarmdrl.envs.pettingzoo import PettingZooEnv
+
+
+class LessonStub(BatchedEnv):
+    """Episodes of ``length`` steps; the reported episode reward of the i-th episode on
+    lesson parameter ``level`` is ``10 * level + i`` (so its change per lesson is 1);
+    per-step rewards are 0 except that reported reward on the last step."""
+
+    env_id = "lesson-stub-v0"
+
+    def __init__(self, num_envs=4, num_agents=2, length=3):
+        self.num_envs, self.num_agents, self.length = num_envs, num_agents, length
+        self.observation_space = spaces.Box(-1, 1, (1,), np.float32)
+        self.action_space = spaces.MultiDiscrete([2])
+        self.level = np.zeros(num_envs)
+        self.t = np.zeros(num_envs, np.int64)
+        self.count = {}
+        self._active = np.ones((num_envs, num_agents), bool)
+
+    @property
+    def active(self):
+        return self._active
+
+    def reset(self, seed=None):
+        self.t[:] = 0
+        return np.zeros((self.num_envs, self.num_agents, 1), np.float32), {}
+
+    def reset_envs(self, env_ids, **params):
+        self.level[env_ids] = params["level"]
+        self.t[env_ids] = 0
+        return np.zeros((len(env_ids), self.num_agents, 1), np.float32)
+
+    def step(self, actions):
+        self.check_actions(actions)
+        self.t += 1
+        done = self.t >= self.length
+        ep_reward = np.zeros(self.num_envs, np.float32)
+        for e in np.flatnonzero(done):
+            i = self.count.get(self.level[e], 0)
+            self.count[self.level[e]] = i + 1
+            ep_reward[e] = 10 * self.level[e] + i
+        reward = np.repeat(ep_reward[:, None], self.num_agents, 1)
+        trunc = np.repeat(done[:, None], self.num_agents, 1)
+        obs = np.zeros((self.num_envs, self.num_agents, 1), np.float32)
+        metrics = {"reward": ep_reward, "length": self.t.copy()} if done.any() else None
+        self.t[done] = 0
+        info = wrap_step_info({}, done, obs.copy() if done.any() else None, metrics)
+        return obs, reward, np.zeros_like(trunc), trunc, info
+
+
+LESSONS = [{"level": 0.0}, {"level": 1.0}, {"level": 2.0}]
+
+
+def run(wrapper, steps):
+    wrapper.reset(seed=0)
+    rng = np.random.default_rng(0)
+    episodes = []
+    for _ in range(steps):
+        actions = wrapper.sample_actions(rng)
+        _, reward, _, _, info = wrapper.step(actions)
+        if "_episode" in info:
+            for e in np.flatnonzero(info["_episode"]):
+                episodes.append({k: v[e] for k, v in info["episode"].items()}
+                                | {"step_reward": reward[e, 0], "at": wrapper.progress.agent_steps})  # fmt: skip
+    return episodes
+
+
+def test_no_curriculum_keeps_the_target_lesson():
+    episodes = run(CurriculumWrapper(LessonStub(), NoCurriculum(3, -1), LESSONS), 30)
+    assert {e["lesson"] for e in episodes} == {2}
+
+
+def test_manual_switches_lessons_at_the_scheduled_agent_steps():
+    # 4 envs x 2 agents = 8 agent-steps a step; schedule 1:1:2 of 480 -> ends 120, 240, 480
+    teacher = ManualCurriculum(3, -1, [1, 1, 2], total_agent_steps=480)
+    episodes = run(CurriculumWrapper(LessonStub(), teacher, LESSONS), 60)
+    for e in episodes:
+        started = e["at"] - 3 * 8 / 4 * 4  # an episode starts 3 steps (24 agent-steps) before
+        expected = 0 if started < 120 else 1 if started < 240 else 2
+        assert e["lesson"] == expected, e
+    assert [e["lesson"] for e in episodes][-1] == 2
+
+
+def test_random_curriculum_is_uniform():
+    episodes = run(
+        CurriculumWrapper(LessonStub(num_envs=16), RandomCurriculum(3, -1, seed=1), LESSONS), 600
+    )
+    freq = np.bincount([e["lesson"] for e in episodes], minlength=3) / len(episodes)
+    assert np.abs(freq - 1 / 3).max() < 0.03
+
+
+@pytest.mark.parametrize("tau", [1.0, 4.0])
+def test_stacl_samples_the_next_lesson_from_softmax_of_votes(tau):
+    teacher = STACL(3, -1, tau=tau, seed=0)
+    votes = np.tile([[0.0, 1.0, 3.0]], (40_000, 1))
+    freq = np.bincount(teacher.choose(votes, 0), minlength=3) / len(votes)
+    p = np.exp(votes[0] / tau) / np.exp(votes[0] / tau).sum()
+    np.testing.assert_allclose(freq, p, atol=0.01)
+
+
+def test_stacl_bonus_is_the_reward_change_per_lesson_and_never_reported():
+    env = LessonStub(num_envs=4)
+    wrapper = CurriculumWrapper(env, STACL(3, -1, seed=0), LESSONS)
+    assert list(wrapper.action_space.nvec) == [2, 3]  # the vote branch
+    episodes = run(wrapper, 90)
+    seen = set()
+    for e in episodes:
+        k = e["lesson"]
+        assert e["reward"] == 10 * k + env_count(episodes, e)  # the stub's own reward
+        expected_bonus = 0.0 if k not in seen else 1.0  # change since the previous one on k
+        seen.add(k)
+        assert e["lesson_bonus"] == pytest.approx(expected_bonus)
+        assert e["step_reward"] == pytest.approx(e["reward"] + expected_bonus)  # learnt from
+    assert len(seen) > 1
+
+
+def env_count(episodes, e):
+    """Index of episode ``e`` among the episodes on its lesson."""
+    same = [x for x in episodes if x["lesson"] == e["lesson"]]
+    return next(i for i, x in enumerate(same) if x is e)
+
+
+def test_stacl_votes_choose_the_next_lesson():
+    env = LessonStub(num_envs=2)
+    wrapper = CurriculumWrapper(env, STACL(3, -1, tau=0.01, seed=0), LESSONS)
+    wrapper.reset(seed=0)
+    for _ in range(3):  # every agent votes for lesson 1 for a whole episode
+        _, _, _, _, info = wrapper.step(np.array([[[0, 1]] * 2] * 2))
+    assert info["_episode"].all() and (wrapper.progress.lesson == 1).all()
+    np.testing.assert_array_equal(env.level, [1.0, 1.0])
+
+
+def test_the_wrapper_works_with_the_pettingzoo_adapter():
+    base = make("walljump", num_envs=1, seed=0, max_steps=15, num_agents=4, arrivals_to_finish=2)
+    wrapper = CurriculumWrapper(
+        base, STACL(2, -1, seed=0), [{"wall_height": 1.0}, {"wall_height": 5.0}]
+    )
+    parallel_api_test(PettingZooEnv(wrapper), num_cycles=50)
+    assert base.wall_height[0] in (1.0, 5.0)
+
+
+def test_curriculum_config_is_validated():
+    from swarmdrl.experiments.config import load_config
+    from swarmdrl.validation import ConfigError
+
+    with pytest.raises(ConfigError, match=r"curriculum.lessons\[1\]: unknown key 'wall_hieght'"):
+        load_config("walljump_ch3", ["curriculum.lessons=[{wall_height=1.0},{wall_hieght=2.0}]",
+                                     "curriculum.teacher=\"random\"", "curriculum.target=-1"])  # fmt: skip
+    with pytest.raises(ConfigError, match="curriculum.teacher: got 'smart'"):
+        load_config("walljump_ch3", ['curriculum.teacher="smart"'])
+    with pytest.raises(ConfigError, match="manual_steps"):
+        load_config(
+            "walljump_ch3", ['curriculum.teacher="manual"', "curriculum.manual_steps=[1, 2]"]
+        )
