@@ -155,3 +155,18 @@ def test_state_snapshot_continues_identically():
     env.set_state(state)
     second = np.stack([env.step(a)[0] for a in actions])
     np.testing.assert_array_equal(first, second)
+
+
+def test_no_jump_off_a_robot_in_the_air():
+    """B jumps from the floor; A lands on B mid-flight and keeps pressing jump. A may
+    ride B up, but not jump off B while B is airborne (e.g. at B's still apex)."""
+    env = make("walljump", num_envs=1, seed=0, num_agents=2, arrivals_to_finish=1)
+    env.place(0, [[-10.0, 0.0, 0.5], [-10.0, 0.0, 2.4]], yaw=0.0)  # B on the floor, A above
+    jump = np.array([[[1, 1, 1, 1], [1, 1, 1, 1]]])
+    top = []
+    for _ in range(30):
+        env.step(jump)
+        top.append(env.qpos.reshape(2, 4)[1, 2])
+    # A's centre: B's apex top (0.5 + 1.2 + 0.5) + A's half height, plus a little
+    # momentum from the collision; a jump off B at its apex would add 1.2 m
+    assert max(top) < 2.7 + 0.4, f"A rose to {max(top):.2f} m"

@@ -100,6 +100,18 @@ def _render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reproduce(args: argparse.Namespace) -> int:
+    if args.experiment != "walljump":
+        raise ConfigError(f"experiment: got {args.experiment!r}, allowed: walljump")
+    from swarmdrl.experiments.chapter3 import reproduce
+
+    out = args.out or f"runs/chapter3-{args.preset}"
+    report = reproduce(args.preset, args.seeds, out, args.workers, args.set, not args.no_progress)
+    print(f"report: {report}\n")
+    print((report / "chapter3.md").read_text())
+    return 0
+
+
 def _envs(args: argparse.Namespace) -> int:
     from swarmdrl.envs import env_class, registered
     from swarmdrl.validation import describe_fields
@@ -178,6 +190,16 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--seed", type=int, default=0)
     v.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE")
     v.set_defaults(fn=_render)
+
+    x = sub.add_parser("reproduce", help="a thesis experiment end to end, with its report")
+    x.add_argument("experiment", help="walljump (chapter 3)")
+    x.add_argument("--preset", default="quick", choices=["quick", "full"])
+    x.add_argument("--seeds", type=int, help="seeds per method (default: the preset's)")
+    x.add_argument("--out", help="folder of the runs and the report")
+    x.add_argument("--workers", type=int, default=2, help="parallel processes")
+    x.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    x.add_argument("--no-progress", action="store_true")
+    x.set_defaults(fn=_reproduce)
 
     sub.add_parser("envs", help="list environments and their parameters").set_defaults(fn=_envs)
     sub.add_parser("configs", help="list packaged configs").set_defaults(fn=_configs)

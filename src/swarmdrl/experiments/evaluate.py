@@ -122,4 +122,4 @@ def make_fixed(cfg, seed: int, env_params: dict[str, Any]):
         return env
     teacher = NoCurriculum(1, 0)
     teacher.vote_branch = len(cfg.curriculum.lessons)  # keep the policy's action layout
-    return CurriculumWrapper(env, teacher, [env_params])
+    return CurriculumWrapper(env, teacher, [{}])  # one lesson: the env as made

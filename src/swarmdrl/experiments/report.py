@@ -76,9 +76,12 @@ def final_values(run: Path, frac: float = 0.1) -> dict[str, float]:
     return {k: float(v[-n:].mean()) for k, v in d.items() if k not in SKIP}
 
 
-def write_report(folders: list[Path], out: Path, points: int = 50) -> Path:
+def write_report(
+    folders: list[Path], out: Path, points: int = 50, metrics: tuple[str, ...] | None = None
+) -> Path:
     """Write ``curves.png`` (one panel per metric, mean +/- std over seeds),
-    ``curves.csv``, ``summary.csv`` and ``summary.md`` into ``out``."""
+    ``curves.csv``, ``summary.csv`` and ``summary.md`` into ``out``; ``metrics``: the
+    episode metrics to show (default: all)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -87,7 +90,7 @@ def write_report(folders: list[Path], out: Path, points: int = 50) -> Path:
     out = Path(out)
     groups = {Path(f).name: find_runs(Path(f)) for f in folders}
     curves = {name: group_curves(runs, points) for name, runs in groups.items()}
-    metrics = list(next(iter(curves.values()))[1])
+    metrics = [m for m in next(iter(curves.values()))[1] if metrics is None or m in metrics]
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.4), squeeze=False)
     curve_rows = []
     for name, (grid, per_metric) in curves.items():

@@ -21,7 +21,7 @@ class SeedJob:
     progress: bool
 
 
-def _run(job: SeedJob) -> dict[str, Any]:  # module level: picklable for worker processes
+def run_job(job: SeedJob) -> dict[str, Any]:  # module level: picklable for worker processes
     return train(job.cfg, resume=job.resume, overwrite=job.overwrite,
                  progress=job.progress, position=job.position)  # fmt: skip
 
@@ -40,7 +40,7 @@ def run_seeds(
     """
     seeds = [cfg.run.seed + i for i in range(cfg.run.seeds)]
     jobs = [SeedJob(with_seed(cfg, s), resume, overwrite, i, progress) for i, s in enumerate(seeds)]
-    summaries = get_executor(cfg.run.executor, cfg.run.workers).map(_run, jobs)
+    summaries = get_executor(cfg.run.executor, cfg.run.workers).map(run_job, jobs)
     group = run_dir_for(cfg).parent
     report_dir = write_report([group], group / "report")
     return summaries, report_dir

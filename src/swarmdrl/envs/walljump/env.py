@@ -8,8 +8,9 @@ Per decision step (0.1 s = 5 physics steps of 0.02 s):
 
 1. robots with another robot on top (overhead check) and inactive robots hold still;
    the others get velocity commands in their own frame (forward, side, turn);
-2. a robot jumps (z velocity 4.85 m/s: 1.2 m rise) only when it stands on something
-   solid that is itself nearly still, so a jump cannot be boosted off a rising robot;
+2. a robot jumps (z velocity 4.85 m/s: 1.2 m rise) only when it is *grounded*: still,
+   on the floor or the wall, or on a still robot that is itself grounded, down the
+   stack; so no jump starts from a robot in the air (not even at its still apex);
 3. physics; robots whose centre is in the goal area arrive (+1), become inactive and
    are parked outside the arena, out of the way;
 4. rays: 7 horizontal rays (20 m, across the front 180 deg) for the observation, one
@@ -136,7 +137,7 @@ class WallJumpEnv(BatchedEnv):
         self.arrivals = np.zeros(E, np.int64)
         self.on_ground = np.zeros((E, N), bool)
         self.overhead = np.zeros((E, N), bool)
-        self.support_vz = np.zeros((E, N))
+        self.grounded = np.zeros((E, N), bool)
         self._renderer: mujoco.Renderer | None = None
         self._reset_envs(np.arange(E))
         self._sense(None)
@@ -207,9 +208,8 @@ class WallJumpEnv(BatchedEnv):
         limit = np.where(moving, self.move_force, self.hold_force)  # [E, N]
         self.force_limit[..., 1] = np.repeat(limit, 3, axis=1)
         self.force_limit[..., 0] = -self.force_limit[..., 1]
-        # 2. jumps, only off a still support
-        jump = (a[..., 3] == 1) & moving & self.on_ground
-        jump &= (np.abs(self.support_vz) < 0.2) & (np.abs(v[..., 2]) < 0.2)
+        # 2. jumps, only by robots grounded through still supports
+        jump = (a[..., 3] == 1) & moving & self.grounded
         v[..., 2] = np.where(jump, p.jump_speed, v[..., 2])
         # 3. physics, arrivals
         self.batch.step(nstep=p.decision_substeps)
@@ -249,7 +249,7 @@ class WallJumpEnv(BatchedEnv):
 
     def get_state(self) -> dict[str, Any]:
         names = ("wall_height", "next_wall_height", "goal_xy", "_active", "t", "ep_return",
-                 "arrivals", "on_ground", "overhead", "support_vz")  # fmt: skip
+                 "arrivals", "on_ground", "overhead", "grounded")  # fmt: skip
         state = {k: getattr(self, k).copy() for k in names}
         state.update(qpos=self.qpos.copy(), qvel=self.qvel.copy(), mocap=self.mocap.copy())
         state["rng"] = self.rng.bit_generator.state
@@ -367,13 +367,22 @@ class WallJumpEnv(BatchedEnv):
         support = geom.reshape(n, N, R + 2)[..., R]
         robot_of = self.model.geom_bodyid[np.maximum(support, 0)] - self.ids.robot_body[0]
         on_robot = on_ground & (below_c == ROBOT)
+        # Grounded: standing on the floor or the wall, or still on a grounded robot, down
+        # a chain of robots. Only grounded robots may jump: a robot at the top of its jump
+        # is still for an instant, and jumping off it chained mid-air jumps over any
+        # wall (plain PPO found that exploit).
+        below = np.clip(robot_of, 0, N - 1)
         vz = self.qvel[sel].reshape(n, N, 4)[..., 2]
-        support_vz = np.where(
-            on_robot, np.take_along_axis(vz, np.clip(robot_of, 0, N - 1), axis=1), 0.0
-        )
+        still = np.abs(vz) < 0.2
+        grounded = on_ground & (below_c != ROBOT) & still
+        for _ in range(N):  # one more layer of a stack per pass; stops when nothing changes
+            up = grounded | (on_robot & still & np.take_along_axis(grounded, below, axis=1))
+            if (up == grounded).all():
+                break
+            grounded = up
         overhead = (dist[..., R + 1] >= 0) & (dist[..., R + 1] < TOUCH) & (cat[..., R + 1] == ROBOT)
         self.on_ground[sel] = on_ground
-        self.support_vz[sel] = support_vz
+        self.grounded[sel] = grounded
         self.overhead[sel] = overhead
         # observation
         hd = dist[..., :R]
