@@ -20,6 +20,12 @@ def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
     }
     assert lessons["none"] == {3.0}  # the target only
     assert lessons["manual"] <= {0.0, 1.0, 2.0, 3.0} and 0.0 in lessons["manual"]
+    # a trained STACL policy (with its vote branch) renders on a fixed wall
+    from swarmdrl.experiments.render import render_clip
+
+    clip = render_clip("walljump", str(tmp_path / "ch3-quick-stacl" / "seed_0"), tmp_path / "s.gif",
+                       steps=2, every=1, params={"wall_height": 6.0})  # fmt: skip
+    assert clip["frames"] == 3
     # running it again reuses the finished runs
     again = reproduce("quick", seeds=1, out=tmp_path, workers=1, extra=TINY, progress=False)
     assert again == report

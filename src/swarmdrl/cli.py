@@ -44,11 +44,12 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
+    from swarmdrl.experiments.config import apply_overrides
     from swarmdrl.experiments.evaluate import evaluate_run
 
     result = evaluate_run(
         Path(args.run_dir), args.episodes, args.checkpoint, not args.stochastic,
-        args.envs, args.seed, args.device,
+        args.envs, args.seed, args.device, apply_overrides({}, args.set) or None,
     )  # fmt: skip
     if args.json:
         print(json.dumps(result, indent=2))
@@ -156,11 +157,19 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("eval", help="evaluate a run's checkpoint")
     e.add_argument("run_dir")
     e.add_argument("--episodes", type=int, default=20)
-    e.add_argument("--checkpoint", default="final", choices=["final", "latest"])
+    e.add_argument("--checkpoint", default="final", choices=["final", "latest", "best"])
     e.add_argument("--stochastic", action="store_true", help="sample actions (default: greedy)")
     e.add_argument("--envs", type=int, help="environments in parallel (default: as trained)")
     e.add_argument("--seed", type=int, help="evaluation seed (default: run seed + 10000)")
     e.add_argument("--device")
+    e.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="PARAM=VALUE",
+        help="environment parameters, e.g. wall_height=6 (default: as trained, "
+        "on the curriculum's target lesson)",
+    )
     e.add_argument("--json", action="store_true")
     e.set_defaults(fn=_eval)
 

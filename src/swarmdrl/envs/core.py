@@ -142,6 +142,9 @@ class BatchedWrapper(BatchedEnv):
     def reset_envs(self, env_ids: np.ndarray, **params: Any) -> np.ndarray:
         return self.env.reset_envs(env_ids, **params)
 
+    def render(self, *args: Any, **kwargs: Any) -> np.ndarray:
+        return self.env.render(*args, **kwargs)
+
     def get_state(self) -> dict[str, Any]:
         return {"env": self.env.get_state()}
 

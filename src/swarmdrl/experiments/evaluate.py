@@ -73,9 +73,9 @@ def evaluate_run(
 ) -> dict[str, Any]:
     """Evaluate a run's checkpoint; writes ``eval_<checkpoint><tag>.csv`` / ``.json``.
 
-    Without ``env_params`` the run's own environment (and curriculum) is used; with them,
-    every episode runs with those parameters (a flexibility test: ``wall_height=6.0``),
-    without the curriculum (a vote branch of the policy is ignored).
+    Every episode runs with the run's environment parameters updated by ``env_params``
+    (a flexibility test: ``wall_height=6.0``), by default those of the curriculum's
+    target lesson; no curriculum acts (a STACL policy's votes are ignored).
     """
     run_dir = Path(run_dir)
     cfg = load_run_config(run_dir)
@@ -92,11 +92,11 @@ def evaluate_run(
         )
     state = load_checkpoint(path, device)
     seed = cfg.run.seed + 10_000 if seed is None else seed  # unseen episodes
+    if env_params is None and cfg.curriculum is not None:  # judge the target task
+        cur = cfg.curriculum
+        env_params = dict(cur.lessons[cur.target % len(cur.lessons)])
     env = make_env(cfg, seed) if env_params is None else make_fixed(cfg, seed, env_params)
-    policy = ActorCritic(
-        int(np.prod(env.observation_space.shape)), [int(n) for n in env.action_space.nvec], cfg.ppo
-    ).to(device)
-    policy.load_state_dict(state["ppo"]["policy"])
+    policy = policy_for(cfg, state, env, device)
     rows = evaluate(policy, env, episodes, deterministic, seed, device)
     env.close()
     result = {
@@ -111,6 +111,14 @@ def evaluate_run(
     write_csv(run_dir / f"eval_{checkpoint}{tag}.csv", rows, list(rows[0]))
     write_json(run_dir / f"eval_{checkpoint}{tag}.json", result)
     return result
+
+
+def policy_for(cfg, state: dict[str, Any], env: BatchedEnv, device: str = "cpu") -> ActorCritic:
+    """The trained network of a checkpoint ``state`` for ``env``'s spaces."""
+    obs_dim = int(np.prod(env.observation_space.shape))
+    policy = ActorCritic(obs_dim, [int(n) for n in env.action_space.nvec], cfg.ppo).to(device)
+    policy.load_state_dict(state["ppo"]["policy"])
+    return policy
 
 
 def make_fixed(cfg, seed: int, env_params: dict[str, Any]):

@@ -11,40 +11,42 @@ import numpy as np
 from swarmdrl.io import atomic_write
 
 
-def policy_from(spec: str, env: Any, seed: int = 0):
-    """``"random"``, ``"scripted"`` (the environment's demo scene) or a run folder."""
+def demo_policy(spec: str, env: Any, seed: int = 0):
+    """``"random"`` or ``"scripted"`` (the environment's demo scene)."""
     if spec == "random":
         rng = np.random.default_rng(seed)
         return lambda obs: env.sample_actions(rng)
-    if spec == "scripted":
-        if env.env_id.startswith("walljump"):
-            from swarmdrl.envs.walljump.scripted import staircase_demo
+    if env.env_id.startswith("walljump"):
+        from swarmdrl.envs.walljump.scripted import staircase_demo
 
-            return staircase_demo(env)
-        raise ValueError(f"policy: {env.env_id} has no scripted demo (try 'random' or a run)")
-    run = Path(spec)
-    if not (run / "config.toml").exists():
-        raise FileNotFoundError(
-            f"policy: {spec!r} is neither 'random', 'scripted' nor a run folder"
-        )
+        return staircase_demo(env)
+    raise ValueError(f"policy: {env.env_id} has no scripted demo (try 'random' or a run)")
+
+
+def run_policy(run: Path, seed: int, params: dict[str, Any]):
+    """One environment as run ``run`` trained in (``params`` fixed in every episode, its
+    curriculum off) and the run's stochastic policy (final checkpoint, else latest)."""
     import torch
 
-    from swarmdrl.algos.ppo import ActorCritic
+    from swarmdrl.experiments.evaluate import make_fixed, policy_for
     from swarmdrl.experiments.train import FINAL, LATEST, load_checkpoint, load_run_config
 
+    if not (run / "config.toml").exists():
+        raise FileNotFoundError(
+            f"policy: {str(run)!r} is neither 'random', 'scripted' nor a run folder"
+        )
     cfg = load_run_config(run)
-    ckpt = run / FINAL if (run / FINAL).exists() else run / LATEST
-    net = ActorCritic(
-        int(np.prod(env.observation_space.shape)), list(env.action_space.nvec), cfg.ppo
+    cfg.env.num_envs = 1
+    env = make_fixed(cfg, seed, params)
+    net = policy_for(
+        cfg, load_checkpoint(run / FINAL if (run / FINAL).exists() else run / LATEST), env
     )
-    net.load_state_dict(load_checkpoint(ckpt)["ppo"]["policy"])
-    M = env.num_envs * env.num_agents
 
     def act(obs: np.ndarray) -> np.ndarray:
-        flat = torch.as_tensor(obs.reshape(M, -1), dtype=torch.float32)
-        return net.act(flat).numpy().reshape(env.num_envs, env.num_agents, -1)
+        flat = torch.as_tensor(obs.reshape(env.num_agents, -1), dtype=torch.float32)
+        return net.act(flat).numpy().reshape(1, env.num_agents, -1)
 
-    return act
+    return env, act
 
 
 def render_clip(
@@ -67,9 +69,13 @@ def render_clip(
     out = Path(out)
     if out.suffix.lower() != ".gif":
         raise ValueError(f"out: got {out.name!r}, allowed: a .gif file")
-    env = make(env_name, num_envs=1, seed=seed, **(params or {}))
-    obs, _ = env.reset(seed=seed)
-    act = policy_from(policy, env, seed)
+    if policy in ("random", "scripted"):
+        env = make(env_name, num_envs=1, seed=seed, **(params or {}))
+        obs, _ = env.reset(seed=seed)
+        act = demo_policy(policy, env, seed)
+    else:
+        env, act = run_policy(Path(policy), seed, params or {})
+        obs, _ = env.reset(seed=seed)
     frames = [env.render(0, view)]
     episode: dict[str, Any] = {}
     for t in range(steps):
