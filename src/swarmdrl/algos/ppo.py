@@ -283,7 +283,8 @@ class PPO:
         for t in range(cfg.num_steps):
             # Copy into the buffer before stepping: an environment may reuse its arrays.
             buf.obs[t] = self.obs.reshape(M, self.obs_dim)
-            buf.mask[t] = mask = env.active.reshape(M)
+            buf.mask[t] = env.active.reshape(M)
+            mask = buf.mask[t]  # the copy: used after the step, which may change env.active
             logits, value = self.policy.forward_fused(self._tensor(buf.obs[t]), layers)
             action = sample(logits, self.gen)
             action_np = action.cpu().numpy()

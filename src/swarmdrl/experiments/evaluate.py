@@ -9,8 +9,6 @@ import numpy as np
 import torch
 
 from swarmdrl.algos.ppo import ActorCritic
-from swarmdrl.curriculum import CurriculumWrapper, NoCurriculum
-from swarmdrl.envs import make
 from swarmdrl.envs.core import BatchedEnv
 from swarmdrl.experiments.train import (
     BEST,
@@ -95,7 +93,7 @@ def evaluate_run(
     if env_params is None and cfg.curriculum is not None:  # judge the target task
         cur = cfg.curriculum
         env_params = dict(cur.lessons[cur.target % len(cur.lessons)])
-    env = make_env(cfg, seed) if env_params is None else make_fixed(cfg, seed, env_params)
+    env = make_env(cfg, seed, env_params)
     policy = policy_for(cfg, state, env, device)
     rows = evaluate(policy, env, episodes, deterministic, seed, device)
     env.close()
@@ -119,15 +117,3 @@ def policy_for(cfg, state: dict[str, Any], env: BatchedEnv, device: str = "cpu")
     policy = ActorCritic(obs_dim, [int(n) for n in env.action_space.nvec], cfg.ppo).to(device)
     policy.load_state_dict(state["ppo"]["policy"])
     return policy
-
-
-def make_fixed(cfg, seed: int, env_params: dict[str, Any]):
-    """The run's environment with ``env_params`` in every episode, accepting (and
-    ignoring) the lesson votes of a STACL policy."""
-    params = {**cfg.env.params, **env_params}
-    env = make(cfg.env.name, num_envs=cfg.env.num_envs, seed=seed, **params)
-    if cfg.curriculum is None or cfg.curriculum.teacher != "stacl":
-        return env
-    teacher = NoCurriculum(1, 0)
-    teacher.vote_branch = len(cfg.curriculum.lessons)  # keep the policy's action layout
-    return CurriculumWrapper(env, teacher, [{}])  # one lesson: the env as made

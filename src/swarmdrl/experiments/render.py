@@ -28,8 +28,8 @@ def run_policy(run: Path, seed: int, params: dict[str, Any]):
     curriculum off) and the run's stochastic policy (final checkpoint, else latest)."""
     import torch
 
-    from swarmdrl.experiments.evaluate import make_fixed, policy_for
-    from swarmdrl.experiments.train import FINAL, LATEST, load_checkpoint, load_run_config
+    from swarmdrl.experiments.evaluate import policy_for
+    from swarmdrl.experiments.train import FINAL, LATEST, load_checkpoint, load_run_config, make_env
 
     if not (run / "config.toml").exists():
         raise FileNotFoundError(
@@ -37,7 +37,7 @@ def run_policy(run: Path, seed: int, params: dict[str, Any]):
         )
     cfg = load_run_config(run)
     cfg.env.num_envs = 1
-    env = make_fixed(cfg, seed, params)
+    env = make_env(cfg, seed, params)
     net = policy_for(
         cfg, load_checkpoint(run / FINAL if (run / FINAL).exists() else run / LATEST), env
     )

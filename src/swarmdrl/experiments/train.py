@@ -25,7 +25,7 @@ import torch
 from tqdm import tqdm
 
 from swarmdrl.algos.ppo import PPO
-from swarmdrl.curriculum import CurriculumWrapper, make_teacher
+from swarmdrl.curriculum import CurriculumWrapper, NoCurriculum, make_teacher
 from swarmdrl.envs import make
 from swarmdrl.experiments.config import ExperimentConfig, config_from_dict, to_toml
 from swarmdrl.experiments.recorder import Recorder
@@ -60,14 +60,27 @@ def load_run_config(run_dir: Path) -> ExperimentConfig:
     return config_from_dict(tomllib.loads((run_dir / "config.toml").read_text()))
 
 
-def make_env(cfg: ExperimentConfig, seed: int, curriculum: bool = True):
-    """The run's batched environment, under its curriculum if it has one (and
-    ``curriculum``)."""
-    env = make(cfg.env.name, num_envs=cfg.env.num_envs, seed=seed, **cfg.env.params)
-    if cfg.curriculum is None or not curriculum:
+def make_env(cfg: ExperimentConfig, seed: int, env_params: dict[str, Any] | None = None):
+    """The run's batched environment, under its curriculum if it has one.
+
+    With ``env_params`` (evaluation, flexibility tests) every episode runs with the run's
+    parameters updated by them and no teacher acts; a STACL run keeps its vote branch so
+    that its policy's actions fit (the votes are ignored).
+    """
+    params = {**cfg.env.params, **(env_params or {})}
+    env = make(cfg.env.name, num_envs=cfg.env.num_envs, seed=seed, **params)
+    cur = cfg.curriculum
+    if cur is None:
         return env
-    teacher = make_teacher(cfg.curriculum, cfg.run.total_agent_steps, seed)
-    return CurriculumWrapper(env, teacher, cfg.curriculum.lessons)
+    if env_params is None:
+        return CurriculumWrapper(
+            env, make_teacher(cur, cfg.run.total_agent_steps, seed), cur.lessons
+        )
+    if cur.teacher != "stacl":
+        return env
+    teacher = NoCurriculum(1, 0)
+    teacher.vote_branch = len(cur.lessons)  # keep the policy's action layout
+    return CurriculumWrapper(env, teacher, [{}])  # one lesson: the env as made
 
 
 class BestTracker:
