@@ -93,5 +93,6 @@ def make_pettingzoo(name: str, seed: int | None = None, **params: Any):
     return PettingZooEnv(make(name, num_envs=1, seed=seed, **params))
 
 
+register("merge-v0", "swarmdrl.envs.merge.env:MergeEnv")
 register("reach-v0", "swarmdrl.envs.reach:ReachEnv")
 register("walljump-v0", "swarmdrl.envs.walljump.env:WallJumpEnv")

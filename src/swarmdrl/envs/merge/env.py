@@ -1,0 +1,301 @@
+"""``merge-v0``: autonomous vehicles merge onto a highway and leave it by the off-ramp
+(thesis chapter 4), on highway-env (the reference backend).
+
+``E`` highway-env simulations (:class:`~swarmdrl.envs.merge.highway.MultiAgentMerge`)
+are stepped one after another (highway-env is per instance); the scene of all of them is
+then gathered into ``[E, K]`` arrays, and the observations, rewards and the Safety Check
+are computed on those arrays at once (:mod:`swarmdrl.safety`).
+
+Per decision step (1 s, 15 simulation frames by default) each AV picks one of
+highway-env's meta-actions (0 lane left, 1 idle, 2 lane right, 3 faster, 4 slower; target
+speeds 20, 25, 30 m/s). With ``safety`` set, the Safety Check System (Algorithm 5)
+replaces actions whose time to collision is below ``safety`` seconds; the executed actions
+are in ``info["executed_action"]``, the replaced ones in ``info["action_replaced"]``.
+
+Reward per AV and step (Eq. 4.2, Table 4.2): -50 when it crashes, +100 when it arrives at
+the off-ramp's end, 0.2 x its speed scaled from 20-30 m/s to 0-1 while it drives, -0.05
+for a lane-change action. An AV that crashes, arrives, or reaches the main road's end
+(missed the exit) is terminated and taken off the road. An episode ends when no AV is
+left, or is truncated after ``max_steps`` decision steps (50 s: an AV starting last at
+20 m/s needs about 37 s to the goal). Episode metrics: ``reward`` (mean per AV),
+``length``, ``arrivals``, ``collisions`` (crashed AVs), ``missed``, ``speed`` (mean AV
+speed while driving, m/s), ``replaced`` (actions the Safety Check replaced).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from gymnasium import spaces
+
+from swarmdrl.envs.core import BatchedEnv, Info, wrap_step_info
+from swarmdrl.envs.merge.highway import X_H, MultiAgentMerge, Placement, lane_slot
+from swarmdrl.safety import MotionModel, Traffic, option_ttc, safety_check, ttc_one_hot
+from swarmdrl.validation import ConfigError, build, param
+
+TASKS = {  # thesis section 4.3.1
+    "simple": {"num_agents": 4, "num_evs": 6, "obstacle": False},
+    "hard": {"num_agents": 8, "num_evs": 8, "obstacle": True},
+}
+LEFT, IDLE, RIGHT, FASTER, SLOWER = range(5)
+# (speed option, lane option) of each action; options: slower/current/faster, left/current/right
+ACTION_OPTIONS = np.array([[1, 0], [1, 1], [1, 2], [2, 1], [0, 1]])
+KIN_ROWS = 16
+KIN_X, KIN_Y, KIN_V = 100.0, 15.0, 40.0  # normalisation of the kinematic features, m, m/s
+TTC_BINS = 10
+
+
+@dataclass
+class MergeParams:
+    """Parameters of ``merge-v0`` (metres, seconds, m/s). ``num_agents``, ``num_evs``
+    and ``obstacle`` default to the task's (simple: 4, 6, no; hard: 8, 8, yes)."""
+
+    task: Literal["simple", "hard"] = param("simple", doc="thesis task: 'simple' or 'hard'")
+    obs: Literal["kinematic", "ttc"] = param("kinematic", doc="16 x 5 kinematics or 3 x 3 x 10 TTC")
+    safety: float | None = param(None, gt=0, doc="Safety Check threshold, s (None: off)")
+    num_agents: int | None = param(None, ge=1, le=12, doc="AVs (None: the task's)")
+    num_evs: int | None = param(None, ge=0, le=16, doc="environmental vehicles (None: the task's)")
+    obstacle: bool | None = param(None, doc="static obstacle on main lane 0 (None: the task's)")
+    obstacle_x: float = param(380.0, ge=0, le=X_H, doc="x of that obstacle, m")
+    ev_exit_prob: float = param(0.3, ge=0, le=1, doc="chance an environmental vehicle exits")
+    max_steps: int = param(50, ge=1, doc="decision steps before truncation")
+    simulation_frequency: int = param(15, ge=1, doc="highway-env frames per second")
+    policy_frequency: int = param(1, ge=1, doc="decisions per second")
+    target_speeds: list[float] = param(default_factory=lambda: [20.0, 25.0, 30.0],
+                                       doc="speeds the AVs' faster / slower actions track")  # fmt: skip
+    collision_reward: float = param(-50.0, doc="reward when an AV crashes")
+    arrival_reward: float = param(100.0, doc="reward when an AV reaches the off-ramp's end")
+    high_speed_reward: float = param(0.2, doc="reward per step at 30 m/s (linear from 20)")
+    lane_change_reward: float = param(-0.05, doc="reward per lane-change action")
+    ttc_horizon: float = param(10.0, gt=0, doc="TTC horizon of the Safety Check, s")
+
+    def validate(self, where: str) -> None:
+        task = TASKS[self.task]
+        for key in ("num_agents", "num_evs", "obstacle"):
+            if getattr(self, key) is None:
+                setattr(self, key, task[key])
+        if self.num_agents + self.num_evs > 27:
+            raise ConfigError(f"{where}.num_evs: num_agents + num_evs must be <= 27 (start slots)")
+        if len(self.target_speeds) < 2 or sorted(self.target_speeds) != self.target_speeds:
+            raise ConfigError(f"{where}.target_speeds: allowed: >= 2 increasing speeds")
+
+
+class MergeEnv(BatchedEnv):
+    """Observations (float32), per AV:
+
+    * ``kinematic``: ``[16, 5]`` rows (presence, x, y, vx, vy): the AV itself (x / 760 m,
+      y / 15 m, velocity / 40 m/s), then the 15 nearest vehicles and obstacles relative to
+      it (x / 100 m, y / 15 m, velocity / 40 m/s, clipped to [-1, 1]); absent rows are 0.
+    * ``ttc``: ``[3, 3, 10]``: for each target speed (slower, current, faster) and lane
+      (left, current, right) a one-hot of the TTC in 1-s bins (zeros: none within 10 s;
+      a lane that does not exist here reads as a collision now).
+
+    Actions: ``MultiDiscrete([5])`` (see the module docstring).
+    """
+
+    env_id = "merge-v0"
+    Params = MergeParams
+
+    def __init__(
+        self, num_envs: int = 1, seed: int | None = None, params: MergeParams | None = None
+    ):
+        self.p = p = params or build(MergeParams, {}, "merge-v0 params")
+        self.num_envs, self.num_agents = E, N = num_envs, p.num_agents
+        config = {
+            "controlled_vehicles": N,
+            "ev_count": p.num_evs,
+            "ev_exit_prob": p.ev_exit_prob,
+            "obstacle_x": p.obstacle_x if p.obstacle else None,
+            "simulation_frequency": p.simulation_frequency,
+            "policy_frequency": p.policy_frequency,
+            "action": {
+                "type": "MultiAgentAction",
+                "action_config": {"type": "DiscreteMetaAction", "target_speeds": p.target_speeds},
+            },
+            "observation": {"type": "Kinematics"},  # computed by highway-env at reset only
+        }
+        self.sims = [MultiAgentMerge(config=config) for _ in range(E)]
+        self.num_obstacles = 1 + int(p.obstacle)
+        self.K = N + p.num_evs + self.num_obstacles
+        self.speeds = np.asarray(p.target_speeds, float)
+        self.model = MotionModel(horizon=p.ttc_horizon)
+        self.observation_space = (
+            spaces.Box(-1.0, 1.0, (KIN_ROWS, 5), np.float32)
+            if p.obs == "kinematic"
+            else spaces.Box(0.0, 1.0, (3, 3, TTC_BINS), np.float32)
+        )
+        self.action_space = spaces.MultiDiscrete([5])
+        self.rng = np.random.default_rng(seed)
+        self._active = np.ones((E, N), bool)
+        self.t = np.zeros(E, np.int64)
+        self.ep = {k: np.zeros((E, N)) for k in ("return", "speed", "driving")}
+        self.ep_count = {
+            k: np.zeros(E, np.int64) for k in ("arrived", "crashed", "missed", "replaced")
+        }
+        self._reset_envs(np.arange(E))
+        self._scene()
+
+    # -- protocol -------------------------------------------------------------------------
+    @property
+    def active(self) -> np.ndarray:
+        return self._active
+
+    def reset(self, seed: int | None = None) -> tuple[np.ndarray, Info]:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self._reset_envs(np.arange(self.num_envs))
+        return self._scene(), {}
+
+    def place(self, env: int, avs: list[Placement], evs: list[Placement]) -> np.ndarray:
+        """A hand-made scene in environment ``env`` (exactly ``num_agents`` AVs, at most
+        ``num_evs`` environmental vehicles), as a new episode; returns its observations
+        ``[N, *obs_shape]`` (tests and demonstrations)."""
+        if len(avs) != self.num_agents or len(evs) > self.p.num_evs:
+            raise ValueError(f"place: need {self.num_agents} AVs and <= {self.p.num_evs} others")
+        self._reset_envs(np.array([env]))
+        self.sims[env].populate(avs, evs)
+        return self._scene()[env]
+
+    def step(self, actions: np.ndarray):
+        p, E, N = self.p, self.num_envs, self.num_agents
+        chosen = self.check_actions(actions)[..., 0]
+        act = self._active.copy()
+        executed, replaced = chosen, np.zeros((E, N), bool)
+        if p.safety is not None:
+            res = safety_check(self.traffic, chosen, act, *self.options, ACTION_OPTIONS,
+                               p.safety, self.model)  # fmt: skip
+            executed, replaced = np.where(act, res.actions, chosen), res.replaced & act
+        for e, sim in enumerate(self.sims):
+            sim.advance(
+                tuple(int(a) if on else IDLE for a, on in zip(executed[e], act[e], strict=True))
+            )
+        crashed, arrived, missed = (np.zeros((E, N), bool) for _ in range(3))
+        for e, sim in enumerate(self.sims):
+            for i, event in sim.events.items():
+                {"crashed": crashed, "arrived": arrived, "missed": missed}[event][e, i] = act[e, i]
+        left = crashed | arrived | missed
+        self._active = act & ~left
+        obs = self._scene()
+        speed = self.traffic.v[:, :N]
+        driving = act & ~left
+        lo, hi = self.speeds[0], self.speeds[-1]
+        reward = (
+            p.collision_reward * crashed
+            + p.arrival_reward * arrived
+            + p.high_speed_reward * np.clip((speed - lo) / (hi - lo), 0, 1) * driving
+            + p.lane_change_reward * ((executed == LEFT) | (executed == RIGHT))
+        )
+        reward = np.where(act, reward, 0.0).astype(np.float32)
+        self.ep["return"] += reward
+        self.ep["speed"] += np.where(driving, speed, 0.0)
+        self.ep["driving"] += driving
+        for key, flags in (("arrived", arrived), ("crashed", crashed), ("missed", missed),
+                           ("replaced", replaced)):  # fmt: skip
+            self.ep_count[key] += flags.sum(1)
+        self.t += 1
+        timeout = self.t >= p.max_steps
+        truncated = self._active & timeout[:, None]
+        done = timeout | ~self._active.any(1)
+        metrics = final_obs = None
+        if done.any():
+            metrics = {
+                "reward": self.ep["return"].mean(1).astype(np.float32),
+                "length": self.t.copy(),
+                "arrivals": self.ep_count["arrived"].copy(),
+                "collisions": self.ep_count["crashed"].copy(),
+                "missed": self.ep_count["missed"].copy(),
+                "speed": (self.ep["speed"].sum(1) / np.maximum(self.ep["driving"].sum(1), 1)),
+                "replaced": self.ep_count["replaced"].copy(),
+            }
+            final_obs = obs.copy()
+            ids = np.flatnonzero(done)
+            self._reset_envs(ids)
+            obs[ids] = self._scene()[ids]
+        info = {"executed_action": executed[..., None], "action_replaced": replaced}
+        return obs, reward, left & act, truncated, wrap_step_info(info, done, final_obs, metrics)
+
+    def render(self, env: int = 0) -> np.ndarray:
+        """An RGB frame ``[H, W, 3]`` of environment ``env`` (highway-env's renderer)."""
+        sim = self.sims[env]
+        sim.render_mode = "rgb_array"
+        return sim.render()
+
+    def close(self) -> None:
+        for sim in self.sims:
+            sim.close()
+
+    # -- internals ------------------------------------------------------------------------
+    def _reset_envs(self, ids: np.ndarray) -> None:
+        for e in ids:
+            self.sims[e].reset(seed=int(self.rng.integers(2**31)))
+        self._active[ids] = True
+        self.t[ids] = 0
+        for arr in (*self.ep.values(), *self.ep_count.values()):
+            arr[ids] = 0
+
+    def _scene(self) -> np.ndarray:
+        """Gather every simulation into arrays (``self.traffic``, the AVs' lane and speed
+        options ``self.options``) and return the observations ``[E, N, *obs_shape]``."""
+        E, N, K = self.num_envs, self.num_agents, self.K
+        x, y, vx, vy, length = (np.zeros((E, K)) for _ in range(5))
+        lane = np.zeros((E, K), np.int64)
+        present = np.zeros((E, K), bool)
+        n_lanes = np.ones((E, N), np.int64)  # lanes on the AV's road, and its lane there
+        lane_id = np.zeros((E, N), np.int64)
+        right_ok = np.zeros((E, N), bool)
+        target = np.zeros((E, N))
+        for e, sim in enumerate(self.sims):
+            on_road = {id(v) for v in sim.road.vehicles}
+            rows = [(i, v) for i, v in enumerate(sim.controlled_vehicles) if id(v) in on_road]
+            avs = {id(v) for v in sim.controlled_vehicles}
+            others = [v for v in sim.road.vehicles if id(v) not in avs] + sim.road.objects
+            rows += list(enumerate(others, start=N))
+            net = sim.road.network
+            for k, v in rows:
+                x[e, k], y[e, k] = v.position
+                vx[e, k], vy[e, k] = v.speed * np.cos(v.heading), v.speed * np.sin(v.heading)
+                lane[e, k], length[e, k], present[e, k] = lane_slot(v.lane_index), v.LENGTH, True
+                if k < N:
+                    road_lanes = net.graph[v.lane_index[0]][v.lane_index[1]]
+                    n_lanes[e, k], lane_id[e, k] = len(road_lanes), v.lane_index[2]
+                    right_ok[e, k] = (v.lane_index[2] + 1 < len(road_lanes)
+                                      and not road_lanes[v.lane_index[2] + 1].forbidden)  # fmt: skip
+                    target[e, k] = v.target_speed
+        self.traffic = Traffic(x, vx, lane, length, present)
+        # options: lanes left / current / right, target speeds slower / current / faster
+        slot = lane[:, :N]
+        lanes = slot[..., None] + np.array([-1, 0, 1])
+        lane_ok = np.stack([lane_id > 0, np.ones_like(right_ok), right_ok], -1)
+        idx = np.abs(vx[:, :N, None] - self.speeds).argmin(-1)  # MDPVehicle.speed_to_index
+        top = len(self.speeds) - 1
+        speeds = np.stack([self.speeds[np.maximum(idx - 1, 0)], target,
+                           self.speeds[np.minimum(idx + 1, top)]], -1)  # fmt: skip
+        self.options = (lanes, speeds, lane_ok)
+        if self.p.obs == "ttc":
+            grid = option_ttc(self.traffic, lanes, speeds, lane_ok, model=self.model)
+            obs = ttc_one_hot(grid, TTC_BINS)
+        else:
+            obs = self._kinematics(x, y, vx, vy, present)
+        obs[~self._active] = 0.0
+        return obs
+
+    def _kinematics(self, x, y, vx, vy, present) -> np.ndarray:
+        """The ``[E, N, 16, 5]`` kinematic observation from ``[E, K]`` arrays."""
+        E, N = self.num_envs, self.num_agents
+        feat = np.stack([present, x, y, vx, vy], -1).astype(float)  # [E, K, 5]
+        ego = feat[:, :N]
+        rel = feat[:, None, :, 1:] - ego[:, :, None, 1:]  # [E, N, K, 4]
+        dist = np.hypot(rel[..., 0], rel[..., 1])
+        seen = present[:, None, :] & ~np.eye(N, self.K, dtype=bool)
+        dist = np.where(seen, dist, np.inf)
+        near = np.argsort(dist, axis=-1, kind="stable")[..., : KIN_ROWS - 1]
+        rel_near = np.take_along_axis(rel, near[..., None], 2) / [KIN_X, KIN_Y, KIN_V, KIN_V]
+        valid = np.isfinite(np.take_along_axis(dist, near, 2))[..., None]
+        obs = np.zeros((E, N, KIN_ROWS, 5), np.float32)
+        obs[:, :, 0] = np.stack([present[:, :N], x[:, :N] / X_H, y[:, :N] / KIN_Y,
+                                 vx[:, :N] / KIN_V, vy[:, :N] / KIN_V], -1)  # fmt: skip
+        rows = np.concatenate([np.ones_like(valid, float), np.clip(rel_near, -1, 1)], -1)
+        obs[:, :, 1 : 1 + near.shape[-1]] = np.where(valid, rows, 0.0)
+        return obs

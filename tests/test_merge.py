@@ -1,0 +1,149 @@
+"""merge-v0 on highway-env: protocol, accounting, routes, dead-locks and TTC features."""
+
+import json
+
+import numpy as np
+import pytest
+from highway_env.vehicle.behavior import IDMVehicle
+from pettingzoo.test import parallel_api_test
+
+from swarmdrl.cli import main
+from swarmdrl.envs import check_batched_env, make, make_pettingzoo
+from swarmdrl.envs.merge.highway import PatientIDMVehicle, Placement
+
+LEFT, IDLE, RIGHT, FASTER, SLOWER = range(5)
+
+
+def idle(env):
+    return np.full((env.num_envs, env.num_agents, 1), IDLE)
+
+
+@pytest.mark.parametrize(
+    "params",
+    [{"obs": "kinematic"}, {"obs": "ttc", "safety": 3.0}, {"task": "hard", "obs": "ttc"}],
+)
+def test_merge_follows_the_batched_protocol(params):
+    env = make("merge", num_envs=2, seed=0, **params)
+    n = 8 if params.get("task") == "hard" else 4
+    assert env.num_agents == n and env.action_space.nvec.tolist() == [5]
+    shape = (16, 5) if params["obs"] == "kinematic" else (3, 3, 10)
+    assert env.observation_space.shape == shape
+    check_batched_env(env, steps=25)
+
+
+def test_merge_pettingzoo_form_passes_the_parallel_api_test():
+    parallel_api_test(make_pettingzoo("merge", seed=0, obs="ttc", safety=3.0), num_cycles=40)
+
+
+def test_same_seed_same_episodes():
+    def run(seed):
+        env = make("merge", num_envs=2, seed=seed, obs="ttc", safety=3.0)
+        rng = np.random.default_rng(0)
+        out = [env.reset(seed=seed)[0]]
+        for _ in range(12):
+            obs, rew, *_ = env.step(env.sample_actions(rng))
+            out += [obs, rew]
+        return out
+
+    a, b, c = run(3), run(3), run(4)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not all(np.array_equal(x, y) for x, y in zip(a, c, strict=True))
+
+
+def test_each_av_crashes_arrives_or_misses_the_exit_on_its_own():
+    env = make("merge", num_envs=1, seed=0, num_agents=3, num_evs=0)
+    env.place(0, [Placement(("d", "e", 2), 20.0, 25.0),  # on the exit lane: arrives
+                  Placement(("b", "c", 2), 40.0, 25.0),  # merge lane, 36 m from its end
+                  Placement(("c", "d", 0), 100.0, 25.0)], [])  # fmt: skip
+    sim = env.sims[0]
+    ret, ended, episode = np.zeros(3), {}, None
+    for t in range(30):
+        was = env.active[0].copy()
+        _, rew, term, trunc, info = env.step(idle(env))
+        assert not trunc.any()
+        ret += rew[0]
+        for i in np.flatnonzero(term[0]):
+            ended[i] = (t, float(rew[0, i]))
+            assert was[i]
+            if "_episode" not in info:  # (else the environment has started anew)
+                assert not env.active[0, i]
+                assert sim.controlled_vehicles[i] not in sim.road.vehicles  # off the road
+        assert (rew[0][~was] == 0).all()
+        if "_episode" in info:
+            episode = {k: v[0] for k, v in info["episode"].items()}
+            break
+    assert episode is not None and set(ended) == {0, 1, 2}
+    assert ended[1][0] < 3 and ended[1][1] < -49  # crashed into the merge lane's end
+    assert ended[0][1] > 99 and ended[2][1] < 1  # arrival rewarded, a miss is not
+    assert ended[1][0] < ended[0][0] < ended[2][0]
+    assert (episode["arrivals"], episode["collisions"], episode["missed"]) == (1, 1, 1)
+    assert episode["reward"] == pytest.approx(ret.mean(), rel=1e-5)
+    assert 24 < episode["speed"] < 26 and episode["replaced"] == 0
+
+
+def test_environmental_vehicles_stay_on_the_highway_or_take_the_off_ramp_as_routed():
+    env = make("merge", num_envs=1, seed=0, num_agents=1, num_evs=2)
+    env.place(0, [Placement(("a", "b", 0), 0.0, 20.0)],
+              [Placement(("c", "d", 0), 20.0, 25.0, exits=True),
+               Placement(("c", "d", 1), 60.0, 25.0, exits=False)])  # fmt: skip
+    sim = env.sims[0]
+    leaver, stayer = sim.road.vehicles[1:]
+    roads = {id(leaver): set(), id(stayer): set()}
+    for _ in range(25):
+        env.step(idle(env))
+        for v in sim.road.vehicles[1:]:
+            roads[id(v)].add(v.lane_index)
+    assert ("e", "f", 0) in roads[id(leaver)] and ("f", "g", 0) in roads[id(leaver)]
+    assert ("d", "e", 2) not in roads[id(stayer)] and ("e", "h", 1) in roads[id(stayer)]
+    assert not (leaver in sim.road.vehicles or stayer in sim.road.vehicles)  # both left
+    assert not (leaver.crashed or stayer.crashed)
+
+
+def test_a_stopped_car_gets_around_the_obstacles_where_highway_env_idm_dead_locks(monkeypatch):
+    def run():
+        env = make("merge", num_envs=1, seed=0, task="hard", num_agents=1, num_evs=2)
+        # the AV far behind; two cars stopped at IDM's jam distance behind the hard task's
+        # obstacle (x = 380, main lane 0) and the merge lane's end (x = 310)
+        env.place(0, [Placement(("a", "b", 0), 0.0, 20.0)],
+                  [Placement(("c", "d", 0), 380.0 - 310.0 - 10.0, 0.0),
+                   Placement(("b", "c", 2), 80.0 - 10.0, 0.0)])  # fmt: skip
+        cars = env.sims[0].road.vehicles[1:]
+        for _ in range(12):
+            env.step(idle(env))
+        return cars
+
+    passed = run()
+    assert passed[0].position[0] > 390 and passed[1].position[0] > 320
+    assert not any(c.crashed for c in passed)
+    monkeypatch.setattr(PatientIDMVehicle, "change_lane_policy", IDMVehicle.change_lane_policy)
+    monkeypatch.setattr(PatientIDMVehicle, "acceleration", IDMVehicle.acceleration)
+    stuck = run()
+    assert stuck[0].position[0] < 380 and stuck[1].position[0] < 310
+    assert all(c.speed < 0.1 for c in stuck)
+
+
+def test_ttc_observation_sees_the_static_obstacle_and_the_safety_check_avoids_it():
+    # the AV on main lane 0 at 25 m/s, 50 m (bumper to bumper) behind the obstacle: 2 s
+    scene = [Placement(("c", "d", 0), 380.0 - 310.0 - 53.5, 25.0)]
+    env = make("merge", num_envs=1, seed=0, task="hard", num_agents=1, num_evs=0, obs="ttc")
+    obs = env.place(0, scene, [])[0]  # [speed, lane, bin]
+    assert obs[1, 1].argmax() == 2 and obs[1, 1].sum() == 1  # current speed and lane
+    assert (obs[:, 0, 0] == 1).all()  # no lane to the left: a collision now
+    assert (obs[:, 2] == 0).all()  # lane 1 is free
+    kin = make("merge", num_envs=1, seed=0, task="hard", num_agents=1, num_evs=0)
+    rows = kin.place(0, scene, [])[0]
+    # nearest first: the merge lane's end (16.5 m behind, 8 m right), then the obstacle
+    assert (rows[1:3, 0] == 1).all() and (rows[3:, 0] == 0).all()
+    assert rows[1:3, 1] == pytest.approx([-0.165, 0.535], abs=1e-3)
+    safe = make("merge", num_envs=1, seed=0, task="hard", num_agents=1, num_evs=0, safety=3.0)
+    safe.place(0, scene, [])
+    _, _, _, _, info = safe.step(idle(safe))
+    assert info["action_replaced"][0, 0] and info["executed_action"][0, 0, 0] == RIGHT
+
+
+def test_bench_merge_command_prints_json(capsys):
+    assert main(["bench", "merge", "--envs", "1", "--steps", "3", "--json",
+                 "--set", 'obs="ttc"', "--set", "safety=3.0"]) == 0  # fmt: skip
+    result = json.loads(capsys.readouterr().out)
+    assert result["env"] == "merge-v0" and result["env_steps_per_s"] > 0
+    assert result["params"] == {"obs": "ttc", "safety": 3.0}
