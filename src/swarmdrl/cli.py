@@ -4,6 +4,7 @@ swarmdrl train CONFIG [--set key=value ...] [--seeds K] [--resume | --overwrite]
 swarmdrl eval RUN_DIR [--episodes N] [--checkpoint final|latest] [--stochastic]
 swarmdrl report DIR [DIR ...] [--out FOLDER]
 swarmdrl bench ENV --envs E --steps S [--set param=value ...] [--json]
+swarmdrl reproduce walljump|merge [--task simple|hard] [--preset quick|full] [--seeds K]
 swarmdrl envs | configs
 """
 
@@ -102,15 +103,25 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    if args.experiment != "walljump":
-        raise ConfigError(f"experiment: got {args.experiment!r}, allowed: walljump")
-    from swarmdrl.experiments.chapter3 import reproduce
+    if args.experiment == "walljump":
+        from swarmdrl.experiments.chapter3 import reproduce
 
-    out = args.out or f"runs/chapter3-{args.preset}"
-    report = reproduce(args.preset, args.seeds, out, args.workers, args.set, not args.no_progress)
-    print(f"report: {report}\n")
-    print((report / "chapter3.md").read_text())
-    return 0
+        out = args.out or f"runs/chapter3-{args.preset}"
+        report = reproduce(args.preset, args.seeds, out, args.workers, args.set,
+                           not args.no_progress)  # fmt: skip
+        print(f"report: {report}\n")
+        print((report / "chapter3.md").read_text())
+        return 0
+    if args.experiment == "merge":
+        from swarmdrl.experiments.chapter4 import reproduce as reproduce_merge
+
+        out = args.out or f"runs/chapter4-{args.task}-{args.preset}"
+        report = reproduce_merge(args.task, args.preset, args.seeds, out, args.workers, args.set,
+                                 not args.no_progress)  # fmt: skip
+        print(f"report: {report}\n")
+        print((report / "chapter4.md").read_text())
+        return 0
+    raise ConfigError(f"experiment: got {args.experiment!r}, allowed: walljump, merge")
 
 
 def _envs(args: argparse.Namespace) -> int:
@@ -201,7 +212,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(fn=_render)
 
     x = sub.add_parser("reproduce", help="a thesis experiment end to end, with its report")
-    x.add_argument("experiment", help="walljump (chapter 3)")
+    x.add_argument("experiment", help="walljump (chapter 3) or merge (chapter 4)")
+    x.add_argument("--task", default="simple", choices=["simple", "hard"], help="merge task")
     x.add_argument("--preset", default="quick", choices=["quick", "full"])
     x.add_argument("--seeds", type=int, help="seeds per method (default: the preset's)")
     x.add_argument("--out", help="folder of the runs and the report")

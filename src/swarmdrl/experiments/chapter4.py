@@ -1,0 +1,185 @@
+"""Chapter 4 reproduction: the TTC / Safety Check ablation on the ramp merge, and its report.
+
+``swarmdrl reproduce merge [--task simple|hard] [--preset quick|full] [--seeds K]`` trains
+PPO (config ``merge_ch4``) with kinematic observations, TTC observations, and TTC
+observations with the Safety Check (3 s), K seeds each, then writes ``OUT/report``:
+arrivals, collisions and speed curves as mean ± std over seeds (Figs. 4.5, 4.6), the
+threshold sweep (1, 3, 5, 7, 9 s: collisions, arrivals and speed over evaluation episodes,
+Fig. 4.8) and ``chapter4.md``, our numbers beside the thesis'. Runs resume: calling the
+command again continues unfinished runs and reuses finished ones.
+
+Threshold sweep: the ``full`` preset trains one controller per threshold and evaluates
+each under its own threshold, 50 episodes (as the thesis); the ``quick`` preset evaluates
+the 3-s controller under each threshold (no extra training).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarmdrl.experiments.config import load_config
+from swarmdrl.experiments.executors import get_executor
+from swarmdrl.experiments.report import final_values, find_runs, write_report
+from swarmdrl.experiments.seeds import SeedJob, run_job
+from swarmdrl.experiments.train import run_dir_for, with_seed
+from swarmdrl.io import atomic_write, write_csv, write_text
+
+METHODS = ("kinematic", "ttc", "ttc_scs")
+LABELS = {"kinematic": "kinematic", "ttc": "TTC", "ttc_scs": "TTC + Safety Check"}
+METHOD_PARAMS = {
+    "kinematic": ['env.params.obs="kinematic"'],
+    "ttc": ['env.params.obs="ttc"'],
+    "ttc_scs": ['env.params.obs="ttc"', "env.params.safety=3.0"],
+}
+METRICS = ("arrivals", "collisions", "speed")
+THRESHOLDS = (1.0, 3.0, 5.0, 7.0, 9.0)
+# Thesis section 4.4 (10 trials): converged arrivals, collisions (AVs per episode), speed m/s.
+THESIS = {
+    "simple": {"agents": 4, "kinematic": (2.31, 1.22, 23.9), "ttc": (2.33, 1.41, 28.1),
+               "ttc_scs": (3.1, 0.47, 27.8)},
+    "hard": {"agents": 8, "kinematic": (2.5, 3.0, 23.7), "ttc": (4.8, 3.0, 23.0),
+             "ttc_scs": (6.3, 1.4, 27.1)},
+}  # fmt: skip
+TASK_STEPS = {"simple": 300_000, "hard": 500_000}  # thesis section 4.3.1
+PRESETS: dict[str, dict[str, Any]] = {
+    # the whole pipeline in about 10 minutes on one core: 8 environments, a tiny budget
+    "quick": {"overrides": ["env.num_envs=8"], "steps": {"simple": 15_000, "hard": 15_000},
+              "seeds": 2, "sweep_episodes": 10, "sweep_training": False},
+    # the thesis: 32 environments, 3e5 / 5e5 agent-steps, 10 seeds, a controller per threshold
+    "full": {"overrides": [], "steps": TASK_STEPS, "seeds": 10, "sweep_episodes": 50,
+             "sweep_training": True},
+}  # fmt: skip
+
+
+def method_config(task: str, preset: str, method: str, out: Path, extra: list[str]):
+    """The config of one method; ``method`` is one of :data:`METHODS` or ``scs_T`` (the
+    Safety Check at threshold ``T`` s, for the sweep)."""
+    if method.startswith("scs_"):
+        params = ['env.params.obs="ttc"', f"env.params.safety={float(method[4:])}"]
+    else:
+        params = METHOD_PARAMS[method]
+    steps = PRESETS[preset]["steps"][task]
+    return load_config(
+        "merge_ch4",
+        [*PRESETS[preset]["overrides"], f"run.total_agent_steps={steps}",
+         f'env.params.task="{task}"', *params, f'run.name="ch4-{task}-{preset}-{method}"',
+         f'run.out_dir="{out}"', *extra],
+    )  # fmt: skip
+
+
+def _sweep_job(job: tuple[str, float, int]) -> dict[str, Any]:
+    import torch
+
+    from swarmdrl.experiments.evaluate import evaluate_run
+
+    torch.set_num_threads(1)
+    run_dir, threshold, episodes = job
+    res = evaluate_run(Path(run_dir), episodes, "final", num_envs=min(episodes, 16),
+                       env_params={"safety": threshold}, tag=f"_scs{threshold:g}")  # fmt: skip
+    return {"threshold": threshold, "run": run_dir, **res["metrics"]}
+
+
+def reproduce(
+    task: str = "simple",
+    preset: str = "quick",
+    seeds: int | None = None,
+    out: str | Path = "runs/chapter4",
+    workers: int = 1,
+    extra: list[str] | None = None,
+    progress: bool = True,
+    sweep_episodes: int | None = None,
+) -> Path:
+    """Train the three methods (and, with the full preset, the sweep's controllers),
+    run the threshold sweep (``sweep_episodes`` per threshold, default: the preset's) and
+    write the report folder; returns it."""
+    if task not in THESIS:
+        raise ValueError(f"task: got {task!r}, allowed: {', '.join(THESIS)}")
+    if preset not in PRESETS:
+        raise ValueError(f"preset: got {preset!r}, allowed: {', '.join(PRESETS)}")
+    out, pre = Path(out), PRESETS[preset]
+    seeds = seeds or pre["seeds"]
+    sweep = [f"scs_{t:g}" for t in THRESHOLDS if t != 3.0] if pre["sweep_training"] else []
+    cfgs = {m: method_config(task, preset, m, out, extra or []) for m in (*METHODS, *sweep)}
+    jobs = [(cfgs[m], s) for s in range(seeds) for m in METHODS]
+    jobs += [(cfgs[m], 0) for m in sweep]  # one controller per threshold (thesis)
+    executor = get_executor("process", workers)
+    executor.map(run_job, [SeedJob(with_seed(c, c.run.seed + s), resume=True, overwrite=False,
+                                   position=i, progress=progress)
+                           for i, (c, s) in enumerate(jobs)])  # fmt: skip
+    groups = {m: run_dir_for(cfgs[m]).parent for m in METHODS}
+    report = out / "report"
+    write_report(list(groups.values()), report, metrics=METRICS)
+
+    # threshold sweep: each threshold's controller (first seed), evaluated under it
+    def controller(t: float) -> Path:
+        name = "ttc_scs" if t == 3.0 or not sweep else f"scs_{t:g}"
+        return run_dir_for(cfgs[name])
+
+    episodes = sweep_episodes or pre["sweep_episodes"]
+    results = executor.map(_sweep_job, [(str(controller(t)), t, episodes) for t in THRESHOLDS])
+    rows = [{"threshold": r["threshold"], "run": r["run"], "episodes": episodes,
+             **{f"{m}_{s}": r[m][s] for m in (*METRICS, "replaced") for s in ("mean", "std")}}
+            for r in results]  # fmt: skip
+    write_csv(report / "sweep.csv", rows, list(rows[0]))
+    fig_sweep(rows, report)
+    write_text(report / "chapter4.md",
+               summary_markdown(task, preset, seeds, groups, rows, cfgs, bool(sweep)))  # fmt: skip
+    return report
+
+
+def fig_sweep(rows: list[dict[str, Any]], report: Path) -> None:
+    """Fig. 4.8: collisions (and arrivals) per Safety Check threshold."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.2))
+    x = np.arange(len(rows))
+    for ax, m in zip(axes, ("collisions", "arrivals"), strict=True):
+        ax.bar(x, [r[f"{m}_mean"] for r in rows], yerr=[r[f"{m}_std"] for r in rows], capsize=3)
+        ax.set_xticks(x, [f"{r['threshold']:g} s" for r in rows])
+        ax.set_title(f"{m} per episode ({rows[0]['episodes']} episodes each)")
+        ax.set_xlabel("Safety Check threshold")
+    fig.tight_layout()
+    atomic_write(report / "sweep.png", lambda f: fig.savefig(f, format="png", dpi=110))
+    plt.close(fig)
+
+
+def summary_markdown(task, preset, seeds, groups, sweep_rows, cfgs, retrained) -> str:
+    cfg, thesis = cfgs["ttc_scs"], THESIS[task]
+    lines = [
+        f"# Chapter 4 reproduction: {task} task ({preset} preset, {seeds} seed(s) per method)",
+        "",
+        f"{thesis['agents']} AVs, budget {cfg.run.total_agent_steps:,} agent-steps per trial, "
+        f"{cfg.env.num_envs} environments. Ours: the last 10% of each seed's training "
+        "episodes, mean ± std over seeds; thesis: converged values of 10 trials.",
+        "",
+        "| method | arrivals (ours) | arrivals (thesis) | collisions (ours) | "
+        "collisions (thesis) | speed m/s (ours) | speed m/s (thesis) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for m in METHODS:
+        finals = [final_values(r) for r in find_runs(groups[m])]
+        cells = []
+        for k, metric in enumerate(METRICS):
+            v = np.array([f[metric] for f in finals])
+            cells += [f"{v.mean():.2f} ± {v.std():.2f}", f"{thesis[m][k]:g}"]
+        lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
+    how = ("one controller trained per threshold" if retrained
+           else "the 3-s controller evaluated under each threshold")  # fmt: skip
+    lines += ["", f"Safety Check threshold sweep ({how}, {sweep_rows[0]['episodes']} greedy "
+              "evaluation episodes each; thesis Fig. 4.8: fewest collisions at 3 s, more "
+              "as the threshold grows, large spread at 1 s):", "",
+              "| threshold | collisions | arrivals | speed m/s | replaced actions |",
+              "|---|---|---|---|---|"]  # fmt: skip
+    for r in sweep_rows:
+        cells = [f"{r[f'{m}_mean']:.2f} ± {r[f'{m}_std']:.2f}"
+                 for m in ("collisions", "arrivals", "speed", "replaced")]  # fmt: skip
+        lines.append(f"| {r['threshold']:g} s | " + " | ".join(cells) + " |")
+    lines += ["", "Figures: `curves.png` (arrivals, collisions, speed over training: Figs. "
+              "4.5 / 4.6), `sweep.png` (Fig. 4.8)."]  # fmt: skip
+    return "\n".join(lines) + "\n"

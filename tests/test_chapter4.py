@@ -1,0 +1,22 @@
+"""The chapter 4 pipeline end to end on a tiny budget (the real runs are in benchmarks/)."""
+
+from swarmdrl.experiments.chapter4 import METHODS, THRESHOLDS, reproduce
+from swarmdrl.experiments.report import read_episodes
+
+TINY = ["run.total_agent_steps=160", "env.num_envs=2", "env.params.max_steps=8",
+        "ppo.hidden=[32, 32]", "run.tensorboard=false"]  # fmt: skip
+
+
+def test_reproduce_merge_writes_curves_sweep_and_thesis_table(tmp_path):
+    report = reproduce("simple", "quick", seeds=1, out=tmp_path, extra=TINY, progress=False,
+                       sweep_episodes=2)  # fmt: skip
+    for name in ("curves.png", "curves.csv", "summary.md", "sweep.png", "sweep.csv",
+                 "chapter4.md"):  # fmt: skip
+        assert (report / name).stat().st_size > 0, name
+    md = (report / "chapter4.md").read_text()
+    assert "| TTC + Safety Check |" in md and "| 3.1 |" in md and "| 9 s |" in md
+    eps = {m: read_episodes(tmp_path / f"ch4-simple-quick-{m}" / "seed_0") for m in METHODS}
+    for m in METHODS:
+        assert {"arrivals", "collisions", "speed", "replaced"} <= set(eps[m])
+    assert eps["ttc_scs"]["replaced"].sum() > 0 and eps["ttc"]["replaced"].sum() == 0
+    assert (report / "sweep.csv").read_text().count("\n") == len(THRESHOLDS) + 1
