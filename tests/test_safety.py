@@ -119,6 +119,9 @@ def test_safety_check_never_lowers_the_ttc_of_the_chosen_action():
     assert res.replaced.any() and not res.replaced[~active].any()
     assert (res.actions[~res.replaced] == actions[~res.replaced]).all()
     assert (np.sort(res.order, 1) == np.arange(N)).all()
+    grid = option_ttc(scene, lanes, speeds, ok, model=MODEL)  # as a TTC observation has it
+    again = safety_check(scene, actions, active, lanes, speeds, ok, ACTIONS, 3.0, MODEL, grid)
+    assert (again.actions == res.actions).all() and (again.order == res.order).all()
 
 
 def test_safety_check_decides_in_ttc_order_and_broadcasts_targets():

@@ -25,7 +25,7 @@ from swarmdrl.experiments.bench import bench_env
 from swarmdrl.io import write_text
 
 HERE = Path(__file__).parent
-E, STEPS = 8, 60
+E, STEPS = 8, 150
 VARIANTS = [("kinematic", None), ("ttc", None), ("ttc", 3.0)]
 
 

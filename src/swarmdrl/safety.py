@@ -168,6 +168,7 @@ def safety_check(
     action_options: np.ndarray,
     threshold: float,
     model: MotionModel = MotionModel(),
+    grid: np.ndarray | None = None,
 ) -> SafetyResult:
     """The Safety Check System (thesis Algorithm 5) for ``N`` AVs in each of ``B`` scenes.
 
@@ -188,11 +189,15 @@ def safety_check(
         action_options: int ``[A, 2]``: the (speed option, lane option) of each action.
         threshold: TTC below which an action is replaced, s.
         model: the prediction.
+        grid: :func:`option_ttc` of this scene and these options, ``[B, N, S, L]``, if
+            already computed (a TTC observation): saves step 1's computation.
     """
     B, N = actions.shape
     rows = np.arange(B)
     opt_s, opt_l = action_options[:, 0], action_options[:, 1]
-    first = option_ttc(traffic, lanes, speeds, lane_ok, model=model)[..., opt_s, opt_l]
+    if grid is None:
+        grid = option_ttc(traffic, lanes, speeds, lane_ok, model=model)
+    first = grid[..., opt_s, opt_l]
     ttc0 = np.take_along_axis(first, actions[..., None], -1)[..., 0]
     order = np.argsort(np.where(active, ttc0, np.inf), axis=1, kind="stable")
     lane, v = traffic.lane.copy(), traffic.v.astype(float)

@@ -165,7 +165,7 @@ class MergeEnv(BatchedEnv):
         executed, replaced = chosen, np.zeros((E, N), bool)
         if p.safety is not None:
             res = safety_check(self.traffic, chosen, act, *self.options, ACTION_OPTIONS,
-                               p.safety, self.model)  # fmt: skip
+                               p.safety, self.model, self.grid)  # fmt: skip
             executed, replaced = np.where(act, res.actions, chosen), res.replaced & act
         for e, sim in enumerate(self.sims):
             sim.advance(
@@ -273,9 +273,10 @@ class MergeEnv(BatchedEnv):
         speeds = np.stack([self.speeds[np.maximum(idx - 1, 0)], target,
                            self.speeds[np.minimum(idx + 1, top)]], -1)  # fmt: skip
         self.options = (lanes, speeds, lane_ok)
+        self.grid = None  # the option TTCs [E, N, 3, 3], kept for the Safety Check
         if self.p.obs == "ttc":
-            grid = option_ttc(self.traffic, lanes, speeds, lane_ok, model=self.model)
-            obs = ttc_one_hot(grid, TTC_BINS)
+            self.grid = option_ttc(self.traffic, lanes, speeds, lane_ok, model=self.model)
+            obs = ttc_one_hot(self.grid, TTC_BINS)
         else:
             obs = self._kinematics(x, y, vx, vy, present)
         obs[~self._active] = 0.0
