@@ -86,7 +86,9 @@ def main() -> None:
                      + " |")  # fmt: skip
     note = (f"\nOne core (taskset -c 1), random actions, {E} environments x {STEPS} decisions "
             "for ours (one environment for plain highway-env); an env-step is one decision "
-            "(1 s, 15 frames) of one environment; agent-steps count every AV slot.\n")  # fmt: skip
+            "(1 s, 15 frames) of one environment; agent-steps count every AV slot. Random "
+            "actions crash AVs early, so these are upper bounds for trained policies; "
+            "repeated runs on this shared machine varied by up to a third.\n")  # fmt: skip
     write_text(HERE / "results.md", "\n".join(lines) + "\n" + note)
 
 
