@@ -147,3 +147,10 @@ def test_bench_merge_command_prints_json(capsys):
     result = json.loads(capsys.readouterr().out)
     assert result["env"] == "merge-v0" and result["env_steps_per_s"] > 0
     assert result["params"] == {"obs": "ttc", "safety": 3.0}
+
+
+def test_render_clip_of_a_random_policy(tmp_path):
+    from swarmdrl.experiments.render import render_clip
+
+    clip = render_clip("merge", "random", tmp_path / "m.gif", steps=2, every=1, seed=0)
+    assert clip["frames"] == 3 and (tmp_path / "m.gif").stat().st_size > 0

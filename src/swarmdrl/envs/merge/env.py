@@ -216,8 +216,9 @@ class MergeEnv(BatchedEnv):
         info = {"executed_action": executed[..., None], "action_replaced": replaced}
         return obs, reward, left & act, truncated, wrap_step_info(info, done, final_obs, metrics)
 
-    def render(self, env: int = 0) -> np.ndarray:
-        """An RGB frame ``[H, W, 3]`` of environment ``env`` (highway-env's renderer)."""
+    def render(self, env: int = 0, view: str = "top") -> np.ndarray:
+        """An RGB frame ``[H, W, 3]`` of environment ``env`` (highway-env's renderer, which
+        draws the road from above whatever ``view`` says)."""
         sim = self.sims[env]
         sim.render_mode = "rgb_array"
         return sim.render()
