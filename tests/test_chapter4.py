@@ -1,5 +1,7 @@
 """The chapter 4 pipeline end to end on a tiny budget (the real runs are in benchmarks/)."""
 
+import csv
+
 from swarmdrl.experiments.chapter4 import METHODS, THRESHOLDS, reproduce
 from swarmdrl.experiments.report import read_episodes
 
@@ -19,4 +21,7 @@ def test_reproduce_merge_writes_curves_sweep_and_thesis_table(tmp_path):
     for m in METHODS:
         assert {"arrivals", "collisions", "speed", "replaced"} <= set(eps[m])
     assert eps["ttc_scs"]["replaced"].sum() > 0 and eps["ttc"]["replaced"].sum() == 0
+    # PPO learnt from the executed actions and counted the replacements
+    with (tmp_path / "ch4-simple-quick-ttc_scs" / "seed_0" / "updates.csv").open() as f:
+        assert max(float(row["replaced_frac"]) for row in csv.DictReader(f)) > 0
     assert (report / "sweep.csv").read_text().count("\n") == len(THRESHOLDS) + 1

@@ -154,3 +154,12 @@ def test_render_clip_of_a_random_policy(tmp_path):
 
     clip = render_clip("merge", "random", tmp_path / "m.gif", steps=2, every=1, seed=0)
     assert clip["frames"] == 3 and (tmp_path / "m.gif").stat().st_size > 0
+
+
+def test_bad_parameters_name_the_field():
+    from swarmdrl.validation import ConfigError
+
+    with pytest.raises(ConfigError, match="num_evs: num_agents \\+ num_evs must be <= 26"):
+        make("merge", num_agents=12, num_evs=16)
+    with pytest.raises(ConfigError, match="obs: got 'pixels'"):
+        make("merge", obs="pixels")

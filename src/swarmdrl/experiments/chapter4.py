@@ -77,7 +77,7 @@ def _sweep_job(job: tuple[str, float, int]) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     run_dir, threshold, episodes = job
-    res = evaluate_run(Path(run_dir), episodes, "final", num_envs=min(episodes, 16),
+    res = evaluate_run(Path(run_dir), episodes, "final", num_envs=episodes,
                        env_params={"safety": threshold}, tag=f"_scs{threshold:g}")  # fmt: skip
     return {"threshold": threshold, "run": run_dir, **res["metrics"]}
 

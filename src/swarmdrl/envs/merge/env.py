@@ -31,7 +31,13 @@ import numpy as np
 from gymnasium import spaces
 
 from swarmdrl.envs.core import BatchedEnv, Info, wrap_step_info
-from swarmdrl.envs.merge.highway import X_H, MultiAgentMerge, Placement, lane_slot
+from swarmdrl.envs.merge.highway import (
+    X_H,
+    MultiAgentMerge,
+    Placement,
+    lane_slot,
+    start_slots,
+)
 from swarmdrl.safety import MotionModel, Traffic, option_ttc, safety_check, ttc_one_hot
 from swarmdrl.validation import ConfigError, build, param
 
@@ -45,6 +51,7 @@ ACTION_OPTIONS = np.array([[1, 0], [1, 1], [1, 2], [2, 1], [0, 1]])
 KIN_ROWS = 16
 KIN_X, KIN_Y, KIN_V = 100.0, 15.0, 40.0  # normalisation of the kinematic features, m, m/s
 TTC_BINS = 10
+SPAWN_SPACING = 20.0  # m between random starts
 
 
 @dataclass
@@ -76,8 +83,11 @@ class MergeParams:
         for key in ("num_agents", "num_evs", "obstacle"):
             if getattr(self, key) is None:
                 setattr(self, key, task[key])
-        if self.num_agents + self.num_evs > 27:
-            raise ConfigError(f"{where}.num_evs: num_agents + num_evs must be <= 27 (start slots)")
+        slots = len(start_slots(SPAWN_SPACING))
+        if self.num_agents + self.num_evs > slots:
+            raise ConfigError(
+                f"{where}.num_evs: num_agents + num_evs must be <= {slots} (start slots)"
+            )
         if len(self.target_speeds) < 2 or sorted(self.target_speeds) != self.target_speeds:
             raise ConfigError(f"{where}.target_speeds: allowed: >= 2 increasing speeds")
 
@@ -108,6 +118,7 @@ class MergeEnv(BatchedEnv):
             "ev_count": p.num_evs,
             "ev_exit_prob": p.ev_exit_prob,
             "obstacle_x": p.obstacle_x if p.obstacle else None,
+            "spawn_spacing": SPAWN_SPACING,
             "simulation_frequency": p.simulation_frequency,
             "policy_frequency": p.policy_frequency,
             "action": {
@@ -171,10 +182,11 @@ class MergeEnv(BatchedEnv):
             sim.advance(
                 tuple(int(a) if on else IDLE for a, on in zip(executed[e], act[e], strict=True))
             )
-        crashed, arrived, missed = (np.zeros((E, N), bool) for _ in range(3))
+        events = {k: np.zeros((E, N), bool) for k in ("crashed", "arrived", "missed")}
         for e, sim in enumerate(self.sims):
             for i, event in sim.events.items():
-                {"crashed": crashed, "arrived": arrived, "missed": missed}[event][e, i] = act[e, i]
+                events[event][e, i] = act[e, i]
+        crashed, arrived, missed = events["crashed"], events["arrived"], events["missed"]
         left = crashed | arrived | missed
         self._active = act & ~left
         obs = self._scene()

@@ -48,7 +48,6 @@ SPEED_LIMIT = 30.0  # m/s, on every lane (highway-env's default of 20 would cap 
 END_MARGIN = 5.0  # a vehicle this close to the end of a last lane has left it, m
 MAIN_ROADS = (("a", "b"), ("b", "c"), ("c", "d"), ("d", "e"), ("e", "h"))
 RAMP_ROADS = (("j", "k"), ("k", "b"), ("e", "f"), ("f", "g"))
-MERGE_LANE: LaneIndex = ("b", "c", 2)
 EXIT_LANE: LaneIndex = ("d", "e", 2)
 GOAL_LANE: LaneIndex = ("f", "g", 0)
 SPAWN_LANES: tuple[LaneIndex, ...] = (("a", "b", 0), ("a", "b", 1), ("j", "k", 0))
@@ -57,6 +56,13 @@ SPAWN_LANES: tuple[LaneIndex, ...] = (("a", "b", 0), ("a", "b", 1), ("j", "k", 0
 def lane_slot(lane_index: LaneIndex) -> int:
     """Lateral slot of a lane: 0 and 1 the main lanes, 2 the ramps, merge and exit lanes."""
     return 2 if lane_index[:2] in RAMP_ROADS else int(lane_index[2])
+
+
+def start_slots(spacing: float) -> list[tuple[LaneIndex, float]]:
+    """Random starts are drawn from these (lane, x) slots, ``spacing`` m apart on the two
+    main lanes before the merge and on the on-ramp's straight part."""
+    return [(lane, float(x)) for lane in SPAWN_LANES
+            for x in np.arange(spacing / 2, (X_K if lane[0] == "j" else X_B) - spacing, spacing)]  # fmt: skip
 
 
 @dataclass
@@ -194,25 +200,17 @@ class MultiAgentMerge(MergeEnv):
         road = Road(network=net, np_random=self.np_random,
                     record_history=self.config["show_trajectories"])  # fmt: skip
         road.objects.append(Obstacle(road, merge.position(merge.length, 0)))
-        if self.config["obstacle_x"] is not None:
-            lane = net.get_lane(self._main_lane_at(self.config["obstacle_x"],
-                                                   self.config["obstacle_lane"]))  # fmt: skip
-            road.objects.append(Obstacle(road, [self.config["obstacle_x"], lane.start[1]]))
+        if self.config["obstacle_x"] is not None:  # main lanes are straight: y = lane x width
+            y = self.config["obstacle_lane"] * WIDTH
+            road.objects.append(Obstacle(road, [self.config["obstacle_x"], y]))
         self.road = road
-
-    @staticmethod
-    def _main_lane_at(x: float, lane: int) -> LaneIndex:
-        xs = [0.0, X_B, X_C, X_D, X_E, X_H]
-        road = MAIN_ROADS[int(np.clip(np.searchsorted(xs, x, side="right") - 1, 0, 4))]
-        return (*road, lane)
 
     def _random_placements(self) -> tuple[list[Placement], list[Placement]]:
         """Random distinct start slots on the three spawn lanes (``spawn_spacing`` apart,
         jittered), speeds from ``speed_range``; AVs and EVs mixed at random."""
         cfg, rng = self.config, self.np_random
         gap = cfg["spawn_spacing"]
-        slots = [(lane, x) for lane in SPAWN_LANES
-                 for x in np.arange(gap / 2, (X_K if lane[0] == "j" else X_B) - gap, gap)]  # fmt: skip
+        slots = start_slots(gap)
         n_av, n_ev = cfg["controlled_vehicles"], cfg["ev_count"]
         if n_av + n_ev > len(slots):
             raise ValueError(f"{n_av + n_ev} vehicles do not fit in {len(slots)} start slots")
