@@ -76,7 +76,9 @@ class MergeParams:
     arrival_reward: float = param(100.0, doc="reward when an AV reaches the off-ramp's end")
     high_speed_reward: float = param(0.2, doc="reward per step at 30 m/s (linear from 20)")
     lane_change_reward: float = param(-0.05, doc="reward per lane-change action")
-    ttc_horizon: float = param(10.0, gt=0, doc="TTC horizon of the Safety Check, s")
+    ttc_horizon: float = param(
+        10.0, gt=0, doc="horizon of the TTC prediction (observation and Safety Check), s"
+    )
 
     def validate(self, where: str) -> None:
         task = TASKS[self.task]
