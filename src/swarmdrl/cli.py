@@ -195,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", default="clip.gif")
     v.add_argument("--steps", type=int, default=600, help="decision steps at most")
     v.add_argument("--every", type=int, default=2, help="a frame every k decision steps")
-    v.add_argument("--view", default="side", choices=["side", "top"])
+    v.add_argument("--view", help="the env's views: walljump side|top, roundtrip top|camera")
     v.add_argument("--seed", type=int, default=0)
     v.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE")
     v.set_defaults(fn=_render)

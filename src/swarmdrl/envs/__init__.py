@@ -95,3 +95,4 @@ def make_pettingzoo(name: str, seed: int | None = None, **params: Any):
 
 register("reach-v0", "swarmdrl.envs.reach:ReachEnv")
 register("walljump-v0", "swarmdrl.envs.walljump.env:WallJumpEnv")
+register("roundtrip-v0", "swarmdrl.envs.roundtrip.env:RoundTripEnv")

@@ -5,7 +5,9 @@ batched as ``[E, N, ...]``; all agents share one observation space and one actio
 (a swarm with a shared policy), given per agent.
 
 ``reset(seed=None) -> (obs, info)``
-    ``obs``: float32 ``[E, N, *obs_shape]``.
+    ``obs``: float32 ``[E, N, *obs_shape]`` for a ``Box`` observation space; for a
+    ``Dict`` of ``Box`` spaces (a camera image beside sensor readings), a dict of such
+    arrays, each of its space's dtype.
 ``step(actions) -> (obs, reward, terminated, truncated, info)``
     ``actions``: int ``[E, N, B]`` for ``B`` action branches (``MultiDiscrete``);
     ``reward``: float32 ``[E, N]``; ``terminated`` / ``truncated``: bool ``[E, N]``.
@@ -50,7 +52,7 @@ class BatchedEnv(ABC):
     env_id: ClassVar[str] = ""
     num_envs: int
     num_agents: int
-    observation_space: spaces.Box
+    observation_space: spaces.Box | spaces.Dict
     action_space: spaces.MultiDiscrete
     #: ``"same_step"`` or ``"next_step"`` (see the module docstring).
     autoreset: str = "same_step"
@@ -169,27 +171,55 @@ def wrap_step_info(
     return info
 
 
+def obs_map(fn: Any, obs: Any) -> Any:
+    """``fn`` applied to an observation array, or to each array of a dict observation."""
+    if isinstance(obs, dict):
+        return {k: fn(v) for k, v in obs.items()}
+    return fn(obs)
+
+
+def _check_obs(space: spaces.Space, obs: Any, lead: tuple[int, ...], what: str) -> None:
+    """Assert ``obs`` is ``[*lead, *shape]`` of the space's dtype, finite and in bounds."""
+    if isinstance(space, spaces.Dict):
+        assert isinstance(obs, dict) and set(obs) == set(space.spaces), (
+            f"{what} must be a dict with keys {sorted(space.spaces)}"
+        )
+        for k, sub in space.spaces.items():
+            _check_obs(sub, obs[k], lead, f"{what}[{k!r}]")
+        return
+    expected = (*lead, *space.shape)
+    assert obs.shape == expected, f"{what} shape {obs.shape} != {expected}"
+    assert obs.dtype == space.dtype, f"{what} dtype {obs.dtype} != {space.dtype}"
+    if np.issubdtype(obs.dtype, np.floating):
+        assert np.isfinite(obs).all(), f"{what} contains NaN or inf"
+    assert ((obs >= space.low) & (obs <= space.high)).all(), f"{what} leaves its space's bounds"
+
+
 def check_batched_env(env: BatchedEnv, steps: int = 50, seed: int = 0) -> None:
-    """Assert that ``env`` follows the batched protocol (shapes, dtypes, masks, auto-reset).
+    """Assert that ``env`` follows the batched protocol (shapes, dtypes, bounds, masks,
+    auto-reset).
 
     Raises:
         AssertionError: describing the first violation found.
     """
     E, N = env.num_envs, env.num_agents
-    obs_shape = env.observation_space.shape
-    assert isinstance(env.observation_space, spaces.Box), "observation_space must be a Box"
+    space = env.observation_space
+    boxes = space.spaces.values() if isinstance(space, spaces.Dict) else [space]
+    assert all(isinstance(b, spaces.Box) for b in boxes), (
+        "observation_space must be a Box or a Dict of Boxes"
+    )
+    if isinstance(space, spaces.Box):
+        assert space.dtype == np.float32, "a Box observation space must be float32"
     assert isinstance(env.action_space, spaces.MultiDiscrete), "action_space must be MultiDiscrete"
     obs, info = env.reset(seed=seed)
     assert isinstance(info, dict), "reset must return (obs, info)"
-    assert obs.shape == (E, N, *obs_shape), f"obs shape {obs.shape} != {(E, N, *obs_shape)}"
-    assert obs.dtype == np.float32, f"obs dtype {obs.dtype} != float32"
+    _check_obs(space, obs, (E, N), "obs")
     assert env.active.shape == (E, N) and env.active.dtype == np.bool_, "active must be bool [E, N]"
     rng = np.random.default_rng(seed)
     for _ in range(steps):
         was_active = env.active.copy()
         obs, rew, term, trunc, info = env.step(env.sample_actions(rng))
-        assert obs.shape == (E, N, *obs_shape) and obs.dtype == np.float32, "bad obs"
-        assert np.isfinite(obs).all(), "obs contains NaN or inf"
+        _check_obs(space, obs, (E, N), "obs")
         assert rew.shape == (E, N) and rew.dtype == np.float32, "reward must be float32 [E, N]"
         assert term.shape == trunc.shape == (E, N), "terminated/truncated must be [E, N]"
         assert term.dtype == trunc.dtype == np.bool_, "terminated/truncated must be bool"
@@ -198,7 +228,7 @@ def check_batched_env(env: BatchedEnv, steps: int = 50, seed: int = 0) -> None:
         if "_episode" in info:
             done = info["_episode"]
             assert done.shape == (E,), "_episode must be bool [E]"
-            assert info["final_obs"].shape == obs.shape, "final_obs must match obs"
+            _check_obs(space, info["final_obs"], (E, N), "final_obs")
             for key in ("reward", "length"):
                 assert key in info["episode"], f"info['episode'] lacks {key!r}"
                 assert info["episode"][key].shape == (E,), f"episode[{key!r}] must be [E]"

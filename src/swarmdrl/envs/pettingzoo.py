@@ -8,7 +8,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from swarmdrl.envs.core import BatchedEnv
+from swarmdrl.envs.core import BatchedEnv, obs_map
 
 
 class PettingZooEnv(ParallelEnv):
@@ -32,7 +32,6 @@ class PettingZooEnv(ParallelEnv):
         self._obs_space = env.observation_space
         self._act_space = env.action_space
         self.agents: list[str] = []
-        self._last_obs: np.ndarray | None = None
 
     def observation_space(self, agent: str) -> spaces.Space:
         return self._obs_space
@@ -48,8 +47,11 @@ class PettingZooEnv(ParallelEnv):
             for i, space in enumerate((self._obs_space, self._act_space)):
                 space.seed(seed + i)
         self.agents = list(self.possible_agents)
-        self._last_obs = obs[0]
-        return {a: obs[0, self._index[a]] for a in self.agents}, {a: {} for a in self.agents}
+        return {a: self._agent_obs(obs, a) for a in self.agents}, {a: {} for a in self.agents}
+
+    def _agent_obs(self, obs: Any, agent: str) -> Any:
+        # a copy: batched envs may reuse their observation buffers on the next step
+        return obs_map(lambda v: v[0, self._index[agent]].copy(), obs)
 
     def step(self, actions: dict[str, Any]):
         if not self.agents:
@@ -68,7 +70,7 @@ class PettingZooEnv(ParallelEnv):
         else:
             episode = None
         live = self.agents
-        obs_d = {a: obs[0, self._index[a]] for a in live}
+        obs_d = {a: self._agent_obs(obs, a) for a in live}
         rew_d = {a: float(rew[0, self._index[a]]) for a in live}
         term_d = {a: bool(term[0, self._index[a]]) for a in live}
         trunc_d = {a: bool(trunc[0, self._index[a]]) for a in live}

@@ -55,13 +55,14 @@ def render_clip(
     out: str | Path,
     steps: int = 600,
     every: int = 2,
-    view: str = "side",
+    view: str | None = None,
     decision_seconds: float = 0.1,
     seed: int = 0,
     params: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run one episode (at most ``steps`` decisions) and write every ``every``-th frame
-    to ``out`` (.gif). Returns the episode's metrics (or the partial ones)."""
+    to ``out`` (.gif); ``view`` is passed to the environment's ``render`` (None: its
+    default view). Returns the episode's metrics (or the partial ones)."""
     from PIL import Image
 
     from swarmdrl.envs import make
@@ -76,7 +77,11 @@ def render_clip(
     else:
         env, act = run_policy(Path(policy), seed, params or {})
         obs, _ = env.reset(seed=seed)
-    frames = [env.render(0, view)]
+
+    def render() -> np.ndarray:
+        return env.render(0) if view is None else env.render(0, view)
+
+    frames = [render()]
     episode: dict[str, Any] = {}
     for t in range(steps):
         obs, _, _, _, info = env.step(act(obs))
@@ -84,7 +89,7 @@ def render_clip(
             episode = {k: np.asarray(v[0]).item() for k, v in info["episode"].items()}
             break
         if t % every == 0:
-            frames.append(env.render(0, view))
+            frames.append(render())
     images = [Image.fromarray(f) for f in frames]
     duration = int(1000 * decision_seconds * every / 2)  # played at twice real time
     atomic_write(out, lambda f: images[0].save(f, format="GIF", save_all=True,
