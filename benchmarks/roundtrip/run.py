@@ -6,7 +6,6 @@ the same scene in VMAS (no camera) and our physics kernel alone.
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from pathlib import Path

@@ -28,6 +28,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from swarmdrl.algos.dqn import DQNConfig
 from swarmdrl.algos.ppo import PPOConfig
 from swarmdrl.curriculum import CurriculumConfig
 from swarmdrl.envs import env_class, resolve
@@ -80,12 +81,19 @@ class EnvConfig:
 
 @dataclass
 class ExperimentConfig:
-    """A whole experiment: ``[run]``, ``[env]`` and ``[ppo]``."""
+    """A whole experiment: ``[run]``, ``[env]`` and ``[ppo]``, or ``[dqn]`` to train with
+    DQN instead."""
 
     run: RunConfig = field(default_factory=RunConfig)
     env: EnvConfig = field(default_factory=EnvConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
+    dqn: DQNConfig | None = param(None, doc="DQN hyper-parameters: train with DQN (optional)")
     curriculum: CurriculumConfig | None = param(None, doc="lessons and teacher (optional)")
+
+    @property
+    def algo(self) -> str:
+        """``"dqn"`` or ``"ppo"``: the learner, and its key in checkpoints."""
+        return "ppo" if self.dqn is None else "dqn"
 
     def validate(self, where: str) -> None:
         if self.curriculum is None or self.env.name.startswith("gym:"):

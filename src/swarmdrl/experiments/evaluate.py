@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from swarmdrl.algos.dqn import DQN
 from swarmdrl.algos.ppo import ActorCritic
 from swarmdrl.envs.core import BatchedEnv
 from swarmdrl.experiments.train import (
@@ -20,16 +22,11 @@ from swarmdrl.experiments.train import (
 )
 from swarmdrl.io import write_csv, write_json
 
+Policy = Callable[[Any], np.ndarray]  # batched observations -> actions [E, N, B]
+
 
 @torch.inference_mode()
-def evaluate(
-    policy: ActorCritic,
-    env: BatchedEnv,
-    episodes: int,
-    deterministic: bool = True,
-    seed: int = 0,
-    device: str = "cpu",
-) -> list[dict[str, Any]]:
+def evaluate(policy: Policy, env: BatchedEnv, episodes: int, seed: int = 0) -> list[dict[str, Any]]:
     """Run ``policy`` on ``env`` until ``episodes`` episodes have finished.
 
     Returns:
@@ -37,12 +34,9 @@ def evaluate(
     """
     torch.manual_seed(seed)
     obs, _ = env.reset(seed=seed)
-    M = env.num_envs * env.num_agents
     rows: list[dict[str, Any]] = []
     while len(rows) < episodes:
-        flat = torch.as_tensor(obs.reshape(M, -1), dtype=torch.float32, device=device)
-        actions = policy.act(flat, deterministic).cpu().numpy()
-        obs, _, _, _, info = env.step(actions.reshape(env.num_envs, env.num_agents, -1))
+        obs, _, _, _, info = env.step(policy(obs))
         if "_episode" in info:
             for e in np.flatnonzero(info["_episode"]):
                 rows.append({k: np.asarray(v[e]).item() for k, v in info["episode"].items()})
@@ -94,13 +88,13 @@ def evaluate_run(
         cur = cfg.curriculum
         env_params = dict(cur.lessons[cur.target % len(cur.lessons)])
     env = make_env(cfg, seed, env_params)
-    policy = policy_for(cfg, state, env, device)
-    rows = evaluate(policy, env, episodes, deterministic, seed, device)
+    policy = policy_for(cfg, state, env, device, deterministic)
+    rows = evaluate(policy, env, episodes, seed)
     env.close()
     result = {
         "run_dir": str(run_dir),
         "checkpoint": checkpoint,
-        "agent_steps": state["ppo"]["agent_steps"],
+        "agent_steps": state[cfg.algo]["agent_steps"],
         "episodes": len(rows),
         "deterministic": deterministic,
         "metrics": summarise(rows),
@@ -111,9 +105,24 @@ def evaluate_run(
     return result
 
 
-def policy_for(cfg, state: dict[str, Any], env: BatchedEnv, device: str = "cpu") -> ActorCritic:
-    """The trained network of a checkpoint ``state`` for ``env``'s spaces."""
+def policy_for(
+    cfg, state: dict[str, Any], env: BatchedEnv, device: str = "cpu", deterministic: bool = True
+) -> Policy:
+    """The trained policy of a checkpoint ``state`` acting on ``env``: PPO's actor
+    (its most likely actions when ``deterministic``, else sampled) or DQN's Q-network
+    (greedy, or epsilon-greedy with ``eval_epsilon`` when not ``deterministic``)."""
+    E, N = env.num_envs, env.num_agents
+    if cfg.dqn is not None:
+        agent = DQN(env, cfg.dqn, seed=cfg.run.seed, device=device)
+        agent.net.load_state_dict(state["dqn"]["policy"])
+        eps = 0.0 if deterministic else cfg.dqn.eval_epsilon
+        return lambda obs: agent.act(obs, eps)
     obs_dim = int(np.prod(env.observation_space.shape))
-    policy = ActorCritic(obs_dim, [int(n) for n in env.action_space.nvec], cfg.ppo).to(device)
-    policy.load_state_dict(state["ppo"]["policy"])
-    return policy
+    net = ActorCritic(obs_dim, [int(n) for n in env.action_space.nvec], cfg.ppo).to(device)
+    net.load_state_dict(state["ppo"]["policy"])
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        flat = torch.as_tensor(obs.reshape(E * N, -1), dtype=torch.float32, device=device)
+        return net.act(flat, deterministic).cpu().numpy().reshape(E, N, -1)
+
+    return act

@@ -26,8 +26,6 @@ def demo_policy(spec: str, env: Any, seed: int = 0):
 def run_policy(run: Path, seed: int, params: dict[str, Any]):
     """One environment as run ``run`` trained in (``params`` fixed in every episode, its
     curriculum off) and the run's stochastic policy (final checkpoint, else latest)."""
-    import torch
-
     from swarmdrl.experiments.evaluate import policy_for
     from swarmdrl.experiments.train import FINAL, LATEST, load_checkpoint, load_run_config, make_env
 
@@ -38,14 +36,8 @@ def run_policy(run: Path, seed: int, params: dict[str, Any]):
     cfg = load_run_config(run)
     cfg.env.num_envs = 1
     env = make_env(cfg, seed, params)
-    net = policy_for(
-        cfg, load_checkpoint(run / FINAL if (run / FINAL).exists() else run / LATEST), env
-    )
-
-    def act(obs: np.ndarray) -> np.ndarray:
-        flat = torch.as_tensor(obs.reshape(env.num_agents, -1), dtype=torch.float32)
-        return net.act(flat).numpy().reshape(1, env.num_agents, -1)
-
+    state = load_checkpoint(run / FINAL if (run / FINAL).exists() else run / LATEST)
+    act = policy_for(cfg, state, env, deterministic=False)
     return env, act
 
 

@@ -1,10 +1,10 @@
-"""One training run: environment + PPO + recording + checkpoints, resumable.
+"""One training run: environment + PPO (or DQN) + recording + checkpoints, resumable.
 
 Run folder layout (``out_dir/name/seed_K``)::
 
     config.toml          the resolved configuration of this run
     episodes.csv         one row per finished episode (update, agent_step, env, metrics)
-    updates.csv          one row per PPO update (losses, KL, samples/s, ...)
+    updates.csv          one row per PPO update / DQN iteration (losses, samples/s, ...)
     tb/                  TensorBoard events
     checkpoints/latest.pt, final.pt, best.pt (best mean reward of the last 50 episodes
                          on the target lesson, judged at each checkpoint)
@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from swarmdrl.algos.dqn import DQN
 from swarmdrl.algos.ppo import PPO
 from swarmdrl.curriculum import CurriculumWrapper, NoCurriculum, make_teacher
 from swarmdrl.envs import make
@@ -122,7 +123,7 @@ def train(
     progress: bool = True,
     position: int = 0,
 ) -> dict[str, Any]:
-    """Train PPO as ``cfg`` says; returns the run's summary.
+    """Train PPO (DQN where ``cfg.dqn`` is set) as ``cfg`` says; returns the run's summary.
 
     Args:
         cfg: the validated experiment configuration (its ``run.seed`` is this run's seed).
@@ -150,14 +151,16 @@ def train(
     torch.set_num_threads(cfg.run.threads)
     seed_everything(seed)
     env = make_env(cfg, seed)
-    ppo = PPO(
-        env, cfg.ppo, seed=seed, device=cfg.run.device, total_agent_steps=cfg.run.total_agent_steps
+    # both learners offer collect() -> episodes, learn() -> stats, agent_steps, updates
+    learner, hyper = (PPO, cfg.ppo) if cfg.dqn is None else (DQN, cfg.dqn)
+    ppo = learner(
+        env, hyper, seed=seed, device=cfg.run.device, total_agent_steps=cfg.run.total_agent_steps
     )
     rows_kept = None
     best = BestTracker(cfg)
     if resume and ckpt_path.exists():
         state = load_checkpoint(ckpt_path, cfg.run.device)
-        ppo.load_state_dict(state["ppo"])
+        ppo.load_state_dict(state[cfg.algo])
         rows_kept = state["rows"]
         best = BestTracker(cfg, best=state.get("best", -np.inf))
         random.setstate(state["python_rng"])
@@ -178,7 +181,7 @@ def train(
         save_checkpoint(
             path,
             {
-                "ppo": ppo.state_dict(),
+                cfg.algo: ppo.state_dict(),
                 "rows": rec.rows(),
                 "python_rng": random.getstate(),
                 "numpy_rng": np.random.get_state(),  # noqa: NPY002

@@ -1,0 +1,511 @@
+"""Deep Q-learning for a swarm: one Q-network shared by every robot of every environment.
+
+Reads top to bottom: hyper-parameters (:class:`DQNConfig`, thesis Section 5.2.5 values as
+defaults), the networks (an MLP for vector observations; for camera observations the
+network of thesis Fig. 5.5 with its deconvnet decoder, :class:`CameraQNet`), the replay
+buffer (uniform or prioritized), the epsilon schedule, the loss of Eq. 5.4, and
+:class:`DQN`, which acts epsilon-greedily for all ``E x N`` robots at once and learns
+every ``train_every`` environment steps.
+
+``MultiDiscrete`` action spaces are flattened into one discrete set (their product).
+Observations: a float ``Box`` or a ``Dict`` with a uint8 ``"image"`` ``[C, H, W]`` and
+float vectors (concatenated in key order).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from gymnasium import spaces
+from torch import nn
+
+from swarmdrl.envs.core import BatchedEnv, obs_map
+from swarmdrl.validation import param
+
+
+@dataclass
+class DQNConfig:
+    """DQN hyper-parameters. Steps are environment (decision) steps; the replay buffer
+    counts transitions (one per robot and step)."""
+
+    lr: float = param(2.5e-4, gt=0, doc="Adam learning rate")
+    gamma: float = param(0.95, ge=0, le=1, doc="discount")
+    buffer_size: int = param(3000, ge=1, doc="replay capacity, transitions")
+    batch_size: int = param(32, ge=1, doc="transitions per minibatch")
+    learning_starts: int = param(3000, ge=0, doc="env steps of exploration before learning")
+    train_every: int = param(1, ge=1, doc="env steps between updates")
+    gradient_steps: int = param(1, ge=1, doc="minibatches per update")
+    target_update: int = param(500, ge=1, doc="gradient steps between target-network copies")
+    iteration_steps: int = param(100, ge=1, doc="env steps per logged iteration")
+    eps_start: float = param(1.0, ge=0, le=1, doc="epsilon while exploring")
+    eps_end: float = param(0.1, ge=0, le=1, doc="epsilon after the decay")
+    explore_episodes: float = param(1.0, ge=0, doc="episodes at eps_start (thesis: episode 0)")
+    decay_episodes: float = param(8.0, ge=0, doc="episodes of linear decay (thesis: 1-8)")
+    episode_steps: int = param(3000, ge=1, doc="env steps per episode, for the schedule")
+    eval_epsilon: float = param(0.05, ge=0, le=1, doc="epsilon of a test run")
+    double: bool = param(False, doc="double DQN targets")
+    dueling: bool = param(False, doc="dueling value/advantage heads")
+    prioritized: bool = param(False, doc="proportional prioritized replay")
+    per_alpha: float = param(0.6, ge=0, doc="priority exponent")
+    per_beta: float = param(0.4, ge=0, le=1, doc="importance-weight exponent at the start")
+    recon_lambda: float = param(
+        1.0, ge=0, le=1, doc="lambda of Eq. 5.4: lambda Bellman + (1 - lambda) reconstruction"
+    )
+    hidden: list[int] = param(default_factory=lambda: [128], doc="fully connected layers")
+    conv_channels: int = param(32, ge=1, doc="filters of each conv layer (Fig. 5.5)")
+    max_grad_norm: float = param(10.0, gt=0, doc="gradient clipping")
+    channels_last: bool = param(False, doc="channels-last memory format for the convs")
+
+
+# -- networks ------------------------------------------------------------------------------
+def _mlp(sizes: list[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for a, b in zip(sizes[:-1], sizes[1:], strict=True):
+        layers += [nn.Linear(a, b), nn.ReLU()]
+    return nn.Sequential(*layers)
+
+
+class QHead(nn.Module):
+    """Features -> Q-values ``[B, A]``; dueling: V + A - mean(A)."""
+
+    def __init__(self, in_dim: int, n_actions: int, dueling: bool):
+        super().__init__()
+        self.dueling = dueling
+        self.q = nn.Linear(in_dim, n_actions)
+        self.v = nn.Linear(in_dim, 1) if dueling else None
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        q = self.q(h)
+        if self.v is None:
+            return q
+        return self.v(h) + q - q.mean(-1, keepdim=True)
+
+
+class MLPQNet(nn.Module):
+    """Q-network for vector observations ``[B, obs_dim]``."""
+
+    def __init__(self, obs_dim: int, n_actions: int, cfg: DQNConfig):
+        super().__init__()
+        self.body = _mlp([obs_dim, *cfg.hidden])
+        self.head = QHead(cfg.hidden[-1] if cfg.hidden else obs_dim, n_actions, cfg.dueling)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.head(self.body(obs))
+
+
+class CameraQNet(nn.Module):
+    """Thesis Fig. 5.5: three conv layers (``conv_channels`` filters, 4 x 4, stride 2)
+    over the two stacked RGB frames ``[B, 6, S, S]`` (128 -> 63 -> 30 -> 14), their output
+    concatenated with the sensor vector ``[B, V]``, FC ``hidden``, FC ``n_actions``. The
+    decoder mirrors the convs (transposed convs back to ``[B, 6, S, S]``, sigmoid); only
+    :meth:`reconstruct` runs it, never acting."""
+
+    def __init__(self, image_shape: tuple[int, ...], vec_dim: int, n_actions: int, cfg: DQNConfig):
+        super().__init__()
+        C, S, _ = image_shape
+        k = cfg.conv_channels
+        sizes = [S]
+        for _ in range(3):
+            sizes.append((sizes[-1] - 4) // 2 + 1)
+        if sizes[-1] < 1:
+            raise ValueError(f"image_size: {S} px is too small for three 4x4 stride-2 convs")
+        self.sizes = sizes
+        self.convs = nn.ModuleList(
+            [nn.Conv2d(C, k, 4, 2), nn.Conv2d(k, k, 4, 2), nn.Conv2d(k, k, 4, 2)]
+        )
+        # each transposed conv lands exactly on its encoder layer's input size
+        pads = [sizes[i] - ((sizes[i + 1] - 1) * 2 + 4) for i in range(3)]
+        self.deconvs = nn.ModuleList(
+            [nn.ConvTranspose2d(k, k, 4, 2, output_padding=pads[2]),
+             nn.ConvTranspose2d(k, k, 4, 2, output_padding=pads[1]),
+             nn.ConvTranspose2d(k, C, 4, 2, output_padding=pads[0])]
+        )  # fmt: skip
+        feat = k * sizes[-1] * sizes[-1]
+        self.body = _mlp([feat + vec_dim, *cfg.hidden])
+        self.head = QHead(cfg.hidden[-1], n_actions, cfg.dueling)
+
+    @property
+    def last_conv(self) -> nn.Module:
+        """The layer Grad-CAM looks at."""
+        return self.convs[-1]
+
+    def encode(self, image: torch.Tensor) -> torch.Tensor:
+        """uint8 or [0, 1] float ``[B, 6, S, S]`` -> feature maps ``[B, k, s, s]``."""
+        x = image.float() / 255.0 if image.dtype == torch.uint8 else image
+        for conv in self.convs:
+            x = F.relu(conv(x))
+        return x
+
+    def q_from_features(self, feat: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
+        return self.head(self.body(torch.cat([feat.flatten(1), vec], 1)))
+
+    def forward(self, image: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
+        """Q-values ``[B, n_actions]``."""
+        return self.q_from_features(self.encode(image), vec)
+
+    def decode(self, feat: torch.Tensor) -> torch.Tensor:
+        x = feat
+        for i, deconv in enumerate(self.deconvs):
+            x = deconv(x)
+            x = torch.sigmoid(x) if i == len(self.deconvs) - 1 else F.relu(x)
+        return x
+
+    def reconstruct(self, image: torch.Tensor) -> torch.Tensor:
+        """The decoder's reconstruction of ``image`` in [0, 1], same shape."""
+        return self.decode(self.encode(image))
+
+
+def make_qnet(obs_space: spaces.Space, n_actions: int, cfg: DQNConfig) -> nn.Module:
+    """The Q-network for an observation space (camera net if it has an ``"image"``)."""
+    if isinstance(obs_space, spaces.Dict):
+        vec = sum(int(np.prod(s.shape)) for k, s in obs_space.spaces.items() if k != "image")
+        return CameraQNet(obs_space["image"].shape, vec, n_actions, cfg)
+    return MLPQNet(int(np.prod(obs_space.shape)), n_actions, cfg)
+
+
+def q_values(net: nn.Module, obs: Any) -> torch.Tensor:
+    """Q ``[B, A]`` for a batch of observations (tensor, or dict of tensors)."""
+    if isinstance(net, CameraQNet):
+        return net(obs["image"], vector_of(obs))
+    return net(obs.flatten(1).float())
+
+
+def vector_of(obs: dict[str, torch.Tensor]) -> torch.Tensor:
+    """The non-image parts of a dict observation, concatenated in key order ``[B, V]``."""
+    return torch.cat([obs[k].flatten(1).float() for k in sorted(obs) if k != "image"], 1)
+
+
+# -- losses ----------------------------------------------------------------------------------
+def bellman_targets(
+    reward: torch.Tensor, next_q: torch.Tensor, terminal: torch.Tensor, gamma: float
+) -> torch.Tensor:
+    """``r + gamma * max_a' Q(s', a')``, without the bootstrap where ``terminal``
+    (``next_q``: ``[B, A]``, or ``[B]`` already chosen, e.g. double DQN)."""
+    best = next_q.max(-1).values if next_q.dim() == 2 else next_q
+    return reward + gamma * (1.0 - terminal.float()) * best
+
+
+def combined_loss(
+    q_taken: torch.Tensor,
+    target: torch.Tensor,
+    recon: torch.Tensor | None,
+    image: torch.Tensor | None,
+    lam: float,
+    weights: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """Eq. 5.4: ``lam * L_bellman + (1 - lam) * L_reconstruct``.
+
+    ``L_bellman`` is Eq. 5.2's squared error (mean over the batch, importance-weighted
+    under prioritized replay); ``L_reconstruct`` Eq. 5.3's ``1/2 ||s* - s||^2`` per pixel
+    (mean over batch, channels and pixels, images in [0, 1]). With ``lam == 1`` the
+    reconstruction is not computed.
+    """
+    td2 = (target - q_taken) ** 2
+    bellman = (td2 * weights).mean() if weights is not None else td2.mean()
+    stats = {"bellman": float(bellman.detach())}
+    if lam >= 1.0 or recon is None:
+        return bellman, stats
+    ref = image.float() / 255.0 if image.dtype == torch.uint8 else image
+    rec = 0.5 * ((recon - ref) ** 2).mean()
+    stats["reconstruction"] = float(rec.detach())
+    if lam <= 0.0:
+        return rec, stats
+    return lam * bellman + (1.0 - lam) * rec, stats
+
+
+def epsilon(step: int, cfg: DQNConfig) -> float:
+    """The thesis schedule over env steps: ``eps_start`` for ``explore_episodes``
+    episodes, linear to ``eps_end`` over ``decay_episodes`` episodes, then ``eps_end``."""
+    t0 = cfg.explore_episodes * cfg.episode_steps
+    span = cfg.decay_episodes * cfg.episode_steps
+    if step < t0:
+        return cfg.eps_start
+    if span <= 0 or step >= t0 + span:
+        return cfg.eps_end
+    return cfg.eps_start + (cfg.eps_end - cfg.eps_start) * (step - t0) / span
+
+
+# -- replay ----------------------------------------------------------------------------------
+class Replay:
+    """Ring buffer of transitions (observations in their own dtype: images stay uint8).
+
+    Prioritized: proportional priorities ``p^alpha`` (new transitions get the current
+    maximum), sampled with importance weights ``(N p)^-beta`` normalised by their max.
+    """
+
+    def __init__(self, obs_space: spaces.Space, capacity: int, prioritized: bool, alpha: float):
+        self.capacity, self.size, self.pos = capacity, 0, 0
+        parts = obs_space.spaces if isinstance(obs_space, spaces.Dict) else {"obs": obs_space}
+        self.keys = list(parts)
+        self.obs = {k: np.zeros((capacity, *s.shape), s.dtype) for k, s in parts.items()}
+        self.next_obs = {k: np.zeros_like(v) for k, v in self.obs.items()}
+        self.action = np.zeros(capacity, np.int64)
+        self.reward = np.zeros(capacity, np.float32)
+        self.terminal = np.zeros(capacity, np.bool_)
+        self.prioritized, self.alpha = prioritized, alpha
+        self.priority = np.zeros(capacity, np.float64)
+
+    def add(self, obs: dict, action: np.ndarray, reward: np.ndarray, next_obs: dict,
+            terminal: np.ndarray) -> None:  # fmt: skip
+        """Add ``n`` transitions (each array's first axis)."""
+        n = len(action)
+        idx = (self.pos + np.arange(n)) % self.capacity
+        if n > self.capacity:  # only the newest fit
+            idx, sl = idx[-self.capacity :], slice(n - self.capacity, n)
+        else:
+            sl = slice(0, n)
+        for k in self.keys:
+            self.obs[k][idx] = obs[k][sl]
+            self.next_obs[k][idx] = next_obs[k][sl]
+        self.action[idx], self.reward[idx], self.terminal[idx] = (
+            action[sl],
+            reward[sl],
+            terminal[sl],
+        )
+        top = self.priority[: self.size].max() if self.size else 1.0
+        self.priority[idx] = top
+        self.pos = int((self.pos + n) % self.capacity)
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, n: int, rng: np.random.Generator, beta: float):
+        """Indices ``[n]`` and importance weights ``[n]`` (ones when uniform)."""
+        if not self.prioritized:
+            return rng.integers(0, self.size, n), np.ones(n, np.float32)
+        p = self.priority[: self.size] ** self.alpha
+        p /= p.sum()
+        idx = rng.choice(self.size, n, p=p)
+        w = (self.size * p[idx]) ** (-beta)
+        return idx, (w / w.max()).astype(np.float32)
+
+    def update_priorities(self, idx: np.ndarray, td: np.ndarray) -> None:
+        self.priority[idx] = np.abs(td) + 1e-6
+
+    def state_dict(self) -> dict[str, Any]:
+        return {k: copy.deepcopy(v) for k, v in vars(self).items()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        vars(self).update(state)
+
+
+# -- the learner -------------------------------------------------------------------------------
+class DQN:
+    """Shared-Q DQN over a batched environment.
+
+    The training loop of :mod:`swarmdrl.experiments.train` drives it like PPO:
+    :meth:`collect` runs ``iteration_steps`` environment steps (acting epsilon-greedily,
+    storing one transition per active robot, updating every ``train_every`` steps) and
+    returns the finished episodes; :meth:`learn` returns that iteration's statistics.
+    """
+
+    def __init__(
+        self,
+        env: BatchedEnv,
+        cfg: DQNConfig,
+        seed: int = 0,
+        device: str = "cpu",
+        total_agent_steps: int | None = None,
+    ):
+        self.env, self.cfg, self.device = env, cfg, torch.device(device)
+        self.nvec = np.asarray(env.action_space.nvec)
+        self.n_actions = int(np.prod(self.nvec))
+        self.net = make_qnet(env.observation_space, self.n_actions, cfg).to(self.device)
+        self.target = make_qnet(env.observation_space, self.n_actions, cfg).to(self.device)
+        if cfg.channels_last:
+            self.net = self.net.to(memory_format=torch.channels_last)
+            self.target = self.target.to(memory_format=torch.channels_last)
+        self.target.load_state_dict(self.net.state_dict())
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
+        self.replay = Replay(env.observation_space, cfg.buffer_size, cfg.prioritized,
+                             cfg.per_alpha)  # fmt: skip
+        self.rng = np.random.default_rng(seed)
+        self.total_agent_steps = total_agent_steps
+        self.agent_steps = self.env_steps = self.updates = self.gradient_steps = 0
+        self.replaced = 0
+        self.obs, _ = env.reset(seed=seed)
+        self._losses: list[dict[str, float]] = []
+
+    # acting -------------------------------------------------------------------------------
+    @torch.inference_mode()
+    def greedy(self, obs: Any) -> np.ndarray:
+        """Greedy flat actions ``[E * N]`` (no decoder runs)."""
+        return q_values(self.net, self._batch(obs)).argmax(-1).cpu().numpy()
+
+    def _batch(self, obs: Any) -> Any:
+        E, N = self.env.num_envs, self.env.num_agents
+        t = obs_map(
+            lambda v: torch.as_tensor(v, device=self.device).reshape(E * N, *v.shape[2:]), obs
+        )
+        if self.cfg.channels_last and isinstance(t, dict):
+            t["image"] = t["image"].contiguous(memory_format=torch.channels_last)
+        return t
+
+    def act(self, obs: Any, eps: float) -> np.ndarray:
+        """Epsilon-greedy actions ``[E, N, B]`` for every robot."""
+        M = self.env.num_envs * self.env.num_agents
+        flat = self.rng.integers(0, self.n_actions, M)
+        explore = self.rng.random(M) < eps
+        if not explore.all():
+            flat = np.where(explore, flat, self.greedy(obs))
+        return self.unflatten(flat).reshape(self.env.num_envs, self.env.num_agents, -1)
+
+    def unflatten(self, flat: np.ndarray) -> np.ndarray:
+        """Flat action indices ``[M]`` -> ``MultiDiscrete`` branches ``[M, B]``."""
+        return np.stack(np.unravel_index(flat, tuple(self.nvec)), -1)
+
+    def flatten(self, actions: np.ndarray) -> np.ndarray:
+        return np.ravel_multi_index(tuple(np.moveaxis(actions, -1, 0)), tuple(self.nvec))
+
+    # the loop -----------------------------------------------------------------------------
+    def collect(self) -> list[dict[str, Any]]:
+        """``iteration_steps`` environment steps with learning as scheduled."""
+        env, cfg = self.env, self.cfg
+        E, N = env.num_envs, env.num_agents
+        episodes: list[dict[str, Any]] = []
+        self._losses: list[dict[str, float]] = []
+        for _ in range(cfg.iteration_steps):
+            m = env.active.reshape(-1).copy()
+            actions = self.act(self.obs, epsilon(self.env_steps, cfg))
+            flat_obs = _flat_rows(self.obs, m)  # a copy: envs may reuse their obs buffers
+            next_obs, reward, term, trunc, info = env.step(actions)
+            executed = np.asarray(info.get("executed_action", actions)).reshape(E, N, -1)
+            if "action_replaced" in info:
+                self.replaced += int((info["action_replaced"].reshape(-1) & m).sum())
+            real_next = next_obs
+            if "_episode" in info:
+                done = info["_episode"]
+                real_next = _where_done(done, info["final_obs"], next_obs)
+                for e in np.flatnonzero(done):
+                    row = {k: np.asarray(v[e]).item() for k, v in info["episode"].items()}
+                    row["env"] = int(e)
+                    row["agent_step"] = self.agent_steps
+                    episodes.append(row)
+            flat_next = _flat_rows(real_next, m)
+            self.replay.add(flat_obs, self.flatten(executed.reshape(E * N, -1))[m],
+                            reward.reshape(-1)[m], flat_next, term.reshape(-1)[m])  # fmt: skip
+            self.obs = next_obs
+            self.env_steps += 1
+            self.agent_steps += int(m.sum())
+            if self.env_steps >= cfg.learning_starts and self.env_steps % cfg.train_every == 0:
+                for _ in range(cfg.gradient_steps):
+                    self._losses.append(self.update())
+        self.updates += 1
+        return episodes
+
+    def learn(self) -> dict[str, float]:
+        """Statistics of the last :meth:`collect`'s updates (means)."""
+        stats: dict[str, float] = {"epsilon": epsilon(self.env_steps, self.cfg),
+                                   "gradient_steps": float(len(self._losses))}  # fmt: skip
+        for key in self._losses[0] if self._losses else ():
+            stats[key] = float(np.mean([s[key] for s in self._losses]))
+        return stats
+
+    def update(self) -> dict[str, float]:
+        """One gradient step on a minibatch of ``batch_size`` transitions."""
+        cfg, rb = self.cfg, self.replay
+        beta = cfg.per_beta
+        if self.total_agent_steps:
+            beta += (1.0 - cfg.per_beta) * min(1.0, self.agent_steps / self.total_agent_steps)
+        idx, w = rb.sample(cfg.batch_size, self.rng, beta)
+        dev = self.device
+
+        def batch(store: dict[str, np.ndarray]) -> Any:
+            t = {k: torch.as_tensor(v[idx], device=dev) for k, v in store.items()}
+            if cfg.channels_last and "image" in t:
+                t["image"] = t["image"].contiguous(memory_format=torch.channels_last)
+            return t if isinstance(self.env.observation_space, spaces.Dict) else t["obs"]
+
+        obs, nxt = batch(rb.obs), batch(rb.next_obs)
+        action = torch.as_tensor(rb.action[idx], device=dev)
+        reward = torch.as_tensor(rb.reward[idx], device=dev)
+        terminal = torch.as_tensor(rb.terminal[idx], device=dev)
+        with torch.no_grad():
+            next_q = q_values(self.target, nxt)
+            if cfg.double:  # the online net chooses, the target net evaluates
+                choice = q_values(self.net, nxt).argmax(-1, keepdim=True)
+                next_q = next_q.gather(1, choice).squeeze(1)
+            target = bellman_targets(reward, next_q, terminal, cfg.gamma)
+        recon, image = None, None
+        if isinstance(self.net, CameraQNet):
+            feat = self.net.encode(obs["image"])
+            q = self.net.q_from_features(feat, vector_of(obs))
+            if cfg.recon_lambda < 1.0:
+                recon, image = self.net.decode(feat), obs["image"]
+        else:
+            q = q_values(self.net, obs)
+        q_taken = q.gather(1, action[:, None]).squeeze(1)
+        weights = torch.as_tensor(w, device=dev) if cfg.prioritized else None
+        loss, stats = combined_loss(q_taken, target, recon, image, cfg.recon_lambda, weights)
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        nn.utils.clip_grad_norm_(self.net.parameters(), cfg.max_grad_norm)
+        self.optimizer.step()
+        if cfg.prioritized:
+            rb.update_priorities(idx, (target - q_taken).detach().cpu().numpy())
+        self.gradient_steps += 1
+        if self.gradient_steps % cfg.target_update == 0:
+            self.target.load_state_dict(self.net.state_dict())
+        stats.update(loss=float(loss), q_mean=float(q_taken.mean()))
+        return stats
+
+    # checkpoints ---------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Everything to continue exactly: networks, optimiser, replay, RNG, env state."""
+        try:
+            env_state = self.env.get_state()
+        except NotImplementedError:
+            env_state = None
+        return {
+            "policy": self.net.state_dict(),
+            "target": self.target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "replay": self.replay.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "counters": (
+                self.agent_steps,
+                self.env_steps,
+                self.updates,
+                self.gradient_steps,
+                self.replaced,
+            ),  # fmt: skip
+            "agent_steps": self.agent_steps,
+            "env_state": env_state,
+            "obs": obs_map(lambda v: v.copy(), self.obs) if env_state is not None else None,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.net.load_state_dict(state["policy"])
+        self.target.load_state_dict(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.replay.load_state_dict(state["replay"])
+        self.rng.bit_generator.state = state["rng"]
+        (self.agent_steps, self.env_steps, self.updates, self.gradient_steps,
+         self.replaced) = state["counters"]  # fmt: skip
+        if state["env_state"] is not None:
+            self.env.set_state(state["env_state"])
+            self.obs = state["obs"]
+        else:
+            self.obs, _ = self.env.reset(seed=int(self.rng.integers(2**31)))
+
+
+def _where_done(done: np.ndarray, final_obs: Any, next_obs: Any) -> Any:
+    """Per environment: ``final_obs`` where its episode ended, else ``next_obs``."""
+
+    def pick(f: np.ndarray, n: np.ndarray) -> np.ndarray:
+        out = n.copy()
+        out[done] = f[done]
+        return out
+
+    if isinstance(next_obs, dict):
+        return {k: pick(final_obs[k], next_obs[k]) for k in next_obs}
+    return pick(final_obs, next_obs)
+
+
+def _flat_rows(obs: Any, mask: np.ndarray) -> dict[str, np.ndarray]:
+    """``[E, N, ...]`` observations -> the rows of ``mask`` (``[E * N]``), as a dict."""
+    parts = obs if isinstance(obs, dict) else {"obs": obs}
+    return {k: v.reshape(-1, *v.shape[2:])[mask] for k, v in parts.items()}

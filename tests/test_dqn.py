@@ -1,0 +1,127 @@
+"""DQN (thesis ch. 5): targets, schedule, the Eq. 5.4 loss, the Fig. 5.5 network, learning."""
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from swarmdrl.algos.dqn import (
+    DQN,
+    CameraQNet,
+    DQNConfig,
+    bellman_targets,
+    combined_loss,
+    epsilon,
+)
+from swarmdrl.envs import make
+from swarmdrl.experiments.config import config_from_dict
+from swarmdrl.experiments.train import train
+
+
+def test_bellman_targets_bootstrap_only_non_terminal_transitions():
+    reward = torch.tensor([1.0, -1.0, 0.5])
+    next_q = torch.tensor([[0.0, 2.0], [3.0, 1.0], [-1.0, -2.0]])
+    terminal = torch.tensor([False, True, False])
+    out = bellman_targets(reward, next_q, terminal, gamma=0.9)
+    assert torch.allclose(out, torch.tensor([1.0 + 0.9 * 2.0, -1.0, 0.5 + 0.9 * -1.0]))
+
+
+def test_epsilon_schedule_breakpoints():
+    cfg = DQNConfig()  # thesis: 1.0 in episode 0, linear over episodes 1-8, 0.1 from 9
+    T = cfg.episode_steps
+    assert epsilon(0, cfg) == epsilon(T - 1, cfg) == 1.0
+    assert epsilon(T, cfg) == pytest.approx(1.0)
+    assert epsilon(T + 4 * T, cfg) == pytest.approx(0.55)
+    assert epsilon(9 * T, cfg) == pytest.approx(0.1)
+    assert epsilon(50 * T, cfg) == pytest.approx(0.1)
+
+
+def test_lambda_one_is_exactly_dqn_and_lambda_zero_exactly_reconstruction():
+    g = torch.Generator().manual_seed(0)
+    q, target = torch.randn(8, generator=g), torch.randn(8, generator=g)
+    image = torch.randint(0, 256, (8, 6, 16, 16), dtype=torch.uint8, generator=g)
+    recon = torch.rand(8, 6, 16, 16, generator=g)
+    dqn_loss = ((target - q) ** 2).mean()
+    rec_loss = 0.5 * ((recon - image.float() / 255) ** 2).mean()
+    assert torch.equal(combined_loss(q, target, recon, image, 1.0)[0], dqn_loss)
+    assert torch.equal(combined_loss(q, target, recon, image, 0.0)[0], rec_loss)
+    mixed = combined_loss(q, target, recon, image, 0.5)[0]
+    assert mixed == pytest.approx(0.5 * float(dqn_loss) + 0.5 * float(rec_loss))
+
+
+@pytest.mark.parametrize(("size", "sizes"), [(128, [128, 63, 30, 14]), (64, [64, 31, 14, 6])])
+def test_the_decoder_reconstructs_the_input_size(size, sizes):
+    net = CameraQNet((6, size, size), 12, 6, DQNConfig())
+    assert net.sizes == sizes
+    image = torch.randint(0, 256, (2, 6, size, size), dtype=torch.uint8)
+    assert net.reconstruct(image).shape == (2, 6, size, size)
+    assert net(image, torch.zeros(2, 12)).shape == (2, 6)
+
+
+def test_acting_never_runs_the_decoder():
+    env = make("roundtrip", num_envs=1, seed=0, image_size=32, num_agents=4)
+    agent = DQN(env, DQNConfig(recon_lambda=0.5))
+    calls = []
+    for d in agent.net.deconvs:
+        d.register_forward_hook(lambda *a: calls.append(1))
+    actions = agent.act(agent.obs, eps=0.0)
+    assert actions.shape == (1, 4, 1) and not calls
+
+
+def test_one_update_of_each_variant_on_camera_observations():
+    env = make("roundtrip", num_envs=1, seed=0, image_size=32, num_agents=4)
+    for kw in ({}, {"double": True}, {"dueling": True}, {"prioritized": True}):
+        cfg = DQNConfig(learning_starts=2, iteration_steps=4, batch_size=8, recon_lambda=0.5, **kw)
+        agent = DQN(env, cfg)
+        agent.collect()
+        stats = agent.learn()
+        assert stats["gradient_steps"] == 3 and np.isfinite(stats["loss"])
+        assert "reconstruction" in stats
+
+
+def test_prioritized_replay_samples_large_errors_more_often():
+    env = make("reach", num_envs=1, seed=0, num_agents=4)
+    agent = DQN(env, DQNConfig(prioritized=True, buffer_size=100, learning_starts=10**9))
+    for _ in range(25):
+        agent.collect()
+    rb = agent.replay
+    td = np.full(rb.size, 0.01)
+    td[:10] = 10.0
+    rb.update_priorities(np.arange(rb.size), td)
+    idx, w = rb.sample(2000, np.random.default_rng(0), beta=1.0)
+    assert (idx < 10).mean() > 0.8  # 10 of 100 transitions: 0.1 if uniform
+    assert w[idx < 10].max() < w[idx >= 10].min() + 1e-6  # frequent ones weigh less
+
+
+def test_resume_from_a_state_dict_continues_exactly():
+    def agent():
+        env = make("reach", num_envs=2, seed=0, num_agents=4)
+        return DQN(env, DQNConfig(learning_starts=5, iteration_steps=10, batch_size=16), seed=1)
+
+    a = agent()
+    a.collect()
+    state = copy.deepcopy(a.state_dict())  # as saved to a file: not live references
+    a.collect()
+    a.collect()
+    b = agent()
+    b.load_state_dict(state)
+    b.collect()
+    b.collect()
+    for pa, pb in zip(a.net.parameters(), b.net.parameters(), strict=True):
+        assert torch.equal(pa, pb)
+
+
+def test_dqn_learns_the_reach_task_in_seconds(tmp_path):
+    torch.set_num_threads(1)
+    cfg = config_from_dict({
+        "run": {"name": "dqn-reach", "out_dir": str(tmp_path), "total_agent_steps": 60_000,
+                "tensorboard": False},
+        "env": {"name": "reach-v0", "num_envs": 8, "params": {"num_agents": 4}},
+        "dqn": {"lr": 1e-3, "gamma": 0.9, "buffer_size": 20_000, "batch_size": 128,
+                "learning_starts": 100, "target_update": 100, "episode_steps": 50,
+                "explore_episodes": 0, "decay_episodes": 20, "eps_end": 0.05,
+                "iteration_steps": 50, "hidden": [64, 64]},
+    })  # fmt: skip
+    summary = train(cfg, progress=False)
+    assert summary["final"]["arrivals"] >= 3.5  # of 4; random actions reach about 1
