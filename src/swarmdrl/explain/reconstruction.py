@@ -1,0 +1,47 @@
+"""Deconvnet reconstruction snapshots: a camera frame beside what the decoder rebuilds
+from the conv features (thesis Figs. 5.7-5.10)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from swarmdrl.io import atomic_write
+
+
+@torch.no_grad()
+def reconstruct(net: torch.nn.Module, images: np.ndarray) -> np.ndarray:
+    """``net.reconstruct`` of uint8 images ``[B, C, H, W]`` as uint8, same shape."""
+    rec = net.reconstruct(torch.as_tensor(images))
+    return (rec.clamp(0, 1) * 255).round().to(torch.uint8).numpy()
+
+
+def save_snapshot(
+    net: torch.nn.Module, images: np.ndarray, path: str | Path, title: str = ""
+) -> Path:
+    """PNG of the current frames (channels 3-5 of ``images [B, 6, H, W]``) above their
+    reconstructions."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rec = reconstruct(net, images)
+    n = len(images)
+    fig, axes = plt.subplots(2, n, figsize=(2.2 * n, 4.6), squeeze=False)
+    for i in range(n):
+        axes[0, i].imshow(images[i, 3:6].transpose(1, 2, 0))
+        axes[1, i].imshow(rec[i, 3:6].transpose(1, 2, 0))
+        for ax in axes[:, i]:
+            ax.set_xticks([])
+            ax.set_yticks([])
+    axes[0, 0].set_ylabel("input")
+    axes[1, 0].set_ylabel("reconstruction")
+    if title:
+        fig.suptitle(title, fontsize=9)
+    path = Path(path)
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"))
+    plt.close(fig)
+    return path
