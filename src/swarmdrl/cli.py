@@ -102,8 +102,20 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    if args.experiment == "roundtrip":
+        from swarmdrl.experiments import chapter5
+
+        part = args.part or "lambda"
+        out = args.out or f"runs/chapter5-{args.preset}"
+        report = chapter5.reproduce(part, args.preset, args.seeds, out, args.workers, args.set,
+                                    not args.no_progress)  # fmt: skip
+        print(f"report: {report}\n")
+        print((report / f"chapter5_{part}.md").read_text())
+        return 0
     if args.experiment != "walljump":
-        raise ConfigError(f"experiment: got {args.experiment!r}, allowed: walljump")
+        raise ConfigError(f"experiment: got {args.experiment!r}, allowed: walljump, roundtrip")
+    if args.preset not in ("quick", "full"):
+        raise ConfigError(f"preset: got {args.preset!r}, allowed for walljump: quick, full")
     from swarmdrl.experiments.chapter3 import reproduce
 
     out = args.out or f"runs/chapter3-{args.preset}"
@@ -201,8 +213,19 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(fn=_render)
 
     x = sub.add_parser("reproduce", help="a thesis experiment end to end, with its report")
-    x.add_argument("experiment", help="walljump (chapter 3)")
-    x.add_argument("--preset", default="quick", choices=["quick", "full"])
+    x.add_argument("experiment", help="walljump (chapter 3) or roundtrip (chapter 5)")
+    x.add_argument(
+        "--experiment",
+        dest="part",
+        choices=["lambda", "rewards", "occlusion"],
+        help="roundtrip: which chapter 5 experiment (default: lambda)",
+    )
+    x.add_argument(
+        "--preset",
+        default="quick",
+        choices=["quick", "full", "thesis"],
+        help="roundtrip also has 'thesis' (the thesis' schedule at 128 px)",
+    )
     x.add_argument("--seeds", type=int, help="seeds per method (default: the preset's)")
     x.add_argument("--out", help="folder of the runs and the report")
     x.add_argument("--workers", type=int, default=2, help="parallel processes")

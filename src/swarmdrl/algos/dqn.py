@@ -449,7 +449,7 @@ class DQN:
         self.gradient_steps += 1
         if self.gradient_steps % cfg.target_update == 0:
             self.target.load_state_dict(self.net.state_dict())
-        stats.update(loss=float(loss), q_mean=float(q_taken.mean()))
+        stats.update(loss=float(loss.detach()), q_mean=float(q_taken.detach().mean()))
         return stats
 
     # checkpoints ---------------------------------------------------------------------------

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,11 +20,12 @@ class SeedJob:
     overwrite: bool
     position: int
     progress: bool
+    callback: Callable[..., None] | None = None  # a module-level function: picklable
 
 
 def run_job(job: SeedJob) -> dict[str, Any]:  # module level: picklable for worker processes
     return train(job.cfg, resume=job.resume, overwrite=job.overwrite,
-                 progress=job.progress, position=job.position)  # fmt: skip
+                 progress=job.progress, position=job.position, callback=job.callback)  # fmt: skip
 
 
 def run_seeds(

@@ -17,6 +17,7 @@ import dataclasses
 import random
 import shutil
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -122,6 +123,7 @@ def train(
     overwrite: bool = False,
     progress: bool = True,
     position: int = 0,
+    callback: Callable[[Any, Path, list[dict[str, Any]]], None] | None = None,
 ) -> dict[str, Any]:
     """Train PPO (DQN where ``cfg.dqn`` is set) as ``cfg`` says; returns the run's summary.
 
@@ -131,6 +133,8 @@ def train(
         resume: continue from ``checkpoints/latest.pt`` if it exists.
         overwrite: discard earlier results in ``run_dir`` (otherwise refused).
         progress: show a progress bar (``position`` stacks bars of parallel seeds).
+        callback: called after each iteration with (learner, run_dir, finished episodes),
+            e.g. to save reconstruction snapshots.
 
     Raises:
         RunExistsError: ``run_dir`` holds results and neither ``resume`` nor ``overwrite``.
@@ -199,6 +203,8 @@ def train(
             stats = ppo.learn()
             stats["samples_per_s"] = (ppo.agent_steps - before) / (time.perf_counter() - t0)
             rec.log(ppo.updates, ppo.agent_steps, episodes, stats)
+            if callback is not None:
+                callback(ppo, run_dir, episodes)
             recent = (recent + episodes)[-100:]
             best.add(episodes)
             bar.update(min(ppo.agent_steps, total) - bar.n)

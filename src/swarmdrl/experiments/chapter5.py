@@ -1,0 +1,351 @@
+"""Chapter 5 reproduction: a camera-driven DQN swarm on the round trip, and its explanations.
+
+``swarmdrl reproduce roundtrip --experiment lambda|rewards|occlusion [--preset P]``:
+
+* ``lambda``: DQN with the deconvnet loss weight lambda = 1.0, 0.5, 0.1 (reward A), K seeds
+  each: arrivals over training (Fig. 5.6) and reconstruction snapshots (Figs. 5.7-5.10).
+* ``rewards``: reward settings A, B, C (lambda 0.5), each best model tested: arrivals and
+  collisions (Fig. 5.12), Grad-CAM galleries (Figs. 5.13-5.15), swarm snapshots
+  (Figs. 5.16-5.18).
+* ``occlusion``: the best setting-A model with a grey square over every camera at five
+  places: arrivals max / min / median / std (Table 5.9), and an occlusion map of one frame.
+
+Each writes ``OUT/report-<experiment>/`` with ``chapter5_<experiment>.md``, our numbers
+beside the thesis'. Runs are shared between experiments (setting A at lambda 0.5 is one
+config) and resume: calling again continues unfinished runs and reuses finished ones.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarmdrl.experiments.config import ExperimentConfig, load_config
+from swarmdrl.experiments.executors import get_executor
+from swarmdrl.experiments.report import find_runs, read_episodes, write_report
+from swarmdrl.experiments.seeds import SeedJob, run_job
+from swarmdrl.experiments.train import BEST, FINAL, run_dir_for, with_seed
+from swarmdrl.io import atomic_write, write_csv, write_text
+
+EXPERIMENTS = ("lambda", "rewards", "occlusion")
+LAMBDAS = (1.0, 0.5, 0.1)
+SETTINGS = ("A", "B", "C")
+ROBOTS = 36
+PRESETS: dict[str, dict[str, Any]] = {
+    # the whole pipeline in minutes: tiny images, short episodes
+    "quick": {"image_size": 32, "max_steps": 200, "episodes": 6, "train_every": 4,
+              "seeds": 1, "test_episodes": 2, "occlusion_episodes": 2},
+    # what one CPU core affords for 3 seeds x 3 lambdas in an hour: 64 px, 20 episodes of
+    # 1000 steps, an update every 4 steps
+    "full": {"image_size": 64, "max_steps": 1000, "episodes": 20, "train_every": 4,
+             "seeds": 3, "test_episodes": 20, "occlusion_episodes": 10},
+    # the thesis schedule (100 episodes of 3000 steps at 128 px, 5 trials): a GPU's job
+    "thesis": {"image_size": 128, "max_steps": 3000, "episodes": 100, "train_every": 1,
+               "seeds": 5, "test_episodes": 50, "occlusion_episodes": 30},
+}  # fmt: skip
+THESIS_MAX_ARRIVALS = {1.0: 74, 0.5: 81, 0.1: 69}  # Fig. 5.6, mean of 5 trials
+THESIS_REWARDS = {
+    "A": "best arrivals; collisions low and stable",
+    "B": "fewest arrivals; most collisions",
+    "C": "fewer arrivals than A; fewest collisions",
+}
+THESIS_OCCLUSION = "upper-left and centre cut arrivals by ~70%; other places matter less"
+
+
+def trial_config(
+    preset: str, lam: float, reward: str, out: Path, extra: list[str]
+) -> ExperimentConfig:
+    """The ``roundtrip_dqn`` config of one trial under ``preset``."""
+    p = PRESETS[preset]
+    T = p["max_steps"]
+    return load_config(
+        "roundtrip_dqn",
+        [f'run.name="ch5-{preset}-lambda{lam:g}-{reward}"', f'run.out_dir="{out}"',
+         f"run.total_agent_steps={p['episodes'] * T * ROBOTS}",
+         f"env.params.image_size={p['image_size']}", f"env.params.max_steps={T}",
+         f'env.params.reward="{reward}"', f"dqn.recon_lambda={lam}", f"dqn.episode_steps={T}",
+         f"dqn.learning_starts={T}", f"dqn.train_every={p['train_every']}",
+         f"dqn.iteration_steps={max(T // 10, 1)}", *extra],
+    )  # fmt: skip
+
+
+def snapshot_callback(learner: Any, run_dir: Path, episodes: list[dict[str, Any]]) -> None:
+    """After each finished episode: the decoder's reconstruction of four robots' current
+    frames, ``snapshots/episode_K.png`` (Figs. 5.7-5.10)."""
+    from swarmdrl.explain.reconstruction import save_snapshot
+
+    if not episodes or not hasattr(learner.net, "decode"):  # lambda 1: an untrained decoder
+        return
+    k = learner.env_steps // learner.cfg.episode_steps - 1
+    images = learner.obs["image"][0, :4].copy()
+    save_snapshot(learner.net, images, run_dir / "snapshots" / f"episode_{k:03d}.png",
+                  f"lambda = {learner.cfg.recon_lambda:g}, after episode {k}")  # fmt: skip
+
+
+def _train(cfgs: list[ExperimentConfig], seeds: int, workers: int, progress: bool) -> None:
+    jobs = [SeedJob(with_seed(c, c.run.seed + s), resume=True, overwrite=False, position=i,
+                    progress=progress, callback=snapshot_callback)
+            for i, (s, c) in enumerate((s, c) for s in range(seeds) for c in cfgs)]  # fmt: skip
+    get_executor("process", workers).map(run_job, jobs)
+
+
+def best_model(cfg: ExperimentConfig) -> Path:
+    """The seed of ``cfg`` with the most arrivals in its last three episodes."""
+
+    def score(run: Path) -> float:
+        return float(read_episodes(run)["arrivals"][-3:].mean())
+
+    return max(find_runs(run_dir_for(cfg).parent), key=score)
+
+
+def _policy(run: Path, env: Any):
+    from swarmdrl.experiments.evaluate import policy_for
+    from swarmdrl.experiments.train import load_checkpoint, load_run_config
+
+    cfg = load_run_config(run)
+    ckpt = run / BEST if (run / BEST).exists() else run / FINAL
+    return policy_for(cfg, load_checkpoint(ckpt), env, deterministic=False)
+
+
+def _agent(run: Path, env: Any):
+    """A DQN on ``env`` holding the run's trained Q-network (best, else final)."""
+    from swarmdrl.algos.dqn import DQN
+    from swarmdrl.experiments.train import load_checkpoint, load_run_config
+
+    cfg = load_run_config(run)
+    agent = DQN(env, cfg.dqn, seed=cfg.run.seed)
+    ckpt = run / BEST if (run / BEST).exists() else run / FINAL
+    agent.net.load_state_dict(load_checkpoint(ckpt)["dqn"]["policy"])
+    return agent
+
+
+def _test_job(job: tuple[str, str | None, int, int]) -> list[dict[str, Any]]:
+    """Test episodes of a run's model, its cameras occluded at ``place`` (or not)."""
+    import torch
+
+    from swarmdrl.experiments.evaluate import evaluate
+    from swarmdrl.experiments.train import load_run_config, make_env
+    from swarmdrl.explain.occlusion import Occluded
+
+    torch.set_num_threads(1)  # one process per core
+    run, place, episodes, seed = job
+    cfg = load_run_config(Path(run))
+    env = make_env(cfg, seed)
+    if place is not None:
+        env = Occluded(env, place)
+    return evaluate(_policy(Path(run), env), env, episodes, seed)
+
+
+def reproduce(
+    experiment: str,
+    preset: str = "quick",
+    seeds: int | None = None,
+    out: str | Path = "runs/chapter5",
+    workers: int = 2,
+    extra: list[str] | None = None,
+    progress: bool = True,
+) -> Path:
+    """Run one chapter 5 experiment end to end; returns its report folder."""
+    if experiment not in EXPERIMENTS:
+        raise ValueError(f"experiment: got {experiment!r}, allowed: {', '.join(EXPERIMENTS)}")
+    if preset not in PRESETS:
+        raise ValueError(f"preset: got {preset!r}, allowed: {', '.join(PRESETS)}")
+    out, extra = Path(out), extra or []
+    report = out / f"report-{experiment}"
+    if experiment == "lambda":
+        seeds = seeds or PRESETS[preset]["seeds"]
+        cfgs = {lam: trial_config(preset, lam, "A", out, extra) for lam in LAMBDAS}
+        _train(list(cfgs.values()), seeds, workers, progress)
+        _lambda_report(cfgs, report, preset)
+    elif experiment == "rewards":
+        cfgs = {s: trial_config(preset, 0.5, s, out, extra) for s in SETTINGS}
+        _train(list(cfgs.values()), seeds or 1, workers, progress)
+        _rewards_report(cfgs, report, preset, workers)
+    else:
+        cfg = trial_config(preset, 0.5, "A", out, extra)
+        _train([cfg], seeds or 1, workers, progress)
+        _occlusion_report(cfg, report, preset, workers)
+    return report
+
+
+# -- reports ---------------------------------------------------------------------------------
+def _lambda_report(cfgs: dict[float, ExperimentConfig], report: Path, preset: str) -> None:
+    groups = {lam: run_dir_for(c).parent for lam, c in cfgs.items()}
+    p = PRESETS[preset]
+    write_report(list(groups.values()), report, points=p["episodes"],
+                 metrics=("arrivals", "collisions", "reward"))  # fmt: skip
+    lines = [f"# Chapter 5, lambda experiment ({preset} preset)", "",
+             f"{p['episodes']} episodes of {p['max_steps']} steps, {p['image_size']} px "
+             f"cameras, reward A, an update every {p['train_every']} steps (thesis: 100 "
+             "episodes of 3000 steps, 128 px, every step). Max arrivals: the highest "
+             "episode of the seed-mean arrivals curve (as the thesis).", "",
+             "| lambda | seeds | max arrivals (ours) | max arrivals (thesis) | "
+             "last-episode arrivals (ours) |", "|---|---|---|---|---|"]  # fmt: skip
+    rows = []
+    for lam, group in groups.items():
+        runs = find_runs(group)
+        arr = [read_episodes(r)["arrivals"] for r in runs]
+        n = min(len(a) for a in arr)
+        curve = np.mean([a[:n] for a in arr], 0)
+        last = np.array([a[n - 1] for a in arr])
+        rows.append({"lambda": lam, "seeds": len(runs), "max_arrivals": float(curve.max()),
+                     "last_mean": float(last.mean()), "last_std": float(last.std())})  # fmt: skip
+        lines.append(f"| {lam:g} | {len(runs)} | {curve.max():.1f} | {THESIS_MAX_ARRIVALS[lam]} "
+                     f"| {last.mean():.1f} ± {last.std():.1f} |")  # fmt: skip
+        snaps = sorted((runs[0] / "snapshots").glob("episode_*.png"))
+        for snap in snaps[:1] + snaps[-1:]:  # early and late, as Figs. 5.7-5.10
+            shutil.copyfile(snap, report / f"reconstruction_lambda{lam:g}_{snap.name}")
+    write_csv(report / "lambda.csv", rows, list(rows[0]))
+    lines += ["", "Figures: `curves.png` (arrivals, collisions and reward per episode, mean ± "
+              "std over seeds: Fig. 5.6), `reconstruction_lambda*_episode_*.png` (input above "
+              "reconstruction, early and late in training: Figs. 5.7-5.10)."]  # fmt: skip
+    write_text(report / "chapter5_lambda.md", "\n".join(lines) + "\n")
+
+
+def _rewards_report(
+    cfgs: dict[str, ExperimentConfig], report: Path, preset: str, workers: int
+) -> None:
+    p = PRESETS[preset]
+    best = {s: best_model(c) for s, c in cfgs.items()}
+    jobs = [(str(best[s]), None, p["test_episodes"], 10_000) for s in SETTINGS]
+    tests = dict(zip(SETTINGS, get_executor("process", workers).map(_test_job, jobs), strict=True))
+    rows = [{"setting": s, "episode": i, "arrivals": r["arrivals"], "collisions": r["collisions"]}
+            for s in SETTINGS for i, r in enumerate(tests[s])]  # fmt: skip
+    report.mkdir(parents=True, exist_ok=True)
+    write_csv(report / "tests.csv", rows, list(rows[0]))
+    _fig_tests(tests, report / "tests.png")
+    for s in SETTINGS:
+        _explain_model(best[s], s, report)
+    lines = [f"# Chapter 5, reward settings ({preset} preset)", "",
+             f"Best model of each setting (lambda 0.5), {p['test_episodes']} test episodes "
+             f"of {p['max_steps']} steps at epsilon 0.05 (thesis: 50 episodes).", "",
+             "| setting | (r_d, r_l, r_f, r_p) | arrivals (ours) | collisions (ours) | thesis |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    from swarmdrl.envs.roundtrip.env import REWARD_SETTINGS
+
+    for s in SETTINGS:
+        a = np.array([r["arrivals"] for r in tests[s]], float)
+        c = np.array([r["collisions"] for r in tests[s]], float)
+        lines.append(f"| {s} | {REWARD_SETTINGS[s]} | {a.mean():.1f} ± {a.std():.1f} | "
+                     f"{c.mean():.0f} ± {c.std():.0f} | {THESIS_REWARDS[s]} |")  # fmt: skip
+    lines += ["", "Collisions: robot-steps whose move was blocked. Figures: `tests.png` "
+              "(Fig. 5.12), `gradcam_<setting>.png` (Figs. 5.13-5.15), `swarm_<setting>.png` "
+              "(Figs. 5.16-5.18)."]  # fmt: skip
+    write_text(report / "chapter5_rewards.md", "\n".join(lines) + "\n")
+
+
+def _explain_model(run: Path, setting: str, report: Path, steps: int = 120) -> None:
+    """Grad-CAM gallery of six robots' frames and a top-down snapshot after ``steps``."""
+    import torch
+    from PIL import Image
+
+    from swarmdrl.experiments.train import load_run_config, make_env
+    from swarmdrl.explain.gradcam import ImagePolicy, gradcam, save_gallery
+
+    cfg = load_run_config(run)
+    env = make_env(cfg, 20_000)
+    agent = _agent(run, env)
+    obs, _ = env.reset(seed=20_000)
+    for _ in range(steps):
+        obs, *_ = env.step(agent.act(obs, cfg.dqn.eval_epsilon))
+    robots = np.arange(6)
+    images = torch.as_tensor(obs["image"][0, robots])
+    vec = torch.cat([torch.as_tensor(obs[k][0, robots]) for k in sorted(obs) if k != "image"], 1)
+    heats, frames, titles = [], [], []
+    names = ("stop", "forward", "left", "right", "slow left", "slow right")
+    for i, r in enumerate(robots):
+        policy = ImagePolicy(agent.net, vec[i : i + 1])
+        heat = gradcam(policy, agent.net.last_conv, images[i : i + 1])[0]
+        a = int(policy(images[i : i + 1].float() / 255).argmax())
+        heats.append(heat)
+        frames.append(obs["image"][0, r, 3:6].transpose(1, 2, 0))
+        titles.append(f"robot {r}: {names[a]}")
+    save_gallery(frames, heats, report / f"gradcam_{setting}.png", titles)
+    frame = env.render(0, "top")
+    atomic_write(report / f"swarm_{setting}.png", lambda f: Image.fromarray(frame).save(f, "PNG"))
+
+
+def _fig_tests(tests: dict[str, list[dict[str, Any]]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.2))
+    for ax, key in zip(axes, ("arrivals", "collisions"), strict=True):
+        ax.boxplot([[r[key] for r in tests[s]] for s in SETTINGS], tick_labels=list(SETTINGS))
+        ax.set_title(f"{key} per test episode")
+        ax.set_xlabel("reward setting")
+    fig.tight_layout()
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
+    plt.close(fig)
+
+
+def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers: int) -> None:
+    import torch
+
+    from swarmdrl.explain.occlusion import PLACES, occlusion_map
+
+    p = PRESETS[preset]
+    run = best_model(cfg)
+    places: list[str | None] = [None, *PLACES]
+    jobs = [(str(run), place, p["occlusion_episodes"], 30_000) for place in places]
+    results = get_executor("process", workers).map(_test_job, jobs)
+    report.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for place, eps in zip(places, results, strict=True):
+        a = np.array([e["arrivals"] for e in eps], float)
+        rows.append({"occlusion": place or "none", "episodes": len(a), "max": a.max(),
+                     "min": a.min(), "median": float(np.median(a)), "std": a.std(),
+                     "mean": a.mean()})  # fmt: skip
+    write_csv(report / "occlusion.csv", rows, list(rows[0]))
+    base = rows[0]["mean"]
+    lines = [f"# Chapter 5, occlusion ({preset} preset)", "",
+             f"Best setting-A model (lambda 0.5), a grey square of half the image side over "
+             f"every robot's camera, {p['occlusion_episodes']} episodes per place (thesis: 30; "
+             f"Table 5.9). Thesis: {THESIS_OCCLUSION}.", "",
+             "| occlusion | max | min | median | std | change of the mean |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        change = "" if r is rows[0] else f"{100 * (r['mean'] - base) / max(base, 1e-9):+.0f}%"
+        lines.append(f"| {r['occlusion']} | {r['max']:.0f} | {r['min']:.0f} | "
+                     f"{r['median']:.1f} | {r['std']:.1f} | {change} |")  # fmt: skip
+    # one frame: how much covering each place lowers the chosen action's Q-value
+    from swarmdrl.experiments.train import load_run_config, make_env
+    from swarmdrl.explain.gradcam import ImagePolicy
+
+    agent = _agent(run, make_env(load_run_config(run), 40_000))
+    obs = agent.obs
+    vec = torch.cat([torch.as_tensor(obs[k][0, :1]) for k in sorted(obs) if k != "image"], 1)
+    image = torch.as_tensor(obs["image"][0, 0])
+    size = image.shape[-1]
+    drop = occlusion_map(ImagePolicy(agent.net, vec), image, max(size // 8, 1), max(size // 16, 1))
+    _fig_occlusion_map(
+        obs["image"][0, 0, 3:6].transpose(1, 2, 0), drop, report / "occlusion_map.png"
+    )
+    lines += ["", "Figure: `occlusion_map.png`, one frame and the drop of its chosen action's "
+              "Q-value when a grey patch covers each place."]  # fmt: skip
+    write_text(report / "chapter5_occlusion.md", "\n".join(lines) + "\n")
+
+
+def _fig_occlusion_map(frame: np.ndarray, drop: np.ndarray, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(7, 3.2))
+    axes[0].imshow(frame)
+    axes[0].set_title("camera frame")
+    im = axes[1].imshow(drop, cmap="RdBu_r", vmin=-abs(drop).max(), vmax=abs(drop).max())
+    axes[1].set_title("Q drop when occluded")
+    fig.colorbar(im, ax=axes[1], fraction=0.046)
+    for ax in axes:
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.tight_layout()
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
+    plt.close(fig)
