@@ -400,8 +400,12 @@ class DQN:
         """Statistics of the last :meth:`collect`'s updates (means)."""
         stats: dict[str, float] = {"epsilon": epsilon(self.env_steps, self.cfg),
                                    "gradient_steps": float(len(self._losses))}  # fmt: skip
-        for key in self._losses[0] if self._losses else ():
-            stats[key] = float(np.mean([s[key] for s in self._losses]))
+        keys = ["loss", "bellman", "q_mean"]  # the same columns before learning starts (NaN)
+        if isinstance(self.net, CameraQNet) and self.cfg.recon_lambda < 1.0:
+            keys.append("reconstruction")
+        for key in keys:
+            vals = [s[key] for s in self._losses]
+            stats[key] = float(np.mean(vals)) if vals else float("nan")
         return stats
 
     def update(self) -> dict[str, float]:
