@@ -174,11 +174,13 @@ def test_r_p_when_anything_is_closer_than_half_a_metre():
     assert reward[0, 0] == pytest.approx(REWARD_SETTINGS["C"][3])
 
 
-def test_a_blocked_move_is_a_collision():
-    env, _ = scene([[20.0 - 0.55, 0.0]], heading=0.0, max_steps=2)
+def test_a_refused_move_is_a_collision_and_pressing_on_counts_once():
+    env, _ = scene([[20.0 - 0.55, 0.0]], heading=0.0, max_steps=4)
     step(env, [FORWARD])
     assert env.pos[0, 0, 0] == pytest.approx(20.0 - 0.55)  # against the wall, no further
-    *_, info = step(env, [FORWARD])
+    step(env, [FORWARD])
+    step(env, [IDLE])
+    *_, info = step(env, [FORWARD])  # a new collision after a step without one
     assert info["episode"]["collisions"][0] == 2
 
 

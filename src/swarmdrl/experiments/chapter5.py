@@ -231,7 +231,7 @@ def _rewards_report(
         c = np.array([r["collisions"] for r in tests[s]], float)
         lines.append(f"| {s} | {REWARD_SETTINGS[s]} | {a.mean():.1f} ± {a.std():.1f} | "
                      f"{c.mean():.0f} ± {c.std():.0f} | {THESIS_REWARDS[s]} |")  # fmt: skip
-    lines += ["", "Collisions: robot-steps whose move was blocked. Figures: `tests.png` "
+    lines += ["", "Collisions: onsets of contact (a robot's move refused after a free step). Figures: `tests.png` "
               "(Fig. 5.12), `gradcam_<setting>.png` (Figs. 5.13-5.15), `swarm_<setting>.png` "
               "(Figs. 5.16-5.18)."]  # fmt: skip
     write_text(report / "chapter5_rewards.md", "\n".join(lines) + "\n")

@@ -14,7 +14,7 @@ colour of the landmark it is *not* heading to, and a forward RGB pinhole camera
 (90 x 90 degrees) rendered by 2.5-D column ray casting (:mod:`.kernels`).
 
 Robots move in index order and only into free space, so they never overlap, leave the
-field or enter an obstacle; a move refused is a collision. Landmarks are coloured zones
+field or enter an obstacle; a move refused after a free one is a collision. Landmarks are coloured zones
 with a 6 m coloured rim: robots drive into them, cameras see the rim.
 
 All of it runs in numba kernels batched over ``[E, N]``.
@@ -123,7 +123,8 @@ class RoundTripEnv(BatchedEnv):
     destination landmark covers more pixels than at the last step, ``r_f`` when LEDs of
     robots with the same destination do, ``r_p`` (< 0) when an IR distance is below
     ``proximity``. Episode metrics: ``reward``, ``length``, ``arrivals`` (of the whole
-    swarm), ``collisions`` (robot-steps whose move was blocked).
+    swarm), ``collisions`` (collision onsets: a robot's move refused after a step in which
+    it was not; pressing on counts once).
     """
 
     env_id = "roundtrip-v0"
@@ -159,6 +160,7 @@ class RoundTripEnv(BatchedEnv):
         self.land_px = np.zeros((E, N), np.int64)
         self.led_px = np.zeros((E, N), np.int64)
         self.blocked = np.zeros((E, N), np.bool_)
+        self.was_blocked = np.zeros((E, N), np.bool_)
         self._active = np.ones((E, N), bool)
         self.t = np.zeros(E, np.int64)
         self.ep_return = np.zeros((E, N))
@@ -204,7 +206,8 @@ class RoundTripEnv(BatchedEnv):
         ).astype(np.float32)
         self.ep_return += reward
         self.ep_arrivals += arrived.sum(1)
-        self.ep_collisions += self.blocked.sum(1)
+        self.ep_collisions += (self.blocked & ~self.was_blocked).sum(1)  # contact onsets
+        self.was_blocked[:] = self.blocked
         self.t += 1
         done = self.t >= p.max_steps
         terminated = np.zeros_like(self._active)
@@ -224,7 +227,7 @@ class RoundTripEnv(BatchedEnv):
         info = wrap_step_info({}, done, final_obs, metrics)
         return obs, reward, terminated, truncated, info
 
-    _STATE = ("pos", "heading", "dest", "images", "ir", "land_px", "led_px", "blocked", "t",
+    _STATE = ("pos", "heading", "dest", "images", "ir", "land_px", "led_px", "blocked", "was_blocked", "t",
               "ep_return", "ep_arrivals", "ep_collisions")  # fmt: skip
 
     def get_state(self) -> dict[str, Any]:
@@ -318,6 +321,7 @@ class RoundTripEnv(BatchedEnv):
         self.ep_arrivals[ids] = 0
         self.ep_collisions[ids] = 0
         self.blocked[ids] = False
+        self.was_blocked[ids] = False
         self._sense(shift=False, ids=ids)
 
     def _sense(self, shift: bool, ids: np.ndarray | None = None) -> None:
