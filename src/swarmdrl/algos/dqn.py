@@ -24,7 +24,7 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from torch import nn
 
-from swarmdrl.envs.core import BatchedEnv, obs_map
+from swarmdrl.envs.core import BatchedEnv, obs_map, restore_env, snapshot_env
 from swarmdrl.validation import param
 
 
@@ -322,7 +322,7 @@ class DQN:
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
         self.replay = Replay(env.observation_space, cfg.buffer_size, cfg.prioritized,
                              cfg.per_alpha)  # fmt: skip
-        self.rng = np.random.default_rng(seed)
+        self.seed, self.rng = seed, np.random.default_rng(seed)
         self.total_agent_steps = total_agent_steps
         self.agent_steps = self.env_steps = self.updates = self.gradient_steps = 0
         self.replaced = 0
@@ -459,10 +459,6 @@ class DQN:
     # checkpoints ---------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         """Everything to continue exactly: networks, optimiser, replay, RNG, env state."""
-        try:
-            env_state = self.env.get_state()
-        except NotImplementedError:
-            env_state = None
         return {
             "policy": self.net.state_dict(),
             "target": self.target.state_dict(),
@@ -477,8 +473,7 @@ class DQN:
                 self.replaced,
             ),  # fmt: skip
             "agent_steps": self.agent_steps,
-            "env_state": env_state,
-            "obs": obs_map(lambda v: v.copy(), self.obs) if env_state is not None else None,
+            **snapshot_env(self.env, self.obs),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -489,11 +484,7 @@ class DQN:
         self.rng.bit_generator.state = state["rng"]
         (self.agent_steps, self.env_steps, self.updates, self.gradient_steps,
          self.replaced) = state["counters"]  # fmt: skip
-        if state["env_state"] is not None:
-            self.env.set_state(state["env_state"])
-            self.obs = state["obs"]
-        else:
-            self.obs, _ = self.env.reset(seed=int(self.rng.integers(2**31)))
+        self.obs = restore_env(self.env, state, self.seed + self.updates)
 
 
 def _where_done(done: np.ndarray, final_obs: Any, next_obs: Any) -> Any:

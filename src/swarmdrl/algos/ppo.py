@@ -31,7 +31,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from swarmdrl.envs.core import BatchedEnv
+from swarmdrl.envs.core import BatchedEnv, restore_env, snapshot_env
 from swarmdrl.validation import param
 
 
@@ -400,10 +400,6 @@ class PPO:
     # -- checkpointing --------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
         """Everything to continue training exactly (env state when the env supports it)."""
-        try:
-            env_state = self.env.get_state()
-        except NotImplementedError:
-            env_state = None
         return {
             "policy": self.policy.state_dict(),
             "optimizer": self.optimizer.state_dict(),
@@ -411,8 +407,7 @@ class PPO:
             "agent_steps": self.agent_steps,
             "updates": self.updates,
             "replaced": self.replaced,
-            "obs": self.obs,
-            "env_state": env_state,
+            **snapshot_env(self.env, self.obs),
             "config": asdict(self.cfg),
         }
 
@@ -423,8 +418,4 @@ class PPO:
         self.agent_steps = state["agent_steps"]
         self.updates = state["updates"]
         self.replaced = state["replaced"]
-        if state["env_state"] is not None:
-            self.env.set_state(state["env_state"])
-            self.obs = state["obs"]
-        else:  # the env cannot be restored: continue from fresh episodes
-            self.obs, _ = self.env.reset(seed=int(self.gen.initial_seed()) + self.updates)
+        self.obs = restore_env(self.env, state, int(self.gen.initial_seed()) + self.updates)

@@ -171,6 +171,24 @@ def wrap_step_info(
     return info
 
 
+def snapshot_env(env: BatchedEnv, obs: Any) -> dict[str, Any]:
+    """``{"env_state", "obs"}`` to continue exactly from here (a trainer's checkpoint);
+    both None for an environment that cannot snapshot itself."""
+    try:
+        return {"env_state": env.get_state(), "obs": obs_map(np.copy, obs)}
+    except NotImplementedError:
+        return {"env_state": None, "obs": None}
+
+
+def restore_env(env: BatchedEnv, snapshot: dict[str, Any], seed: int) -> Any:
+    """Restore a :func:`snapshot_env` and return its observation; an environment that
+    could not snapshot itself starts fresh episodes from ``seed`` instead."""
+    if snapshot["env_state"] is None:
+        return env.reset(seed=seed)[0]
+    env.set_state(snapshot["env_state"])
+    return snapshot["obs"]
+
+
 def obs_map(fn: Any, obs: Any) -> Any:
     """``fn`` applied to an observation array, or to each array of a dict observation."""
     if isinstance(obs, dict):
