@@ -4,7 +4,7 @@ swarmdrl train CONFIG [--set key=value ...] [--seeds K] [--resume | --overwrite]
 swarmdrl eval RUN_DIR [--episodes N] [--checkpoint final|latest] [--stochastic]
 swarmdrl report DIR [DIR ...] [--out FOLDER]
 swarmdrl bench ENV --envs E --steps S [--set param=value ...] [--json]
-swarmdrl reproduce walljump|merge [--task simple|hard] [--preset quick|full] [--seeds K]
+swarmdrl reproduce walljump|merge|roundtrip [--task simple|hard] [--preset quick|full] [--seeds K]
 swarmdrl envs | configs
 """
 
@@ -103,15 +103,24 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    if args.experiment == "walljump":
-        from swarmdrl.experiments.chapter3 import reproduce
+    if args.experiment == "roundtrip":
+        from swarmdrl.experiments import chapter5
 
-        out = args.out or f"runs/chapter3-{args.preset}"
-        report = reproduce(args.preset, args.seeds, out, args.workers, args.set,
-                           not args.no_progress)  # fmt: skip
+        part = args.part or "lambda"
+        out = args.out or f"runs/chapter5-{args.preset}"
+        report = chapter5.reproduce(part, args.preset, args.seeds, out, args.workers, args.set,
+                                    not args.no_progress)  # fmt: skip
         print(f"report: {report}\n")
-        print((report / "chapter3.md").read_text())
+        print((report / f"chapter5_{part}.md").read_text())
         return 0
+    if args.experiment not in ("walljump", "merge"):
+        raise ConfigError(
+            f"experiment: got {args.experiment!r}, allowed: walljump, merge, roundtrip"
+        )
+    if args.preset not in ("quick", "full"):
+        raise ConfigError(
+            f"preset: got {args.preset!r}, allowed for {args.experiment}: quick, full"
+        )
     if args.experiment == "merge":
         from swarmdrl.experiments.chapter4 import reproduce as reproduce_merge
 
@@ -121,7 +130,13 @@ def _reproduce(args: argparse.Namespace) -> int:
         print(f"report: {report}\n")
         print((report / "chapter4.md").read_text())
         return 0
-    raise ConfigError(f"experiment: got {args.experiment!r}, allowed: walljump, merge")
+    from swarmdrl.experiments.chapter3 import reproduce
+
+    out = args.out or f"runs/chapter3-{args.preset}"
+    report = reproduce(args.preset, args.seeds, out, args.workers, args.set, not args.no_progress)
+    print(f"report: {report}\n")
+    print((report / "chapter3.md").read_text())
+    return 0
 
 
 def _envs(args: argparse.Namespace) -> int:
@@ -206,15 +221,28 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--out", default="clip.gif")
     v.add_argument("--steps", type=int, default=600, help="decision steps at most")
     v.add_argument("--every", type=int, default=2, help="a frame every k decision steps")
-    v.add_argument("--view", default="side", choices=["side", "top"])
+    v.add_argument("--view", help="the env's views: walljump side|top, roundtrip top|camera")
     v.add_argument("--seed", type=int, default=0)
     v.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE")
     v.set_defaults(fn=_render)
 
     x = sub.add_parser("reproduce", help="a thesis experiment end to end, with its report")
-    x.add_argument("experiment", help="walljump (chapter 3) or merge (chapter 4)")
+    x.add_argument(
+        "experiment", help="walljump (chapter 3), merge (chapter 4) or roundtrip (chapter 5)"
+    )
     x.add_argument("--task", default="simple", choices=["simple", "hard"], help="merge task")
-    x.add_argument("--preset", default="quick", choices=["quick", "full"])
+    x.add_argument(
+        "--experiment",
+        dest="part",
+        choices=["lambda", "rewards", "occlusion"],
+        help="roundtrip: which chapter 5 experiment (default: lambda)",
+    )
+    x.add_argument(
+        "--preset",
+        default="quick",
+        choices=["quick", "full", "thesis"],
+        help="roundtrip also has 'thesis' (the thesis' schedule at 128 px)",
+    )
     x.add_argument("--seeds", type=int, help="seeds per method (default: the preset's)")
     x.add_argument("--out", help="folder of the runs and the report")
     x.add_argument("--workers", type=int, default=2, help="parallel processes")

@@ -96,3 +96,4 @@ def make_pettingzoo(name: str, seed: int | None = None, **params: Any):
 register("merge-v0", "swarmdrl.envs.merge.env:MergeEnv")
 register("reach-v0", "swarmdrl.envs.reach:ReachEnv")
 register("walljump-v0", "swarmdrl.envs.walljump.env:WallJumpEnv")
+register("roundtrip-v0", "swarmdrl.envs.roundtrip.env:RoundTripEnv")
