@@ -1,8 +1,9 @@
 import numpy as np
 import pytest
+from gymnasium import spaces
 from pettingzoo.test import parallel_api_test
 
-from swarmdrl.envs import check_batched_env, make, make_pettingzoo, registered
+from swarmdrl.envs import BatchedEnv, check_batched_env, make, make_pettingzoo, registered
 from swarmdrl.validation import ConfigError
 
 
@@ -125,3 +126,42 @@ def test_bad_actions_are_refused_with_the_expected_shape():
         env.step(np.zeros((2, 8), np.int64))
     with pytest.raises(ValueError, match="nvec"):
         env.step(np.full((2, 8, 2), 3))
+
+
+class UnevenEnv(BatchedEnv):
+    """Environment e's episodes last e * 5 + 1 steps (one agent, reward = env index)."""
+
+    def __init__(self, num_envs=2):
+        self.num_envs, self.num_agents = num_envs, 1
+        self.observation_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.action_space = spaces.MultiDiscrete([2])
+        self.t = np.zeros(num_envs, int)
+
+    @property
+    def active(self):
+        return np.ones((self.num_envs, 1), bool)
+
+    def reset(self, seed=None):
+        self.t[:] = 0
+        return np.zeros((self.num_envs, 1, 1), np.float32), {}
+
+    def step(self, actions):
+        self.t += 1
+        done = self.t >= np.arange(self.num_envs) * 5 + 1
+        info = {}
+        if done.any():
+            info = {"_episode": done, "final_obs": np.zeros((self.num_envs, 1, 1), np.float32),
+                    "episode": {"reward": np.arange(self.num_envs, dtype=float),
+                                "length": self.t.copy()}}  # fmt: skip
+            self.t[done] = 0
+        zeros = np.zeros((self.num_envs, 1), bool)
+        return (np.zeros((self.num_envs, 1, 1), np.float32), np.zeros((self.num_envs, 1), np.float32),
+                zeros, done[:, None].copy(), info)  # fmt: skip
+
+
+def test_evaluation_takes_episodes_round_by_round_not_the_shortest_first():
+    from swarmdrl.experiments.evaluate import evaluate
+
+    env = UnevenEnv(num_envs=2)
+    rows = evaluate(lambda obs: np.zeros((2, 1, 1), np.int64), env, episodes=4)
+    assert [r["reward"] for r in rows] == [0.0, 1.0, 0.0, 1.0]

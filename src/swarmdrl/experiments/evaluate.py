@@ -27,20 +27,24 @@ Policy = Callable[[Any], np.ndarray]  # batched observations -> actions [E, N, B
 
 @torch.inference_mode()
 def evaluate(policy: Policy, env: BatchedEnv, episodes: int, seed: int = 0) -> list[dict[str, Any]]:
-    """Run ``policy`` on ``env`` until ``episodes`` episodes have finished.
+    """Run ``policy`` on ``env`` until each of its ``E`` environments has finished
+    ``ceil(episodes / E)`` episodes.
 
     Returns:
-        the metrics of the first ``episodes`` finished episodes (``info["episode"]``).
+        the metrics (``info["episode"]``) of ``episodes`` episodes, taken round by round
+        over the environments: short episodes are not favoured over long ones.
     """
     torch.manual_seed(seed)
     obs, _ = env.reset(seed=seed)
-    rows: list[dict[str, Any]] = []
-    while len(rows) < episodes:
+    per_env = -(-episodes // env.num_envs)
+    done = [[] for _ in range(env.num_envs)]
+    while any(len(d) < per_env for d in done):
         obs, _, _, _, info = env.step(policy(obs))
         if "_episode" in info:
             for e in np.flatnonzero(info["_episode"]):
-                rows.append({k: np.asarray(v[e]).item() for k, v in info["episode"].items()})
-    return rows[:episodes]
+                if len(done[e]) < per_env:
+                    done[e].append({k: np.asarray(v[e]).item() for k, v in info["episode"].items()})
+    return [done[e][i] for i in range(per_env) for e in range(env.num_envs)][:episodes]
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
