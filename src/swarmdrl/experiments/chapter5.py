@@ -93,12 +93,15 @@ def _train(cfgs: list[ExperimentConfig], seeds: int, workers: int, progress: boo
 
 
 def best_model(cfg: ExperimentConfig) -> Path:
-    """The seed of ``cfg`` with the most arrivals in its last three episodes."""
+    """The finished seed of ``cfg`` with the most arrivals in its last three episodes."""
 
     def score(run: Path) -> float:
         return float(read_episodes(run)["arrivals"][-3:].mean())
 
-    return max(find_runs(run_dir_for(cfg).parent), key=score)
+    runs = [r for r in find_runs(run_dir_for(cfg).parent) if (r / "summary.json").exists()]
+    if not runs:
+        raise FileNotFoundError(f"{run_dir_for(cfg).parent}: no finished run")
+    return max(runs, key=score)
 
 
 def _policy(run: Path, env: Any):
