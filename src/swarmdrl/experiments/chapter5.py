@@ -303,19 +303,26 @@ def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers:
         a = np.array([e["arrivals"] for e in eps], float)
         rows.append({"occlusion": place or "none", "episodes": len(a), "max": a.max(),
                      "min": a.min(), "median": float(np.median(a)), "std": a.std(),
-                     "mean": a.mean()})  # fmt: skip
+                     "mean": a.mean(), "reward": np.mean([e["reward"] for e in eps]),
+                     "collisions": np.mean([e["collisions"] for e in eps])})  # fmt: skip
     write_csv(report / "occlusion.csv", rows, list(rows[0]))
     base = rows[0]["mean"]
     lines = [f"# Chapter 5, occlusion ({preset} preset)", "",
              f"Best setting-A model (lambda 0.5), a grey square of half the image side over "
              f"every robot's camera, {p['occlusion_episodes']} episodes per place (thesis: 30; "
              f"Table 5.9). Thesis: {THESIS_OCCLUSION}.", "",
-             "| occlusion | max | min | median | std | change of the mean |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
+             "Arrivals per episode (the thesis' measure), and the mean episode reward and "
+             "collisions (what the policy was trained on, and its side effect).", "",
+             "| occlusion | arrivals max | min | median | std | change of the mean | reward "
+             "| reward change | collisions |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
-        change = "" if r is rows[0] else f"{100 * (r['mean'] - base) / max(base, 1e-9):+.0f}%"
+        first = r is rows[0]
+        change = "" if first else f"{100 * (r['mean'] - base) / max(base, 1e-9):+.0f}%"
+        ref = max(abs(rows[0]["reward"]), 1e-9)
+        rchange = "" if first else f"{100 * (r['reward'] - rows[0]['reward']) / ref:+.0f}%"
         lines.append(f"| {r['occlusion']} | {r['max']:.0f} | {r['min']:.0f} | "
-                     f"{r['median']:.1f} | {r['std']:.1f} | {change} |")  # fmt: skip
+                     f"{r['median']:.1f} | {r['std']:.1f} | {change} | {r['reward']:.0f} | "
+                     f"{rchange} | {r['collisions']:.0f} |")  # fmt: skip
     # one frame: how much covering each place lowers the chosen action's Q-value
     from swarmdrl.experiments.train import load_run_config, make_env
     from swarmdrl.explain.gradcam import ImagePolicy
