@@ -2,8 +2,8 @@
 at 64 and 128 px, before and after each optimisation (no decoder when acting, channels-
 last memory, more threads), and what a whole trial costs.
 
-    taskset -c 0 python benchmarks/dqn/run.py          # one core; writes results.json/.md
-    python benchmarks/dqn/run.py --threads 2           # adds the 2-thread rows (2 cores free)
+    taskset -c 0 python benchmarks/dqn/run.py      # one core; writes results.json/.md
+    python benchmarks/dqn/run.py --threads 2       # both cores, adds 2-thread rows: results_threads2
 """
 
 from __future__ import annotations
@@ -71,7 +71,8 @@ def main() -> None:
                 print(rows[-1], flush=True)
     env_ms = {s: 1e3 / (bench_env("roundtrip", 1, 300, image_size=s, threads=1)["env_steps_per_s"])
               for s in (64, 128)}  # fmt: skip
-    write_json(HERE / "results.json", {"rows": rows, "env_step_ms": env_ms})
+    name = "results" if args.threads == 1 else f"results_threads{args.threads}"
+    write_json(HERE / f"{name}.json", {"rows": rows, "env_step_ms": env_ms})
     head = (
         "| image | channels-last | threads | act, 36 robots (ms) | act with decoder (ms) | "
         "update, decoder (ms) | update, lambda = 1 (ms) | acting steps/s | learning steps/s |"
@@ -95,7 +96,7 @@ def main() -> None:
             f"env step: {env_ms[64]:.2f} ms at 64 px, {env_ms[128]:.2f} ms at 128 px). Learning: "
             "one update of batch 32 (steps/s = updates/s). torch "
             f"{torch.__version__}.\n\n" + "\n".join(lines + cost) + "\n")  # fmt: skip
-    write_text(HERE / "results.md", text)
+    write_text(HERE / f"{name}.md", text)
     print(text)
 
 
