@@ -18,8 +18,8 @@ import numpy as np
 from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, write_report
-from swarmdrl.experiments.seeds import SeedJob, run_job
-from swarmdrl.experiments.train import BEST, FINAL, load_checkpoint, run_dir_for, with_seed
+from swarmdrl.experiments.seeds import train_trials
+from swarmdrl.experiments.train import BEST, FINAL, load_checkpoint, run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
 
 METHODS = ("none", "manual", "random", "stacl")
@@ -115,11 +115,7 @@ def reproduce(
     out = Path(out)
     seeds = seeds or PRESETS[preset]["seeds"]
     cfgs = {m: method_config(preset, m, out, extra or []) for m in METHODS}
-    jobs = [SeedJob(with_seed(cfgs[m], cfgs[m].run.seed + s), resume=True, overwrite=False,
-                    position=i, progress=progress)
-            for i, (s, m) in enumerate((s, m) for s in range(seeds) for m in METHODS)]  # fmt: skip
-    executor = get_executor("process", workers)
-    executor.map(run_job, jobs)
+    train_trials([(cfgs[m], s) for s in range(seeds) for m in METHODS], workers, progress)
     groups = {m: run_dir_for(cfgs[m]).parent for m in METHODS}
     report = out / "report"
     write_report(list(groups.values()), report, metrics=("reward", "length", "arrivals"))
@@ -133,7 +129,7 @@ def reproduce(
     max_steps = cfgs["none"].env.params.get("max_steps", 5000)
     chosen = {m: best_run(find_runs(groups[m])) for m in METHODS}
     flex_jobs = [(str(chosen[m]), h, episodes, max_steps) for m in METHODS for h in FLEX_HEIGHTS]
-    flex = executor.map(_flex_job, flex_jobs)
+    flex = get_executor("process", workers).map(_flex_job, flex_jobs)
     rows = [{"method": m, "height": j[1], "run": j[0], "checkpoint": r["checkpoint"],
              "reward_mean": r["reward"]["mean"], "reward_std": r["reward"]["std"],
              "arrivals_mean": r["arrivals"]["mean"], "length_mean": r["length"]["mean"],

@@ -23,8 +23,8 @@ import numpy as np
 from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import final_values, find_runs, write_report
-from swarmdrl.experiments.seeds import SeedJob, run_job
-from swarmdrl.experiments.train import run_dir_for, with_seed
+from swarmdrl.experiments.seeds import train_trials
+from swarmdrl.experiments.train import run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
 
 METHODS = ("kinematic", "ttc", "ttc_scs")
@@ -105,10 +105,7 @@ def reproduce(
     cfgs = {m: method_config(task, preset, m, out, extra or []) for m in (*METHODS, *sweep)}
     jobs = [(cfgs[m], s) for s in range(seeds) for m in METHODS]
     jobs += [(cfgs[m], 0) for m in sweep]  # one controller per threshold (thesis)
-    executor = get_executor("process", workers)
-    executor.map(run_job, [SeedJob(with_seed(c, c.run.seed + s), resume=True, overwrite=False,
-                                   position=i, progress=progress)
-                           for i, (c, s) in enumerate(jobs)])  # fmt: skip
+    train_trials(jobs, workers, progress)
     groups = {m: run_dir_for(cfgs[m]).parent for m in METHODS}
     report = out / "report"
     write_report(list(groups.values()), report, metrics=METRICS)
@@ -119,7 +116,8 @@ def reproduce(
         return run_dir_for(cfgs[name])
 
     episodes = sweep_episodes or pre["sweep_episodes"]
-    results = executor.map(_sweep_job, [(str(controller(t)), t, episodes) for t in THRESHOLDS])
+    sweep_jobs = [(str(controller(t)), t, episodes) for t in THRESHOLDS]
+    results = get_executor("process", workers).map(_sweep_job, sweep_jobs)
     rows = [{"threshold": r["threshold"], "run": r["run"], "episodes": episodes,
              **{f"{m}_{s}": r[m][s] for m in (*METRICS, "replaced") for s in ("mean", "std")}}
             for r in results]  # fmt: skip

@@ -26,8 +26,8 @@ import numpy as np
 from swarmdrl.experiments.config import ExperimentConfig, load_config
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, write_report
-from swarmdrl.experiments.seeds import SeedJob, run_job
-from swarmdrl.experiments.train import BEST, FINAL, run_dir_for, with_seed
+from swarmdrl.experiments.seeds import train_trials
+from swarmdrl.experiments.train import BEST, FINAL, run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
 
 EXPERIMENTS = ("lambda", "rewards", "occlusion")
@@ -86,10 +86,8 @@ def snapshot_callback(learner: Any, run_dir: Path, episodes: list[dict[str, Any]
 
 
 def _train(cfgs: list[ExperimentConfig], seeds: int, workers: int, progress: bool) -> None:
-    jobs = [SeedJob(with_seed(c, c.run.seed + s), resume=True, overwrite=False, position=i,
-                    progress=progress, callback=snapshot_callback)
-            for i, (s, c) in enumerate((s, c) for s in range(seeds) for c in cfgs)]  # fmt: skip
-    get_executor("process", workers).map(run_job, jobs)
+    trials = [(c, s) for s in range(seeds) for c in cfgs]
+    train_trials(trials, workers, progress, callback=snapshot_callback)
 
 
 def best_model(cfg: ExperimentConfig) -> Path:

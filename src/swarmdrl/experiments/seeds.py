@@ -28,6 +28,20 @@ def run_job(job: SeedJob) -> dict[str, Any]:  # module level: picklable for work
                  progress=job.progress, position=job.position, callback=job.callback)  # fmt: skip
 
 
+def train_trials(
+    trials: list[tuple[ExperimentConfig, int]],
+    workers: int,
+    progress: bool = True,
+    callback: Callable[..., None] | None = None,
+) -> list[dict[str, Any]]:
+    """Train each ``(config, seed offset)`` trial over ``workers`` processes, resuming
+    unfinished runs and reusing finished ones (what ``swarmdrl reproduce`` does)."""
+    jobs = [SeedJob(with_seed(c, c.run.seed + s), resume=True, overwrite=False, position=i,
+                    progress=progress, callback=callback)
+            for i, (c, s) in enumerate(trials)]  # fmt: skip
+    return get_executor("process", workers).map(run_job, jobs)
+
+
 def run_seeds(
     cfg: ExperimentConfig,
     resume: bool = False,
