@@ -24,7 +24,13 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from torch import nn
 
-from swarmdrl.envs.core import BatchedEnv, obs_map, restore_env, snapshot_env
+from swarmdrl.envs.core import (
+    BatchedEnv,
+    finished_episodes,
+    obs_map,
+    restore_env,
+    snapshot_env,
+)
 from swarmdrl.validation import param
 
 
@@ -377,13 +383,9 @@ class DQN:
                 self.replaced += int((info["action_replaced"].reshape(-1) & m).sum())
             real_next = next_obs
             if "_episode" in info:
-                done = info["_episode"]
-                real_next = _where_done(done, info["final_obs"], next_obs)
-                for e in np.flatnonzero(done):
-                    row = {k: np.asarray(v[e]).item() for k, v in info["episode"].items()}
-                    row["env"] = int(e)
-                    row["agent_step"] = self.agent_steps
-                    episodes.append(row)
+                real_next = _where_done(info["_episode"], info["final_obs"], next_obs)
+            for e, metrics in finished_episodes(info):
+                episodes.append({"agent_step": self.agent_steps, "env": e, **metrics})
             flat_next = _flat_rows(real_next, m)
             self.replay.add(flat_obs, self.flatten(executed.reshape(E * N, -1))[m],
                             reward.reshape(-1)[m], flat_next, term.reshape(-1)[m])  # fmt: skip
@@ -490,14 +492,12 @@ class DQN:
 def _where_done(done: np.ndarray, final_obs: Any, next_obs: Any) -> Any:
     """Per environment: ``final_obs`` where its episode ended, else ``next_obs``."""
 
-    def pick(f: np.ndarray, n: np.ndarray) -> np.ndarray:
+    def pick(n: np.ndarray, f: np.ndarray) -> np.ndarray:
         out = n.copy()
         out[done] = f[done]
         return out
 
-    if isinstance(next_obs, dict):
-        return {k: pick(final_obs[k], next_obs[k]) for k in next_obs}
-    return pick(final_obs, next_obs)
+    return obs_map(pick, next_obs, final_obs)
 
 
 def _flat_rows(obs: Any, mask: np.ndarray) -> dict[str, np.ndarray]:

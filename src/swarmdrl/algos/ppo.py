@@ -31,7 +31,7 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
-from swarmdrl.envs.core import BatchedEnv, restore_env, snapshot_env
+from swarmdrl.envs.core import BatchedEnv, finished_episodes, restore_env, snapshot_env
 from swarmdrl.validation import param
 
 
@@ -305,11 +305,8 @@ class PPO:
                 final = info["final_obs"].reshape(M, self.obs_dim)[trunc]
                 v_final = self.policy.value(self._tensor(final)).cpu().numpy()
                 buf.rewards[t, trunc] += cfg.gamma * v_final
-            if "_episode" in info:
-                for e in np.flatnonzero(info["_episode"]):
-                    row = {"agent_step": self.agent_steps, "env": int(e)}
-                    row.update({k: np.asarray(v[e]).item() for k, v in info["episode"].items()})
-                    episodes.append(row)
+            for e, metrics in finished_episodes(info):
+                episodes.append({"agent_step": self.agent_steps, "env": e, **metrics})
             self.obs = next_obs
         self.replaced += replaced
         buf.stats = {"replaced_frac": replaced / max(int(buf.mask.sum()), 1)}

@@ -189,11 +189,24 @@ def restore_env(env: BatchedEnv, snapshot: dict[str, Any], seed: int) -> Any:
     return snapshot["obs"]
 
 
-def obs_map(fn: Any, obs: Any) -> Any:
-    """``fn`` applied to an observation array, or to each array of a dict observation."""
+def obs_map(fn: Any, obs: Any, *more: Any) -> Any:
+    """``fn`` applied to an observation array (and the matching arrays of ``more``), or
+    key by key to dict observations."""
     if isinstance(obs, dict):
-        return {k: fn(v) for k, v in obs.items()}
-    return fn(obs)
+        return {k: fn(v, *(o[k] for o in more)) for k, v in obs.items()}
+    return fn(obs, *more)
+
+
+def episode_metrics(info: Info, env: int) -> dict[str, float]:
+    """The metrics of environment ``env``'s episode that ended on this step, as numbers."""
+    return {k: np.asarray(v[env]).item() for k, v in info["episode"].items()}
+
+
+def finished_episodes(info: Info) -> list[tuple[int, dict[str, float]]]:
+    """``(env, metrics)`` of every episode that ended on this step."""
+    if "_episode" not in info:
+        return []
+    return [(int(e), episode_metrics(info, e)) for e in np.flatnonzero(info["_episode"])]
 
 
 def _check_obs(space: spaces.Space, obs: Any, lead: tuple[int, ...], what: str) -> None:

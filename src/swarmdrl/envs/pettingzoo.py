@@ -8,7 +8,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from swarmdrl.envs.core import BatchedEnv, obs_map
+from swarmdrl.envs.core import BatchedEnv, episode_metrics, obs_map
 
 
 class PettingZooEnv(ParallelEnv):
@@ -66,7 +66,7 @@ class PettingZooEnv(ParallelEnv):
         obs, rew, term, trunc, info = self.env.step(batch)
         if "_episode" in info and info["_episode"][0]:
             obs = info["final_obs"]  # hide the auto-reset
-            episode = {k: v[0].item() for k, v in info["episode"].items()}
+            episode = episode_metrics(info, 0)
         else:
             episode = None
         live = self.agents

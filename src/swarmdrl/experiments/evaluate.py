@@ -11,7 +11,7 @@ import torch
 
 from swarmdrl.algos.dqn import DQN
 from swarmdrl.algos.ppo import ActorCritic
-from swarmdrl.envs.core import BatchedEnv
+from swarmdrl.envs.core import BatchedEnv, finished_episodes
 from swarmdrl.experiments.train import (
     BEST,
     FINAL,
@@ -40,10 +40,9 @@ def evaluate(policy: Policy, env: BatchedEnv, episodes: int, seed: int = 0) -> l
     done = [[] for _ in range(env.num_envs)]
     while any(len(d) < per_env for d in done):
         obs, _, _, _, info = env.step(policy(obs))
-        if "_episode" in info:
-            for e in np.flatnonzero(info["_episode"]):
-                if len(done[e]) < per_env:
-                    done[e].append({k: np.asarray(v[e]).item() for k, v in info["episode"].items()})
+        for e, metrics in finished_episodes(info):
+            if len(done[e]) < per_env:
+                done[e].append(metrics)
     return [done[e][i] for i in range(per_env) for e in range(env.num_envs)][:episodes]
 
 

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from swarmdrl.envs.core import episode_metrics
 from swarmdrl.io import atomic_write
 
 
@@ -78,7 +79,7 @@ def render_clip(
     for t in range(steps):
         obs, _, _, _, info = env.step(act(obs))
         if "_episode" in info:
-            episode = {k: np.asarray(v[0]).item() for k, v in info["episode"].items()}
+            episode = episode_metrics(info, 0)
             break
         if t % every == 0:
             frames.append(render())
