@@ -102,15 +102,6 @@ def best_model(cfg: ExperimentConfig) -> Path:
     return max(runs, key=score)
 
 
-def _policy(run: Path, env: Any):
-    from swarmdrl.experiments.evaluate import policy_for
-    from swarmdrl.experiments.train import load_checkpoint, load_run_config
-
-    cfg = load_run_config(run)
-    ckpt = run / BEST if (run / BEST).exists() else run / FINAL
-    return policy_for(cfg, load_checkpoint(ckpt), env, deterministic=False)
-
-
 def _agent(run: Path, env: Any):
     """A DQN on ``env`` holding the run's trained Q-network (best, else final)."""
     from swarmdrl.algos.dqn import DQN
@@ -137,7 +128,8 @@ def _test_job(job: tuple[str, str | None, int, int]) -> list[dict[str, Any]]:
     env = make_env(cfg, seed)
     if place is not None:
         env = Occluded(env, place)
-    return evaluate(_policy(Path(run), env), env, episodes, seed)
+    agent = _agent(Path(run), env)
+    return evaluate(lambda obs: agent.act(obs, cfg.dqn.eval_epsilon), env, episodes, seed)
 
 
 def reproduce(
@@ -243,6 +235,7 @@ def _explain_model(run: Path, setting: str, report: Path, steps: int = 120) -> N
     import torch
     from PIL import Image
 
+    from swarmdrl.algos.dqn import vector_of
     from swarmdrl.experiments.train import load_run_config, make_env
     from swarmdrl.explain.gradcam import ImagePolicy, gradcam, save_gallery
 
@@ -254,7 +247,7 @@ def _explain_model(run: Path, setting: str, report: Path, steps: int = 120) -> N
         obs, *_ = env.step(agent.act(obs, cfg.dqn.eval_epsilon))
     robots = np.arange(6)
     images = torch.as_tensor(obs["image"][0, robots])
-    vec = torch.cat([torch.as_tensor(obs[k][0, robots]) for k in sorted(obs) if k != "image"], 1)
+    vec = vector_of({k: torch.as_tensor(v[0, robots]) for k, v in obs.items()})
     heats, frames, titles = [], [], []
     names = ("stop", "forward", "left", "right", "slow left", "slow right")
     for i, r in enumerate(robots):
@@ -288,6 +281,7 @@ def _fig_tests(tests: dict[str, list[dict[str, Any]]], path: Path) -> None:
 def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers: int) -> None:
     import torch
 
+    from swarmdrl.algos.dqn import vector_of
     from swarmdrl.explain.occlusion import PLACES, occlusion_map
 
     p = PRESETS[preset]
@@ -327,7 +321,7 @@ def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers:
 
     agent = _agent(run, make_env(load_run_config(run), 40_000))
     obs = agent.obs
-    vec = torch.cat([torch.as_tensor(obs[k][0, :1]) for k in sorted(obs) if k != "image"], 1)
+    vec = vector_of({k: torch.as_tensor(v[0, :1]) for k, v in obs.items()})
     image = torch.as_tensor(obs["image"][0, 0])
     size = image.shape[-1]
     drop = occlusion_map(ImagePolicy(agent.net, vec), image, max(size // 8, 1), max(size // 16, 1))

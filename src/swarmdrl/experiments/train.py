@@ -156,36 +156,36 @@ def train(
     seed_everything(seed)
     env = make_env(cfg, seed)
     # both learners offer collect() -> episodes, learn() -> stats, agent_steps, updates
-    learner, hyper = (PPO, cfg.ppo) if cfg.dqn is None else (DQN, cfg.dqn)
-    ppo = learner(
+    algo_class, hyper = (PPO, cfg.ppo) if cfg.dqn is None else (DQN, cfg.dqn)
+    learner = algo_class(
         env, hyper, seed=seed, device=cfg.run.device, total_agent_steps=cfg.run.total_agent_steps
     )
     rows_kept = None
     best = BestTracker(cfg)
     if resume and ckpt_path.exists():
         state = load_checkpoint(ckpt_path, cfg.run.device)
-        ppo.load_state_dict(state[cfg.algo])
+        learner.load_state_dict(state[cfg.algo])
         rows_kept = state["rows"]
         best = BestTracker(cfg, best=state.get("best", -np.inf))
         random.setstate(state["python_rng"])
         np.random.set_state(state["numpy_rng"])  # noqa: NPY002
         torch.set_rng_state(state["torch_rng"])
     write_text(run_dir / "config.toml", to_toml(cfg.to_dict()))
-    rec = Recorder(run_dir, rows_kept, cfg.run.tensorboard, ppo.agent_steps)
+    rec = Recorder(run_dir, rows_kept, cfg.run.tensorboard, learner.agent_steps)
     total = cfg.run.total_agent_steps
     bar = tqdm(
-        total=total, initial=min(ppo.agent_steps, total), unit="step", unit_scale=True,
+        total=total, initial=min(learner.agent_steps, total), unit="step", unit_scale=True,
         desc=f"{cfg.run.name}/seed_{seed}", position=position, disable=not progress,
         dynamic_ncols=True, leave=True,
     )  # fmt: skip
     recent: list[dict[str, Any]] = []
-    start_steps, t_start = ppo.agent_steps, time.perf_counter()
+    start_steps, t_start = learner.agent_steps, time.perf_counter()
 
     def checkpoint(path: Path) -> None:
         save_checkpoint(
             path,
             {
-                cfg.algo: ppo.state_dict(),
+                cfg.algo: learner.state_dict(),
                 "rows": rec.rows(),
                 "python_rng": random.getstate(),
                 "numpy_rng": np.random.get_state(),  # noqa: NPY002
@@ -196,18 +196,18 @@ def train(
         )
 
     try:
-        while ppo.agent_steps < total:
+        while learner.agent_steps < total:
             t0 = time.perf_counter()
-            before = ppo.agent_steps
-            episodes = ppo.collect()
-            stats = ppo.learn()
-            stats["samples_per_s"] = (ppo.agent_steps - before) / (time.perf_counter() - t0)
-            rec.log(ppo.updates, ppo.agent_steps, episodes, stats)
+            before = learner.agent_steps
+            episodes = learner.collect()
+            stats = learner.learn()
+            stats["samples_per_s"] = (learner.agent_steps - before) / (time.perf_counter() - t0)
+            rec.log(learner.updates, learner.agent_steps, episodes, stats)
             if callback is not None:
-                callback(ppo, run_dir, episodes)
+                callback(learner, run_dir, episodes)
             recent = (recent + episodes)[-100:]
             best.add(episodes)
-            bar.update(min(ppo.agent_steps, total) - bar.n)
+            bar.update(min(learner.agent_steps, total) - bar.n)
             if recent:
                 bar.set_postfix(
                     reward=f"{np.mean([e['reward'] for e in recent]):.3g}",
@@ -215,7 +215,7 @@ def train(
                     sps=f"{stats['samples_per_s']:.3g}",
                     refresh=False,
                 )
-            if ppo.updates % cfg.run.checkpoint_every == 0:
+            if learner.updates % cfg.run.checkpoint_every == 0:
                 if best.improved():
                     checkpoint(run_dir / BEST)
                 checkpoint(run_dir / LATEST)
@@ -229,12 +229,12 @@ def train(
     summary = {
         "run_dir": str(run_dir),
         "seed": seed,
-        "agent_steps": ppo.agent_steps,
-        "updates": ppo.updates,
+        "agent_steps": learner.agent_steps,
+        "updates": learner.updates,
         "episodes": rec.rows()["episodes"],
         "wall_time_s": elapsed,
-        "samples_per_s": (ppo.agent_steps - start_steps) / max(elapsed, 1e-9),
-        "replaced_actions": ppo.replaced,
+        "samples_per_s": (learner.agent_steps - start_steps) / max(elapsed, 1e-9),
+        "replaced_actions": learner.replaced,
         "final": {
             k: float(np.mean([e[k] for e in recent]))
             for k in (recent[0] if recent else {})

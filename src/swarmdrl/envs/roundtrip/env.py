@@ -135,10 +135,8 @@ class RoundTripEnv(BatchedEnv):
     ):
         self.p = p = params or RoundTripParams()
         self.num_envs, self.num_agents = E, N = num_envs, p.num_agents
-        if p.threads:
-            numba.set_num_threads(min(p.threads, numba.config.NUMBA_NUM_THREADS))
-        else:
-            numba.set_num_threads(min(len(os.sched_getaffinity(0)), numba.config.NUMBA_NUM_THREADS))
+        threads = p.threads or len(os.sched_getaffinity(0))
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
         self.scene = self._scene(p)
         self.rewards = np.array(REWARD_SETTINGS[p.reward])
         S = p.image_size
