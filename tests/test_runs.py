@@ -12,12 +12,13 @@ from pathlib import Path
 import pytest
 import torch
 
+from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.cli import main
 from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.evaluate import evaluate_run
 from swarmdrl.experiments.report import write_report
 from swarmdrl.experiments.seeds import run_seeds
-from swarmdrl.experiments.train import FINAL, LATEST, RunExistsError, load_checkpoint, train
+from swarmdrl.experiments.train import FINAL, LATEST, RunExistsError, train
 
 SMALL = [
     "env.num_envs=4",
@@ -27,6 +28,25 @@ SMALL = [
     "run.total_agent_steps=6000",
     "run.checkpoint_every=2",
 ]
+
+
+TIMING = {"samples_per_s", "wall_time_s"}  # the only columns allowed to differ on resume
+
+
+def comparable(run: Path) -> dict[str, object]:
+    """A run's outputs without timing columns (and the folder it ran in)."""
+    out = {}
+    for name in ("episodes.csv", "updates.csv"):
+        raw = (run / name).read_bytes()
+        assert b"\r" not in raw, f"{name}: CRLF line endings"
+        rows = list(csv.DictReader(raw.decode().splitlines()))
+        out[name] = [{k: v for k, v in r.items() if k not in TIMING} for r in rows]
+    summary = json.loads((run / "summary.json").read_text())
+    out["summary"] = {k: v for k, v in summary.items() if k not in TIMING | {"run_dir"}}
+    out["config"] = (run / "config.toml").read_text().replace(str(run.parents[1]), "OUT")
+    ckpt = load_checkpoint(run / FINAL)
+    out["best"], out["recent"] = ckpt["best"], ckpt["recent"]
+    return out
 
 
 def small_cfg(tmp_path, *more):
@@ -86,8 +106,10 @@ def test_killed_run_resumes_to_the_same_result_as_an_uninterrupted_one(tmp_path)
 
     a, b = (json.loads((r / "summary.json").read_text()) for r in (run_a, run_b))
     assert a["agent_steps"] == b["agent_steps"] and a["updates"] == b["updates"]
-    # every episode identical (env state, RNGs and optimiser were restored exactly)
-    assert (run_a / "episodes.csv").read_text() == (run_b / "episodes.csv").read_text()
+    # every episode identical (env state, RNGs and optimiser were restored exactly), and
+    # every output byte for byte but for timing columns (summary, best score included)
+    assert (run_a / "episodes.csv").read_bytes() == (run_b / "episodes.csv").read_bytes()
+    assert comparable(run_a) == comparable(run_b)
     pa, pb = (load_checkpoint(r / FINAL)["ppo"]["policy"] for r in (run_a, run_b))
     assert all(torch.equal(pa[k], pb[k]) for k in pa)
     result = evaluate_run(run_a, episodes=8)

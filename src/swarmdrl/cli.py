@@ -11,11 +11,23 @@ swarmdrl envs | configs
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import sys
 from pathlib import Path
 
 from swarmdrl.validation import ConfigError
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (the option is named in argparse's error)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"got {text!r}, allowed: an integer >= 1") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"got {value}, allowed: an integer >= 1")
+    return value
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -173,19 +185,24 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a config value, e.g. ppo.lr=1e-3 or env.params.num_agents=4",
     )
-    t.add_argument("--seeds", type=int, help="number of seeds (run.seeds)")
+    t.add_argument("--seeds", type=positive_int, help="number of seeds (run.seeds)")
     t.add_argument("--device", help="torch device, e.g. cuda (run.device)")
-    t.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
-    t.add_argument("--overwrite", action="store_true", help="discard an earlier run of this name")
+    again = t.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    again.add_argument(
+        "--overwrite", action="store_true", help="discard an earlier run of this name"
+    )
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(fn=_train)
 
     e = sub.add_parser("eval", help="evaluate a run's checkpoint")
     e.add_argument("run_dir")
-    e.add_argument("--episodes", type=int, default=20)
+    e.add_argument("--episodes", type=positive_int, default=20)
     e.add_argument("--checkpoint", default="final", choices=["final", "latest", "best"])
     e.add_argument("--stochastic", action="store_true", help="sample actions (default: greedy)")
-    e.add_argument("--envs", type=int, help="environments in parallel (default: as trained)")
+    e.add_argument(
+        "--envs", type=positive_int, help="environments in parallel (default: as trained)"
+    )
     e.add_argument("--seed", type=int, help="evaluation seed (default: run seed + 10000)")
     e.add_argument("--device")
     e.add_argument(
@@ -202,15 +219,15 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("report", help="curves and tables over seeds and runs")
     r.add_argument("dirs", nargs="+", help="run folders or folders of seed runs")
     r.add_argument("--out", help="report folder (default: FIRST_DIR/report)")
-    r.add_argument("--points", type=int, default=50, help="points per curve")
+    r.add_argument("--points", type=positive_int, default=50, help="points per curve")
     r.set_defaults(fn=_report)
 
     b = sub.add_parser("bench", help="environment throughput under random actions")
     b.add_argument("env")
-    b.add_argument("--envs", type=int, default=16)
-    b.add_argument("--steps", type=int, default=1000)
+    b.add_argument("--envs", type=positive_int, default=16)
+    b.add_argument("--steps", type=positive_int, default=1000)
     b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--threads", type=int, help="torch threads")
+    b.add_argument("--threads", type=positive_int, help="torch threads")
     b.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE")
     b.add_argument("--json", action="store_true")
     b.set_defaults(fn=_bench)
@@ -219,8 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("env")
     v.add_argument("--policy", default="random", help="RUN_DIR, 'random' or 'scripted'")
     v.add_argument("--out", default="clip.gif")
-    v.add_argument("--steps", type=int, default=600, help="decision steps at most")
-    v.add_argument("--every", type=int, default=2, help="a frame every k decision steps")
+    v.add_argument("--steps", type=positive_int, default=600, help="decision steps at most")
+    v.add_argument("--every", type=positive_int, default=2, help="a frame every k decision steps")
     v.add_argument("--view", help="the env's views: walljump side|top, roundtrip top|camera")
     v.add_argument("--seed", type=int, default=0)
     v.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE")
@@ -243,9 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["quick", "full", "thesis"],
         help="roundtrip also has 'thesis' (the thesis' schedule at 128 px)",
     )
-    x.add_argument("--seeds", type=int, help="seeds per method (default: the preset's)")
+    x.add_argument("--seeds", type=positive_int, help="seeds per method (default: the preset's)")
     x.add_argument("--out", help="folder of the runs and the report")
-    x.add_argument("--workers", type=int, default=2, help="parallel processes")
+    x.add_argument("--workers", type=positive_int, default=2, help="parallel processes")
     x.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     x.add_argument("--no-progress", action="store_true")
     x.set_defaults(fn=_reproduce)
@@ -262,6 +279,23 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, FileNotFoundError, FileExistsError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # a read-only folder, a full disk: say which file, keep the rest
+        print(f"error: {describe_os_error(e)}", file=sys.stderr)
+        return 2
+
+
+def describe_os_error(e: OSError) -> str:
+    """One line for a failed file operation, naming the file and what survives."""
+    where = f" {e.filename}" if e.filename else ""
+    if e.errno == errno.ENOSPC:
+        return (
+            f"no space left on the device{where}: every file written before was kept "
+            "(results and checkpoints are written atomically); free space, then continue "
+            "with --resume"
+        )
+    if isinstance(e, PermissionError):
+        return f"permission denied:{where} cannot be written (is the folder read-only?)"
+    return f"{e.strerror or e}{where}"
 
 
 if __name__ == "__main__":

@@ -28,6 +28,11 @@ def atomic_write(path: str | Path, write: Callable[[IO[bytes]], None]) -> Path:
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; results are ordinary files
         os.replace(tmp, path)
+    except OSError as e:
+        Path(tmp).unlink(missing_ok=True)
+        if e.filename is None:  # a failed write names no file: name the one we were writing
+            raise OSError(e.errno, e.strerror, str(path)) from e
+        raise
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -42,9 +47,15 @@ def write_json(path: str | Path, obj: Any) -> Path:
     return write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
+#: Line ending of every CSV file we write (the csv module's default is CRLF).
+CSV_LINE_END = "\n"
+
+
 def write_csv(path: str | Path, rows: Iterable[dict[str, Any]], fields: list[str]) -> Path:
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
+    writer = csv.DictWriter(
+        buf, fieldnames=fields, extrasaction="ignore", lineterminator=CSV_LINE_END
+    )
     writer.writeheader()
     writer.writerows(rows)
     return write_text(path, buf.getvalue())
@@ -55,5 +66,5 @@ def truncate_csv(path: str | Path, rows: int) -> None:
     path = Path(path)
     if not path.exists():
         return
-    lines = path.read_text().splitlines(keepends=True)
-    write_text(path, "".join(lines[: rows + 1]))
+    lines = path.read_bytes().splitlines(keepends=True)  # bytes: line endings kept as written
+    atomic_write(path, lambda f: f.write(b"".join(lines[: rows + 1])))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import types
 import typing
 from collections.abc import Mapping
@@ -33,7 +34,8 @@ def param(
     doc: str = "",
     default_factory: Any = dataclasses.MISSING,
 ) -> Any:
-    """A dataclass field with an allowed numeric range and a one-line description."""
+    """A dataclass field with an allowed numeric range (for a list: of each item) and a
+    one-line description."""
     meta = {"ge": ge, "gt": gt, "le": le, "lt": lt, "doc": doc}
     if default_factory is not dataclasses.MISSING:
         return dataclasses.field(default_factory=default_factory, metadata=meta)
@@ -119,6 +121,8 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
             return int(value)  # 1e6 in a config means the integer 1000000
     elif tp is float:
         if isinstance(value, int | float) and not isinstance(value, bool):
+            if not math.isfinite(value):  # TOML has inf and nan; no parameter means them
+                raise ConfigError(f"{where}: got {value!r}, allowed: a finite number")
             return float(value)
     elif tp is str:
         if isinstance(value, str):
@@ -132,6 +136,10 @@ def _coerce(value: Any, tp: Any, where: str) -> Any:
 
 
 def _check_range(value: Any, meta: Mapping[str, Any], where: str) -> None:
+    if isinstance(value, list | tuple):  # a list field's range applies to each item
+        for i, v in enumerate(value):
+            _check_range(v, meta, f"{where}[{i}]")
+        return
     if not isinstance(value, int | float) or isinstance(value, bool):
         return
     bounds = []

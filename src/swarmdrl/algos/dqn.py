@@ -62,7 +62,7 @@ class DQNConfig:
     recon_lambda: float = param(
         1.0, ge=0, le=1, doc="lambda of Eq. 5.4: lambda Bellman + (1 - lambda) reconstruction"
     )
-    hidden: list[int] = param(default_factory=lambda: [128], doc="fully connected layers")
+    hidden: list[int] = param(default_factory=lambda: [128], ge=1, doc="fully connected layers")
     conv_channels: int = param(32, ge=1, doc="filters of each conv layer (Fig. 5.5)")
     max_grad_norm: float = param(10.0, gt=0, doc="gradient clipping")
     channels_last: bool = param(False, doc="channels-last memory format for the convs")

@@ -267,3 +267,43 @@ def check_batched_env(env: BatchedEnv, steps: int = 50, seed: int = 0) -> None:
                 assert env.active[done].all(), "a reset environment must start all agents active"
             else:
                 assert not env.active[done].any(), "next-step reset: agents inactive one step"
+
+
+#: Largest memory an environment may plan for its arrays (bytes): beyond it ``make``
+#: fails before allocating, instead of a step swapping the machine to a halt.
+MEMORY_LIMIT = 4 * 2**30
+
+
+def check_memory(env_id: str, nbytes: float, what: str, hint: str) -> None:
+    """Raise a :class:`~swarmdrl.validation.ConfigError` if ``nbytes`` (the arrays
+    ``what`` of ``env_id``) exceed :data:`MEMORY_LIMIT`; ``hint`` says which parameters
+    to lower."""
+    from swarmdrl.validation import ConfigError
+
+    if nbytes > MEMORY_LIMIT:
+        raise ConfigError(
+            f"{env_id} params: {what} would need {nbytes / 2**30:.1f} GiB, allowed: at most "
+            f"{MEMORY_LIMIT / 2**30:.0f} GiB; {hint}"
+        )
+
+
+def check_state(env: BatchedEnv, state: Any, arrays: dict[str, np.ndarray]) -> None:
+    """Raise ``ValueError`` unless ``state`` holds exactly ``arrays``' keys plus ``"rng"``,
+    each of its array's shape (a state from :meth:`BatchedEnv.get_state` of the same
+    environment), before anything is changed."""
+    if not isinstance(state, dict):
+        raise ValueError(f"state: got {type(state).__name__}, allowed: a dict from get_state()")
+    expected = {*arrays, "rng"}
+    missing, unknown = sorted(expected - set(state)), sorted(set(state) - expected)
+    if missing or unknown:
+        raise ValueError(
+            f"state: not a {env.env_id} state from get_state() (missing {missing or 'none'}, "
+            f"unknown {unknown or 'none'})"
+        )
+    for k, arr in arrays.items():
+        shape = np.shape(state[k])
+        if shape != arr.shape:
+            raise ValueError(
+                f"state[{k!r}]: shape {shape}, expected {arr.shape} (another num_envs or "
+                "num_agents?)"
+            )

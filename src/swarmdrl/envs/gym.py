@@ -21,6 +21,25 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 from swarmdrl.envs.core import BatchedEnv, Info, wrap_step_info
+from swarmdrl.validation import ConfigError, close_matches_hint
+
+
+def check_gym_params(gym_id: str, params: dict[str, Any], where: str = "params") -> None:
+    """Fail with a :class:`ConfigError` naming the id or parameter unless
+    ``gym.make(gym_id, **params)`` works (``vectorization`` is ours, not the env's)."""
+    try:
+        gym.spec(gym_id)
+    except gym.error.Error as e:
+        valid = sorted(gym.registry)
+        raise ConfigError(
+            f"env name: unknown Gymnasium id {gym_id!r}{close_matches_hint(gym_id, valid)} "
+            f"({e}; `python -c 'import gymnasium; gymnasium.pprint_registry()'` lists them)"
+        ) from None
+    kwargs = {k: v for k, v in params.items() if k != "vectorization"}
+    try:
+        gym.make(gym_id, **kwargs).close()
+    except (TypeError, ValueError, gym.error.Error) as e:
+        raise ConfigError(f"{where} of gym:{gym_id}: {e}") from None
 
 
 class GymnasiumEnv(BatchedEnv):
@@ -43,6 +62,7 @@ class GymnasiumEnv(BatchedEnv):
             raise ValueError(
                 f"vectorization: got {vectorization!r}, allowed: 'auto', 'vector', 'sync'"
             )
+        check_gym_params(gym_id, kwargs, "params")
         has_vector = gym.spec(gym_id).vector_entry_point is not None
         if vectorization == "vector" or (vectorization == "auto" and has_vector):
             self.venv = gym.make_vec(

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from swarmdrl.envs.core import BatchedEnv, Info, wrap_step_info
+from swarmdrl.envs.core import BatchedEnv, Info, check_memory, check_state, wrap_step_info
 from swarmdrl.validation import ConfigError, param
 
 
@@ -22,7 +22,7 @@ from swarmdrl.validation import ConfigError, param
 class ReachParams:
     """Parameters of ``reach-v0`` (lengths in metres, times in seconds)."""
 
-    num_agents: int = param(8, ge=1, le=4096, doc="agents per environment")
+    num_agents: int = param(8, ge=1, le=1024, doc="agents per environment")
     arena_size: float = param(10.0, gt=0, doc="side of the square plane, m")
     agent_radius: float = param(0.25, gt=0, doc="disc radius, m")
     goal_radius: float = param(0.75, gt=0, doc="an agent within this distance arrives, m")
@@ -63,6 +63,9 @@ class ReachEnv(BatchedEnv):
         self, num_envs: int = 1, seed: int | None = None, params: ReachParams | None = None
     ):
         self.p = p = params or ReachParams()
+        # collisions and neighbours compare all pairs: ~5 float64 [E, N, N] arrays a step
+        check_memory(self.env_id, 40.0 * num_envs * p.num_agents**2, "pairwise distances",
+                     "use fewer agents (num_agents) or environments (num_envs)")  # fmt: skip
         self.num_envs, self.num_agents = num_envs, p.num_agents
         self.half = p.arena_size / 2
         obs_dim = 4 + 2 * p.neighbours
@@ -131,18 +134,18 @@ class ReachEnv(BatchedEnv):
         info = wrap_step_info({}, done, final_obs, metrics)
         return obs, reward, terminated, truncated, info
 
+    _STATE = ("pos", "goal", "_active", "t", "ep_return", "ep_arrivals", "ep_collisions")
+
     def get_state(self) -> dict[str, Any]:
-        names = ("pos", "goal", "_active", "t", "ep_return", "ep_arrivals", "ep_collisions")
-        state = {k: getattr(self, k).copy() for k in names}
+        state = {k: getattr(self, k).copy() for k in self._STATE}
         state["rng"] = self.rng.bit_generator.state
         return state
 
     def set_state(self, state: dict[str, Any]) -> None:
-        for k, v in state.items():
-            if k == "rng":
-                self.rng.bit_generator.state = v
-            else:
-                setattr(self, k, np.array(v, copy=True))
+        check_state(self, state, {k: getattr(self, k) for k in self._STATE})
+        for k in self._STATE:
+            setattr(self, k, np.array(state[k], dtype=getattr(self, k).dtype))
+        self.rng.bit_generator.state = state["rng"]
 
     # -- internals ------------------------------------------------------------------------
     def _reset_envs(self, mask: np.ndarray) -> None:

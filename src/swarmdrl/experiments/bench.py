@@ -18,6 +18,8 @@ def bench_env(
     Actions are drawn before timing (a pool of 64 batches, cycled) so only the
     environment is measured: physics, sensors, observations, rewards, auto-resets.
     """
+    if steps < 1:
+        raise ValueError(f"steps: got {steps}, allowed: an integer >= 1")
     env = make(name, num_envs=num_envs, seed=seed, **params)
     rng = np.random.default_rng(seed)
     pool = [env.sample_actions(rng) for _ in range(64)]

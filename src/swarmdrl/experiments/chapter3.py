@@ -15,11 +15,12 @@ from typing import Any
 
 import numpy as np
 
+from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, write_report
 from swarmdrl.experiments.seeds import train_trials
-from swarmdrl.experiments.train import BEST, FINAL, load_checkpoint, run_dir_for
+from swarmdrl.experiments.train import BEST, FINAL, run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
 
 METHODS = ("none", "manual", "random", "stacl")

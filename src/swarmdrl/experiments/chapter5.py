@@ -105,7 +105,8 @@ def best_model(cfg: ExperimentConfig) -> Path:
 def _agent(run: Path, env: Any):
     """A DQN on ``env`` holding the run's trained Q-network (best, else final)."""
     from swarmdrl.algos.dqn import DQN
-    from swarmdrl.experiments.train import load_checkpoint, load_run_config
+    from swarmdrl.checkpoint import load_checkpoint
+    from swarmdrl.experiments.train import load_run_config
 
     cfg = load_run_config(run)
     agent = DQN(env, cfg.dqn, seed=cfg.run.seed)

@@ -60,8 +60,11 @@ class RunConfig:
             raise ConfigError(
                 f"{where}.executor: got {self.executor!r}, allowed: 'process', 'serial'"
             )
-        if not re.fullmatch(r"[\w.-]+", self.name):
-            raise ConfigError(f"{where}.name: got {self.name!r}, allowed: letters, digits, _ . -")
+        if not re.fullmatch(r"[\w.-]+", self.name) or self.name in (".", ".."):
+            raise ConfigError(
+                f"{where}.name: got {self.name!r}, allowed: letters, digits, _ . - "
+                "(a folder name: not '.' or '..', no separators)"
+            )
 
 
 @dataclass
@@ -74,6 +77,9 @@ class EnvConfig:
 
     def validate(self, where: str) -> None:
         if self.name.startswith("gym:"):
+            from swarmdrl.envs.gym import check_gym_params
+
+            check_gym_params(self.name[4:], self.params, f"{where}.params")
             return
         self.name = resolve(self.name)
         build(env_class(self.name).Params, self.params, f"{where}.params")
@@ -103,7 +109,11 @@ class ExperimentConfig:
             build(params, {**self.env.params, **lesson}, f"curriculum.lessons[{i}]")
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The config as plain tables; a DQN config has no ``ppo`` table."""
+        data = dataclasses.asdict(self)
+        if self.dqn is not None:
+            del data["ppo"]
+        return data
 
 
 def parse_value(text: str) -> Any:
@@ -155,13 +165,30 @@ def load_config(path_or_name: str | Path, overrides: list[str] | None = None) ->
     """Read, override and validate a config (see the module docstring)."""
     path = find_config(str(path_or_name))
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise ConfigError(
+            f"{path}: not a text (UTF-8) TOML file: {e.reason} at byte {e.start}"
+        ) from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: not valid TOML: {e}") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read: {e.strerror}") from None
+    if not data:
+        raise ConfigError(
+            f"{path}: empty config (no [run], [env], [ppo] or [dqn] table); "
+            "start from a packaged one (swarmdrl configs)"
+        )
     return config_from_dict(apply_overrides(data, overrides or []))
 
 
 def config_from_dict(data: dict[str, Any]) -> ExperimentConfig:
+    """Validate a config's tables (see the module docstring) into an ExperimentConfig."""
+    if isinstance(data.get("ppo"), dict) and isinstance(data.get("dqn"), dict):
+        raise ConfigError(
+            "config: both [ppo] and [dqn] tables; a run trains one learner: keep [ppo] for "
+            "PPO or [dqn] for DQN"
+        )
     return build(ExperimentConfig, data, "")
 
 

@@ -11,15 +11,9 @@ import torch
 
 from swarmdrl.algos.dqn import DQN
 from swarmdrl.algos.ppo import ActorCritic
+from swarmdrl.checkpoint import load_checkpoint, require
 from swarmdrl.envs.core import BatchedEnv, finished_episodes
-from swarmdrl.experiments.train import (
-    BEST,
-    FINAL,
-    LATEST,
-    load_checkpoint,
-    load_run_config,
-    make_env,
-)
+from swarmdrl.experiments.train import BEST, FINAL, LATEST, load_run_config, make_env
 from swarmdrl.io import write_csv, write_json
 
 Policy = Callable[[Any], np.ndarray]  # batched observations -> actions [E, N, B]
@@ -72,6 +66,8 @@ def evaluate_run(
     (a flexibility test: ``wall_height=6.0``), by default those of the curriculum's
     target lesson; no curriculum acts (a STACL policy's votes are ignored).
     """
+    if episodes < 1:
+        raise ValueError(f"episodes: got {episodes}, allowed: an integer >= 1")
     run_dir = Path(run_dir)
     cfg = load_run_config(run_dir)
     if num_envs is not None:
@@ -86,6 +82,7 @@ def evaluate_run(
             f"{path} not found: has the run finished? (try --checkpoint latest)"
         )
     state = load_checkpoint(path, device)
+    require(state, path, cfg.algo)
     seed = cfg.run.seed + 10_000 if seed is None else seed  # unseen episodes
     if env_params is None and cfg.curriculum is not None:  # judge the target task
         cur = cfg.curriculum

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from swarmdrl.io import truncate_csv
+from swarmdrl.io import CSV_LINE_END, truncate_csv
 
 EPISODES_CSV = "episodes.csv"
 UPDATES_CSV = "updates.csv"
@@ -30,14 +30,18 @@ class _CsvLog:
         elif path.exists():
             path.unlink()
         self.file = path.open("a", newline="")
-        self.writer = csv.DictWriter(self.file, fieldnames=self.fields) if self.fields else None
+        self.writer = self._writer() if self.fields else None
+
+    def _writer(self) -> csv.DictWriter:
+        return csv.DictWriter(self.file, fieldnames=self.fields, extrasaction="ignore",
+                              lineterminator=CSV_LINE_END)  # fmt: skip
 
     def write(self, rows: list[dict[str, Any]]) -> None:
         if not rows:
             return
         if self.writer is None:
             self.fields = list(rows[0])
-            self.writer = csv.DictWriter(self.file, fieldnames=self.fields, extrasaction="ignore")
+            self.writer = self._writer()
             self.writer.writeheader()
         self.writer.writerows(rows)
         self.file.flush()

@@ -24,11 +24,20 @@ def demo_policy(spec: str, env: Any, seed: int = 0):
     raise ValueError(f"policy: {env.env_id} has no scripted demo (try 'random' or a run)")
 
 
+def renderable() -> list[str]:
+    """Registered environments that draw themselves."""
+    from swarmdrl.envs import BatchedEnv, env_class, registered
+
+    base = getattr(BatchedEnv, "render", None)  # the protocol's "cannot render", if any
+    return [e for e in registered() if getattr(env_class(e), "render", None) not in (None, base)]
+
+
 def run_policy(run: Path, seed: int, params: dict[str, Any]):
     """One environment as run ``run`` trained in (``params`` fixed in every episode, its
     curriculum off) and the run's stochastic policy (final checkpoint, else latest)."""
+    from swarmdrl.checkpoint import load_checkpoint, require
     from swarmdrl.experiments.evaluate import policy_for
-    from swarmdrl.experiments.train import FINAL, LATEST, load_checkpoint, load_run_config, make_env
+    from swarmdrl.experiments.train import FINAL, LATEST, load_run_config, make_env
 
     if not (run / "config.toml").exists():
         raise FileNotFoundError(
@@ -37,7 +46,9 @@ def run_policy(run: Path, seed: int, params: dict[str, Any]):
     cfg = load_run_config(run)
     cfg.env.num_envs = 1
     env = make_env(cfg, seed, params)
-    state = load_checkpoint(run / FINAL if (run / FINAL).exists() else run / LATEST)
+    path = run / FINAL if (run / FINAL).exists() else run / LATEST
+    state = load_checkpoint(path)
+    require(state, path, cfg.algo)
     act = policy_for(cfg, state, env, deterministic=False)
     return env, act
 
@@ -61,6 +72,9 @@ def render_clip(
     from swarmdrl.envs import make
 
     out = Path(out)
+    for name, value in (("steps", steps), ("every", every)):
+        if value < 1:
+            raise ValueError(f"{name}: got {value}, allowed: an integer >= 1")
     if out.suffix.lower() != ".gif":
         raise ValueError(f"out: got {out.name!r}, allowed: a .gif file")
     if policy in ("random", "scripted"):
@@ -74,7 +88,13 @@ def render_clip(
     def render() -> np.ndarray:
         return env.render(0) if view is None else env.render(0, view)
 
-    frames = [render()]
+    try:
+        frames = [render()]
+    except (NotImplementedError, AttributeError):
+        env.close()
+        raise ValueError(
+            f"render: {env.env_id} has no renderer (these do: {', '.join(renderable())})"
+        ) from None
     episode: dict[str, Any] = {}
     for t in range(steps):
         obs, _, _, _, info = env.step(act(obs))

@@ -29,12 +29,40 @@ def find_runs(folder: Path) -> list[Path]:
 
 
 def read_episodes(run: Path) -> dict[str, np.ndarray]:
-    """Columns of a run's ``episodes.csv`` as float arrays."""
-    with (run / "episodes.csv").open() as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
+    """Columns of a run's ``episodes.csv`` as float arrays.
+
+    Raises:
+        ValueError: naming the file and line of a row that is short, long or not numeric.
+    """
+    path = run / "episodes.csv"
+    try:
+        with path.open(newline="") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            rows = list(reader)
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a text CSV file") from None
+    if not header or not rows:
         return {}
-    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+    values = np.empty((len(rows), len(header)))
+    for i, row in enumerate(rows):
+        line = i + 2  # 1-based, after the header
+        if len(row) != len(header):
+            raise ValueError(f"{path} line {line}: {len(row)} fields, the header has {len(header)}")
+        try:
+            values[i] = [float(x) for x in row]
+        except ValueError:
+            bad = next(x for x in row if not _is_number(x))
+            raise ValueError(f"{path} line {line}: {bad!r} is not a number") from None
+    return {k: values[:, j] for j, k in enumerate(header)}
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def binned_curve(steps: np.ndarray, values: np.ndarray, grid: np.ndarray) -> np.ndarray:
@@ -54,6 +82,8 @@ def binned_curve(steps: np.ndarray, values: np.ndarray, grid: np.ndarray) -> np.
 
 def group_curves(runs: list[Path], points: int = 50) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Common agent-step grid ``[points]`` and, per metric, curves ``[seeds, points]``."""
+    if points < 1:
+        raise ValueError(f"points: got {points}, allowed: an integer >= 1")
     data = [read_episodes(r) for r in runs]
     data = [d for d in data if d]
     if not data:

@@ -27,15 +27,21 @@ from tqdm import tqdm
 
 from swarmdrl.algos.dqn import DQN
 from swarmdrl.algos.ppo import PPO
+from swarmdrl.checkpoint import load_checkpoint, require, save_checkpoint
 from swarmdrl.curriculum import CurriculumWrapper, NoCurriculum, make_teacher
 from swarmdrl.envs import make
 from swarmdrl.experiments.config import ExperimentConfig, config_from_dict, to_toml
 from swarmdrl.experiments.recorder import Recorder
-from swarmdrl.io import atomic_write, write_json, write_text
+from swarmdrl.io import write_json, write_text
+from swarmdrl.validation import ConfigError
 
 LATEST = "checkpoints/latest.pt"
 FINAL = "checkpoints/final.pt"
 BEST = "checkpoints/best.pt"
+#: What a run writes into its folder; ``--overwrite`` removes these and nothing else.
+RUN_FILES = ("config.toml", "episodes.csv", "updates.csv", "summary.json", "checkpoints", "tb")
+#: Keys a resumed run may change: they decide where and how runs execute, not results.
+RESUMABLE_CHANGES = ("run.seeds", "run.workers", "run.executor", "run.tensorboard")
 
 
 class RunExistsError(FileExistsError):
@@ -43,17 +49,9 @@ class RunExistsError(FileExistsError):
 
 
 def run_dir_for(cfg: ExperimentConfig, seed: int | None = None) -> Path:
+    """``out_dir/name/seed_K``, resolved (no ``..`` or symbolic link left in it)."""
     seed = cfg.run.seed if seed is None else seed
-    return Path(cfg.run.out_dir) / cfg.run.name / f"seed_{seed}"
-
-
-def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
-    atomic_write(path, lambda f: torch.save(state, f))
-
-
-def load_checkpoint(path: Path, device: str = "cpu") -> dict[str, Any]:
-    # Our own files: they hold NumPy arrays and RNG states, so not weights-only.
-    return torch.load(path, map_location=device, weights_only=False)
+    return Path(cfg.run.out_dir).resolve() / cfg.run.name / f"seed_{seed}"
 
 
 def load_run_config(run_dir: Path) -> ExperimentConfig:
@@ -89,10 +87,10 @@ class BestTracker:
     """Mean episode reward of the last ``window`` episodes on the target lesson (all
     episodes without a curriculum): the criterion of ``checkpoints/best.pt``."""
 
-    def __init__(self, cfg: ExperimentConfig, window: int = 50, best: float = -np.inf):
+    def __init__(self, cfg: ExperimentConfig, window: int = 50):
         cur = cfg.curriculum
         self.target = None if cur is None else cur.target % len(cur.lessons)
-        self.window, self.best, self.recent = window, best, []
+        self.window, self.best, self.recent = window, -np.inf, []
 
     def add(self, episodes: list[dict[str, Any]]) -> None:
         rs = [
@@ -116,6 +114,156 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def check_device(device: str) -> None:
+    """Fail at once, naming ``run.device``, when this torch cannot use ``device``."""
+    if device.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise ConfigError(
+                f"run.device: got {device!r}, but this torch ({torch.__version__}) sees no "
+                "CUDA device; allowed here: 'cpu'"
+            )
+        index = int(device.partition(":")[2] or 0)
+        if index >= torch.cuda.device_count():
+            raise ConfigError(
+                f"run.device: got {device!r}, allowed: cuda:0 .. cuda:{torch.cuda.device_count() - 1}"
+            )
+
+
+def prepare_run_dir(
+    cfg: ExperimentConfig, run_dir: Path, resume: bool, overwrite: bool
+) -> tuple[Path, bool]:
+    """Check and make ready the run folder; returns it resolved, and True when an earlier
+    run is resumed.
+
+    The folder is resolved before any check, must lie inside ``run.out_dir`` when it is
+    the default ``out_dir/name/seed_K`` (a symbolic link cannot lead elsewhere), and
+    ``overwrite`` removes only what a run writes (:data:`RUN_FILES`) from it. Temporary
+    files left by a killed checkpoint write are removed.
+    """
+    if resume and overwrite:
+        raise ConfigError("--resume and --overwrite: choose one (continue the run, or restart it)")
+    out_dir = Path(cfg.run.out_dir).resolve()
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ConfigError(f"run.out_dir: {out_dir} is a file, allowed: a folder")
+    real = run_dir.resolve()
+    if Path(run_dir) == run_dir_for(cfg) and not real.is_relative_to(out_dir):
+        raise ConfigError(f"run folder {run_dir} leads outside run.out_dir ({out_dir} -> {real})")
+    if real.exists() and not real.is_dir():
+        raise ConfigError(f"run folder {real} is a file, allowed: a folder")
+    has_results = (real / "episodes.csv").exists() or (real / LATEST).exists()
+    if has_results and not (resume or overwrite):
+        raise RunExistsError(
+            f"{real} already holds a run: pass --resume to continue it or --overwrite "
+            "to start again (or choose another run.name)"
+        )
+    if has_results and overwrite:
+        for name in RUN_FILES:
+            target = real / name
+            if target.is_dir() and not target.is_symlink():
+                shutil.rmtree(target)
+            elif target.exists() or target.is_symlink():
+                target.unlink()
+    for folder in (real, real / "checkpoints"):
+        for tmp in folder.glob(".*.tmp") if folder.is_dir() else ():
+            tmp.unlink()  # a write killed before its rename (see io.atomic_write)
+    if resume and has_results:
+        check_resume_config(real, cfg)
+    return real, resume and (real / LATEST).exists()
+
+
+def check_resume_config(run_dir: Path, cfg: ExperimentConfig) -> None:
+    """Refuse to resume ``run_dir`` with a config that would change its results."""
+    path = run_dir / "config.toml"
+    if not path.exists():
+        return
+    old, new = _flatten(load_run_config(run_dir).to_dict()), _flatten(cfg.to_dict())
+    changed = [
+        k
+        for k in sorted(set(old) | set(new))
+        if old.get(k) != new.get(k) and k not in RESUMABLE_CHANGES and k != "run.out_dir"
+    ]
+    if changed:
+        diffs = ", ".join(f"{k} ({old.get(k)!r} -> {new.get(k)!r})" for k in changed)
+        raise ConfigError(
+            f"--resume {run_dir}: the config differs from the run's in {diffs}; resume with "
+            "the run's own config (its config.toml), or start a new run (--overwrite or "
+            f"another run.name). Only {', '.join(RESUMABLE_CHANGES)} may change."
+        )
+
+
+def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict) and key != "env.params":
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+class RunState:
+    """Everything of a run besides its learner that a resume must restore for the run to
+    end exactly as an uninterrupted one: CSV row counts, the RNGs of ``random``, NumPy's
+    global state and torch, the best-checkpoint tracker and the window of recent episodes
+    behind the progress bar and ``summary.json``."""
+
+    RECENT = 100  # episodes in the summary's "final" values
+
+    def __init__(self, cfg: ExperimentConfig):
+        self.cfg = cfg
+        self.best = BestTracker(cfg)
+        self.recent: list[dict[str, Any]] = []
+        self.rows: dict[str, int] | None = None  # set when resumed
+
+    def add(self, episodes: list[dict[str, Any]]) -> None:
+        self.recent = (self.recent + episodes)[-self.RECENT :]
+        self.best.add(episodes)
+
+    def state_dict(self, learner: Any, rec: Recorder) -> dict[str, Any]:
+        return {
+            self.cfg.algo: learner.state_dict(),
+            "rows": rec.rows(),
+            "python_rng": random.getstate(),
+            "numpy_rng": np.random.get_state(),  # noqa: NPY002
+            "torch_rng": torch.get_rng_state(),
+            "config": self.cfg.to_dict(),
+            "best": self.best.best,
+            "best_recent": self.best.recent,
+            "recent": self.recent,
+        }
+
+    def load_state_dict(self, state: dict[str, Any], learner: Any, path: Path) -> None:
+        require(state, path, self.cfg.algo, "rows", "python_rng", "numpy_rng", "torch_rng")
+        learner.load_state_dict(state[self.cfg.algo])
+        self.rows = state["rows"]
+        self.best.best = state.get("best", -np.inf)
+        self.best.recent = list(state.get("best_recent", []))
+        self.recent = list(state.get("recent", []))
+        random.setstate(state["python_rng"])
+        np.random.set_state(state["numpy_rng"])  # noqa: NPY002
+        torch.set_rng_state(state["torch_rng"])
+
+    def summary(self, run_dir: Path, learner: Any, rec: Recorder, wall: float, steps: int):
+        """``summary.json``'s content; ``wall`` seconds for ``steps`` agent-steps here."""
+        first = self.recent[0] if self.recent else {}
+        return {
+            "run_dir": str(run_dir),
+            "seed": self.cfg.run.seed,
+            "agent_steps": learner.agent_steps,
+            "updates": learner.updates,
+            "episodes": rec.rows()["episodes"],
+            "wall_time_s": wall,
+            "samples_per_s": steps / max(wall, 1e-9),
+            "replaced_actions": learner.replaced,
+            "final": {
+                k: float(np.mean([e[k] for e in self.recent]))
+                for k in first
+                if k not in ("agent_step", "env")
+            },
+        }
+
+
 def train(
     cfg: ExperimentConfig,
     run_dir: Path | None = None,
@@ -130,7 +278,8 @@ def train(
     Args:
         cfg: the validated experiment configuration (its ``run.seed`` is this run's seed).
         run_dir: where to write; default ``out_dir/name/seed_K``.
-        resume: continue from ``checkpoints/latest.pt`` if it exists.
+        resume: continue from ``checkpoints/latest.pt`` if it exists (the config must be
+            the run's own, up to :data:`RESUMABLE_CHANGES`).
         overwrite: discard earlier results in ``run_dir`` (otherwise refused).
         progress: show a progress bar (``position`` stacks bars of parallel seeds).
         callback: called after each iteration with (learner, run_dir, finished episodes),
@@ -138,111 +287,77 @@ def train(
 
     Raises:
         RunExistsError: ``run_dir`` holds results and neither ``resume`` nor ``overwrite``.
+        ConfigError: a bad run folder, device, or a resume with a changed config.
     """
-    run_dir = Path(run_dir) if run_dir is not None else run_dir_for(cfg)
-    seed = cfg.run.seed
-    ckpt_path = run_dir / LATEST
-    has_results = (run_dir / "episodes.csv").exists() or ckpt_path.exists()
-    if has_results and not (resume or overwrite):
-        raise RunExistsError(
-            f"{run_dir} already holds a run: pass --resume to continue it or --overwrite "
-            "to start again (or choose another run.name)"
-        )
-    if (run_dir / "summary.json").exists() and resume:
+    check_device(cfg.run.device)
+    given = Path(run_dir) if run_dir is not None else run_dir_for(cfg)
+    run_dir, resuming = prepare_run_dir(cfg, given, resume, overwrite)
+    if resume and (run_dir / "summary.json").exists():
         return _read_summary(run_dir)
-    if has_results and overwrite and not resume:
-        shutil.rmtree(run_dir)
     torch.set_num_threads(cfg.run.threads)
-    seed_everything(seed)
-    env = make_env(cfg, seed)
-    # both learners offer collect() -> episodes, learn() -> stats, agent_steps, updates
+    seed_everything(cfg.run.seed)
+    env = make_env(cfg, cfg.run.seed)
     algo_class, hyper = (PPO, cfg.ppo) if cfg.dqn is None else (DQN, cfg.dqn)
-    learner = algo_class(
-        env, hyper, seed=seed, device=cfg.run.device, total_agent_steps=cfg.run.total_agent_steps
-    )
-    rows_kept = None
-    best = BestTracker(cfg)
-    if resume and ckpt_path.exists():
-        state = load_checkpoint(ckpt_path, cfg.run.device)
-        learner.load_state_dict(state[cfg.algo])
-        rows_kept = state["rows"]
-        best = BestTracker(cfg, best=state.get("best", -np.inf))
-        random.setstate(state["python_rng"])
-        np.random.set_state(state["numpy_rng"])  # noqa: NPY002
-        torch.set_rng_state(state["torch_rng"])
+    learner = algo_class(env, hyper, seed=cfg.run.seed, device=cfg.run.device,
+                         total_agent_steps=cfg.run.total_agent_steps)  # fmt: skip
+    run = RunState(cfg)
+    if resuming:
+        run.load_state_dict(load_checkpoint(run_dir / LATEST, cfg.run.device), learner,
+                            run_dir / LATEST)  # fmt: skip
     write_text(run_dir / "config.toml", to_toml(cfg.to_dict()))
-    rec = Recorder(run_dir, rows_kept, cfg.run.tensorboard, learner.agent_steps)
+    rec = Recorder(run_dir, run.rows, cfg.run.tensorboard, learner.agent_steps)
+    try:
+        wall, steps = _loop(cfg, learner, run, rec, run_dir, progress, position, callback)
+    finally:
+        rec.close()
+        env.close()
+    summary = run.summary(run_dir, learner, rec, wall, steps)
+    write_json(run_dir / "summary.json", summary)
+    return summary
+
+
+def _loop(cfg, learner, run: RunState, rec: Recorder, run_dir: Path, progress: bool,
+          position: int, callback) -> tuple[float, int]:  # fmt: skip
+    """Collect and learn until the budget is spent, checkpointing as configured; returns
+    (seconds, agent-steps) of this process's share of the run."""
     total = cfg.run.total_agent_steps
     bar = tqdm(
         total=total, initial=min(learner.agent_steps, total), unit="step", unit_scale=True,
-        desc=f"{cfg.run.name}/seed_{seed}", position=position, disable=not progress,
+        desc=f"{cfg.run.name}/seed_{cfg.run.seed}", position=position, disable=not progress,
         dynamic_ncols=True, leave=True,
     )  # fmt: skip
-    recent: list[dict[str, Any]] = []
     start_steps, t_start = learner.agent_steps, time.perf_counter()
 
-    def checkpoint(path: Path) -> None:
-        save_checkpoint(
-            path,
-            {
-                cfg.algo: learner.state_dict(),
-                "rows": rec.rows(),
-                "python_rng": random.getstate(),
-                "numpy_rng": np.random.get_state(),  # noqa: NPY002
-                "torch_rng": torch.get_rng_state(),
-                "config": cfg.to_dict(),
-                "best": best.best,
-            },
-        )
+    def checkpoint(path: str) -> None:
+        save_checkpoint(run_dir / path, run.state_dict(learner, rec))
 
     try:
         while learner.agent_steps < total:
-            t0 = time.perf_counter()
-            before = learner.agent_steps
+            t0, before = time.perf_counter(), learner.agent_steps
             episodes = learner.collect()
             stats = learner.learn()
             stats["samples_per_s"] = (learner.agent_steps - before) / (time.perf_counter() - t0)
             rec.log(learner.updates, learner.agent_steps, episodes, stats)
             if callback is not None:
                 callback(learner, run_dir, episodes)
-            recent = (recent + episodes)[-100:]
-            best.add(episodes)
+            run.add(episodes)
             bar.update(min(learner.agent_steps, total) - bar.n)
-            if recent:
+            if run.recent:
                 bar.set_postfix(
-                    reward=f"{np.mean([e['reward'] for e in recent]):.3g}",
-                    length=f"{np.mean([e['length'] for e in recent]):.3g}",
+                    reward=f"{np.mean([e['reward'] for e in run.recent]):.3g}",
+                    length=f"{np.mean([e['length'] for e in run.recent]):.3g}",
                     sps=f"{stats['samples_per_s']:.3g}",
                     refresh=False,
                 )
             if learner.updates % cfg.run.checkpoint_every == 0:
-                if best.improved():
-                    checkpoint(run_dir / BEST)
-                checkpoint(run_dir / LATEST)
-        checkpoint(run_dir / LATEST)
-        checkpoint(run_dir / FINAL)
+                if run.best.improved():
+                    checkpoint(BEST)
+                checkpoint(LATEST)
+        checkpoint(LATEST)
+        checkpoint(FINAL)
     finally:
         bar.close()
-        rec.close()
-        env.close()
-    elapsed = time.perf_counter() - t_start
-    summary = {
-        "run_dir": str(run_dir),
-        "seed": seed,
-        "agent_steps": learner.agent_steps,
-        "updates": learner.updates,
-        "episodes": rec.rows()["episodes"],
-        "wall_time_s": elapsed,
-        "samples_per_s": (learner.agent_steps - start_steps) / max(elapsed, 1e-9),
-        "replaced_actions": learner.replaced,
-        "final": {
-            k: float(np.mean([e[k] for e in recent]))
-            for k in (recent[0] if recent else {})
-            if k not in ("agent_step", "env")
-        },
-    }
-    write_json(run_dir / "summary.json", summary)
-    return summary
+    return time.perf_counter() - t_start, learner.agent_steps - start_steps
 
 
 def _read_summary(run_dir: Path) -> dict[str, Any]:

@@ -31,7 +31,7 @@ import numba
 import numpy as np
 from gymnasium import spaces
 
-from swarmdrl.envs.core import BatchedEnv, Info, wrap_step_info
+from swarmdrl.envs.core import BatchedEnv, Info, check_memory, check_state, wrap_step_info
 from swarmdrl.envs.roundtrip import kernels as K
 from swarmdrl.validation import ConfigError, param
 
@@ -135,6 +135,9 @@ class RoundTripEnv(BatchedEnv):
     ):
         self.p = p = params or RoundTripParams()
         self.num_envs, self.num_agents = E, N = num_envs, p.num_agents
+        # two RGB frames per robot, and a trainer's copy of each observation
+        check_memory(self.env_id, 2.0 * E * N * 6 * p.image_size**2, "camera images",
+                     "lower image_size, num_agents or num_envs")  # fmt: skip
         threads = p.threads or len(os.sched_getaffinity(0))
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
         self.scene = self._scene(p)
@@ -234,6 +237,7 @@ class RoundTripEnv(BatchedEnv):
         return state
 
     def set_state(self, state: dict[str, Any]) -> None:
+        check_state(self, state, {k: getattr(self, k) for k in self._STATE})
         for k in self._STATE:
             getattr(self, k)[...] = state[k]
         self.rng.bit_generator.state = state["rng"]
