@@ -7,10 +7,12 @@ from pettingzoo.test import parallel_api_test
 
 from swarmdrl.curriculum import (
     STACL,
+    CurriculumConfig,
     CurriculumWrapper,
     ManualCurriculum,
     NoCurriculum,
     RandomCurriculum,
+    make_teacher,
 )
 from swarmdrl.envs import make
 from swarmdrl.envs.core import BatchedEnv, wrap_step_info
@@ -112,6 +114,20 @@ def test_stacl_samples_the_next_lesson_from_softmax_of_votes(tau):
     freq = np.bincount(teacher.choose(votes, 0), minlength=3) / len(votes)
     p = np.exp(votes[0] / tau) / np.exp(votes[0] / tau).sum()
     np.testing.assert_allclose(freq, p, atol=0.01)
+
+
+def test_stacl_share_tempers_vote_shares_so_no_lesson_locks_in():
+    """Thousands of votes an episode: raw counts make a narrow win an argmax; shares do not."""
+    votes = np.tile([[2600.0, 2400.0, 0.0, 0.0]], (40_000, 1))
+    raw = np.bincount(STACL(4, -1, tau=1.0, seed=0).choose(votes, 0), minlength=4)
+    assert raw[0] == len(votes)  # locked onto lesson 0
+    shares = votes[0] / votes[0].sum()
+    p = np.exp(shares / 0.25) / np.exp(shares / 0.25).sum()
+    teacher = make_teacher(CurriculumConfig(teacher="stacl_share", lessons=[{}] * 4), 1, seed=0)
+    freq = np.bincount(teacher.choose(votes, 0), minlength=4) / len(votes)
+    np.testing.assert_allclose(freq, p, atol=0.01)
+    assert freq[1] > 0.35 and freq.min() > 0.02  # the runner-up and unvoted lessons stay live
+    assert teacher.vote_branch == 4
 
 
 def test_stacl_bonus_is_the_reward_change_per_lesson_and_never_reported():

@@ -14,7 +14,14 @@ and agent-step counts, so nothing here is specific to an environment. Four teach
   counts ``L[n]`` of an episode give the next lesson ``~ softmax(L / tau)``; at an
   episode's last step every agent gets ``r_s = R_i^k - R_{i-1}^k``, the change of the
   episode reward on the episode's lesson ``k`` since that lesson's previous episode
-  (Eq. 3.4), so the policy learns to vote for the lessons it progresses on.
+  (Eq. 3.4), so the policy learns to vote for the lessons it progresses on;
+* ``stacl_share``: STACL with the temperature applied to vote *shares* ``L / sum(L)``
+  (``share_tau``, default 0.25) instead of raw counts. With thousands of votes an
+  episode, ``softmax(L / 1)`` is an argmax: a lesson that wins one episode's vote by a
+  few counts is chosen with probability ~1, so a seed can lock onto one lesson for good.
+  Shares make the choice independent of the episode length and number of agents: all
+  votes on one lesson of four give it ``e^4 / (e^4 + 3)`` = 95%, an even split between
+  two 47% each, and no lesson falls below ``1 / (e^4 + 3)`` = 1.7%.
 
 :class:`CurriculumWrapper` applies a teacher to any batched environment that can reset
 chosen environments with given parameters (``reset_envs``), so any trainer, ours or one
@@ -38,10 +45,13 @@ from swarmdrl.validation import ConfigError, param
 class CurriculumConfig:
     """The ``[curriculum]`` table of a config."""
 
-    teacher: Literal["none", "manual", "random", "stacl"] = param("stacl", doc="teacher")
+    teacher: Literal["none", "manual", "random", "stacl", "stacl_share"] = param(
+        "stacl", doc="teacher"
+    )
     lessons: list[dict] = param(default_factory=list, doc="environment parameters per lesson")
     target: int = param(-1, doc="index of the target lesson (default: the last)")
-    tau: float = param(1.0, gt=0, doc="STACL Boltzmann temperature")
+    tau: float = param(1.0, gt=0, doc="STACL Boltzmann temperature on vote counts")
+    share_tau: float = param(0.25, gt=0, doc="stacl_share: temperature on vote shares")
     manual_steps: list[float] = param(
         default_factory=lambda: [1e6, 2e6, 2e6, 5e6],
         doc="manual: agent-steps per lesson, scaled to the run's budget",
@@ -125,16 +135,20 @@ class ManualCurriculum(Teacher):
 class STACL(Teacher):
     """Self-Teaching Automatic Curriculum Learning (see the module docstring)."""
 
-    def __init__(self, num_lessons: int, target: int, tau: float = 1.0, seed: int | None = None):
+    def __init__(self, num_lessons: int, target: int, tau: float = 1.0, seed: int | None = None,
+                 shares: bool = False):  # fmt: skip
+        """``shares``: the temperature divides vote shares, not counts (``stacl_share``)."""
         super().__init__(num_lessons, target, seed)
         self.vote_branch = num_lessons
-        self.tau = tau
+        self.tau, self.shares = tau, shares
         self.last_reward = np.full(num_lessons, np.nan)  # R_{i-1}^k per lesson
 
     def first(self, n: int, agent_steps: int = 0) -> np.ndarray:
         return self.rng.integers(0, self.num_lessons, n)  # thesis: random at first
 
     def choose(self, votes: np.ndarray, agent_steps: int) -> np.ndarray:
+        if self.shares:
+            votes = votes / np.maximum(votes.sum(1, keepdims=True), 1)
         logits = votes / self.tau
         p = np.exp(logits - logits.max(1, keepdims=True))
         p /= p.sum(1, keepdims=True)
@@ -165,6 +179,8 @@ def make_teacher(cfg: CurriculumConfig, total_agent_steps: int, seed: int | None
         return RandomCurriculum(n, cfg.target, seed)
     if cfg.teacher == "manual":
         return ManualCurriculum(n, cfg.target, cfg.manual_steps, total_agent_steps, seed)
+    if cfg.teacher == "stacl_share":
+        return STACL(n, cfg.target, cfg.share_tau, seed, shares=True)
     return STACL(n, cfg.target, cfg.tau, seed)
 
 

@@ -10,6 +10,7 @@ calling the command again continues unfinished runs and reuses finished ones.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -23,15 +24,16 @@ from swarmdrl.experiments.seeds import train_trials
 from swarmdrl.experiments.train import BEST, FINAL, run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
 
-METHODS = ("none", "manual", "random", "stacl")
+METHODS = ("none", "manual", "random", "stacl", "stacl_share")
 LABELS = {"none": "PPO (no curriculum)", "manual": "manual CL", "random": "random CL",
-          "stacl": "STACL"}  # fmt: skip
+          "stacl": "STACL", "stacl_share": "STACL, vote shares"}  # fmt: skip
 # Thesis section 3.5 (10 trials): converged episode reward and length, lesson 4 share.
 THESIS = {
     "none": {"reward": "-1", "length": "5000 (never finishes)"},
     "manual": {"reward": "~0.36", "length": "~700"},
     "random": {"reward": "~0.36 (slow, unstable)", "length": "slower, unstable"},
     "stacl": {"reward": "~0.43", "length": "~350", "target_share": "> 70%"},
+    "stacl_share": {"reward": "(not in the thesis)", "length": ""},  # our variant
 }
 FLEX_HEIGHTS = (3.0, 4.0, 5.0, 6.0, 7.0)
 PRESETS: dict[str, dict[str, Any]] = {
@@ -77,6 +79,9 @@ def best_run(runs: list[Path]) -> Path:
     """The seed whose best checkpoint scored highest on the target lesson."""
 
     def score(r: Path) -> float:
+        summary = r / "summary.json"
+        if summary.exists():  # also where checkpoints were not kept (committed results)
+            return float(json.loads(summary.read_text()).get("best", -np.inf))
         path = r / BEST if (r / BEST).exists() else r / FINAL
         return float(load_checkpoint(path).get("best", -np.inf))
 
@@ -149,7 +154,7 @@ def fig_lessons(groups: dict[str, Path], lessons: int, report: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    methods = [m for m in ("manual", "random", "stacl") if m in groups]
+    methods = [m for m in METHODS if m != "none" and m in groups]
     fig, axes = plt.subplots(1, len(methods), figsize=(4.5 * len(methods), 3.2), squeeze=False)
     for ax, m in zip(axes[0], methods, strict=True):
         x, share = lesson_shares(find_runs(groups[m]), lessons)

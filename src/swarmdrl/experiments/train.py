@@ -76,7 +76,7 @@ def make_env(cfg: ExperimentConfig, seed: int, env_params: dict[str, Any] | None
         return CurriculumWrapper(
             env, make_teacher(cur, cfg.run.total_agent_steps, seed), cur.lessons
         )
-    if cur.teacher != "stacl":
+    if not make_teacher(cur, 1).vote_branch:
         return env
     teacher = NoCurriculum(1, 0)
     teacher.vote_branch = len(cur.lessons)  # keep the policy's action layout
@@ -256,6 +256,7 @@ class RunState:
             "wall_time_s": wall,
             "samples_per_s": steps / max(wall, 1e-9),
             "replaced_actions": learner.replaced,
+            "best": self.best.best,  # the score of checkpoints/best.pt (-inf: none)
             "final": {
                 k: float(np.mean([e[k] for e in self.recent]))
                 for k in first
