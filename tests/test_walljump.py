@@ -170,3 +170,46 @@ def test_no_jump_off_a_robot_in_the_air():
     # A's centre: B's apex top (0.5 + 1.2 + 0.5) + A's half height, plus a little
     # momentum from the collision; a jump off B at its apex would add 1.2 m
     assert max(top) < 2.7 + 0.4, f"A rose to {max(top):.2f} m"
+
+
+def test_the_arrival_target_is_half_the_swarm_unless_set():
+    for n, needed in ((24, 12), (12, 6), (48, 24), (1, 1)):
+        assert make("walljump", num_envs=1, num_agents=n).p.arrivals_needed == needed
+    assert make("walljump", num_envs=1, num_agents=24, arrivals_to_finish=5).p.arrivals_needed == 5
+
+
+def test_faulty_robots_leave_the_task_but_stay_as_motionless_obstacles():
+    env = make("walljump", num_envs=2, seed=0, num_agents=6, faults=2, fault_step=3,
+               wall_height=1.0)  # fmt: skip
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = np.broadcast_to(FORWARD_JUMP, (2, 6, 4))
+    for _ in range(2):
+        env.step(acts)
+    assert env.active.all()
+    _, _, term, _, _ = env.step(acts)  # step 3: two robots per environment fail
+    failed = ~env.active
+    assert (failed.sum(1) == 2).all() and (term == failed).all()
+    q0 = env.qpos.reshape(2, 6, 4)[failed].copy()
+    for _ in range(40):
+        _, _, term, _, _ = env.step(env.sample_actions(rng))
+        assert not (term & failed).any()  # terminated once only
+    q1 = env.qpos.reshape(2, 6, 4)[failed]
+    # where they failed (a robot failing mid-jump falls straight down), at rest on the floor
+    assert np.abs(q1[:, :2] - q0[:, :2]).max() < 0.05 and np.allclose(q1[:, 2], 0.5, atol=0.02)
+    start = make("walljump", num_envs=3, seed=1, num_agents=6, faults=4, arrivals_to_finish=2)
+    assert (start.active.sum(1) == 2).all()  # fault_step 0: disabled from the start
+    with pytest.raises(Exception, match="<= num_agents - faults = 2"):
+        make("walljump", num_agents=6, faults=4, arrivals_to_finish=3)
+
+
+def test_ray_noise_perturbs_only_the_ray_distances():
+    clean = make("walljump", num_envs=1, seed=0, num_agents=4)
+    noisy = make("walljump", num_envs=1, seed=0, num_agents=4, ray_noise=0.1)
+    a, _ = clean.reset(seed=3)
+    b, _ = noisy.reset(seed=3)
+    dist = np.zeros(a.shape[-1], bool)
+    dist[9::5] = True  # per ray: distance, then the 4-way one-hot
+    np.testing.assert_array_equal(a[..., ~dist], b[..., ~dist])
+    diff = (b - a)[..., dist]
+    assert 0.03 < diff.std() < 0.12 and (b[..., dist] >= 0).all() and (b[..., dist] <= 1).all()

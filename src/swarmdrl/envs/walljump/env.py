@@ -17,9 +17,15 @@ Per decision step (0.1 s = 5 physics steps of 0.02 s):
    down (support) and one up (overhead check) per robot.
 
 Reward: +1 on arrival, ``-1 / max_steps`` per step for every robot still out. An episode
-ends when ``arrivals_to_finish`` robots arrived (terminated) or after ``max_steps``
-(truncated). Episode metrics: ``reward`` (mean per robot), ``length``, ``arrivals``,
-``wall_height``.
+ends when ``arrivals_to_finish`` robots arrived (default: half the swarm, the thesis' 12
+of 24; terminated) or after ``max_steps`` (truncated). Episode metrics: ``reward`` (mean
+per robot), ``length``, ``arrivals``, ``wall_height``.
+
+Faults and noise, for robustness tests: ``faults`` robots of each episode, chosen at
+random among those still out, are disabled at decision step ``fault_step`` (0: from the
+start): they leave the task (``terminated`` once, then inactive) but stay where they are
+as motionless physical obstacles, like a robot under another; ``ray_noise`` adds
+Gaussian noise of that std (a fraction of ``ray_length``) to the observed ray distances.
 """
 
 from __future__ import annotations
@@ -51,7 +57,9 @@ class WallJumpParams:
     goal_width: float = param(48.0, gt=0, doc="goal extent along y, m")
     goal_depth: float = param(12.0, gt=0, doc="goal extent along x, m")
     goal_jitter: float = param(4.0, ge=0, doc="random shift of the goal per episode, m")
-    arrivals_to_finish: int = param(12, ge=1, doc="arrivals that end an episode")
+    arrivals_to_finish: int | None = param(
+        None, ge=1, doc="arrivals that end an episode (None: half the swarm; thesis 12 of 24)"
+    )
     max_steps: int = param(5000, ge=1, doc="decision steps before truncation")
     decision_substeps: int = param(5, ge=1, doc="physics steps per decision")
     timestep: float = param(0.02, gt=0, le=0.05, doc="physics time step, s")
@@ -63,12 +71,20 @@ class WallJumpParams:
     ray_fov: float = param(180.0, gt=0, le=360, doc="angle the rays span, degrees")
     robot_mass: float = param(10.0, gt=0, doc="robot mass, kg")
     threads: int = param(1, ge=0, doc="MuJoCo batch threads (0: all CPUs)")
+    faults: int = param(0, ge=0, doc="robots disabled per episode (motionless obstacles)")
+    fault_step: int = param(0, ge=0, doc="decision step (1-based) of the faults (0: the start)")
+    ray_noise: float = param(0.0, ge=0, doc="Gaussian noise on ray distances, std / ray_length")
+
+    @property
+    def arrivals_needed(self) -> int:
+        """Arrivals that end an episode: ``arrivals_to_finish``, else half the swarm."""
+        return self.arrivals_to_finish or max(1, self.num_agents // 2)
 
     def validate(self, where: str) -> None:
-        if self.arrivals_to_finish > self.num_agents:
+        if self.arrivals_needed > self.num_agents - self.faults:
             raise ConfigError(
-                f"{where}.arrivals_to_finish: got {self.arrivals_to_finish}, allowed: <= "
-                f"num_agents = {self.num_agents}"
+                f"{where}.arrivals_to_finish: {self.arrivals_needed} arrivals needed, allowed: "
+                f"<= num_agents - faults = {self.num_agents - self.faults}"
             )
         if self.goal_width + 2 * self.goal_jitter > self.arena_width:
             raise ConfigError(f"{where}.goal_width: goal (with jitter) wider than the arena")
@@ -196,6 +212,11 @@ class WallJumpEnv(BatchedEnv):
         q = self.qpos.reshape(E, N, 4)
         v = self.qvel.reshape(E, N, 4)
         # 1. velocity commands in the robot's frame; frozen robots hold still
+        if p.faults and p.fault_step:
+            failed = self._pick_faults(act & (self.t + 1 == p.fault_step)[:, None])
+            act = act & ~failed
+        else:
+            failed = None
         moving = act & ~self.overhead
         fwd = (a[..., 0] - 1) * p.speed * moving
         side = (a[..., 1] - 1) * p.speed * moving
@@ -226,9 +247,11 @@ class WallJumpEnv(BatchedEnv):
         self.arrivals += arrived.sum(1)
         self.t += 1
         self._active = act & ~arrived
-        finished = self.arrivals >= p.arrivals_to_finish
+        finished = self.arrivals >= p.arrivals_needed
         timeout = (self.t >= p.max_steps) & ~finished
         terminated = arrived | (self._active & finished[:, None])
+        if failed is not None:
+            terminated |= failed
         truncated = self._active & timeout[:, None]
         done = finished | timeout | ~self._active.any(1)
         # 4. sensing; finished environments restart and are sensed again
@@ -319,9 +342,22 @@ class WallJumpEnv(BatchedEnv):
         mocap[:, self.ids.goal_mocap, :2] = self.goal_xy[ids]
         self.mocap[ids] = mocap
         self._active[ids] = True
+        if p.faults and not p.fault_step:
+            sel = np.zeros((self.num_envs, N), bool)
+            sel[ids] = True
+            self._active &= ~self._pick_faults(sel)
         self.t[ids] = 0
         self.ep_return[ids] = 0.0
         self.arrivals[ids] = 0
+
+    def _pick_faults(self, candidates: np.ndarray) -> np.ndarray:
+        """bool ``[E, N]``: ``faults`` robots chosen at random among ``candidates`` in each
+        environment that has any (all of them where fewer)."""
+        keys = np.where(candidates, self.rng.random(candidates.shape), np.inf)
+        order = np.argsort(keys, axis=1)[:, : self.p.faults]
+        failed = np.zeros_like(candidates)
+        np.put_along_axis(failed, order, True, axis=1)
+        return failed & candidates
 
     def _park(self, arrived: np.ndarray) -> None:
         """Move arrived robots out of the arena (each to its own spot), at rest."""
@@ -401,6 +437,9 @@ class WallJumpEnv(BatchedEnv):
         obs[..., 8] = on_ground
         rays = obs[..., 9:].reshape(n, N, R, 5)
         rays[..., 0] = np.where(hit, np.minimum(hd / p.ray_length, 1.0), 1.0)
+        if p.ray_noise:
+            noisy = rays[..., 0] + self.rng.normal(0.0, p.ray_noise, rays.shape[:-1])
+            rays[..., 0] = np.clip(noisy, 0.0, 1.0)
         far = ~hit | (hd > p.ray_length)
         kind = np.where(far | (hc == FLOOR), 3, hc)  # wall 0, goal 1, robot 2, nothing 3
         rays[..., 1:] = np.eye(4, dtype=np.float32)[kind]
