@@ -1,5 +1,9 @@
 """The chapter 3 pipeline end to end on a tiny budget (the real runs are in benchmarks/)."""
 
+import csv
+
+import numpy as np
+
 from swarmdrl.experiments.chapter3 import METHODS, reproduce
 from swarmdrl.experiments.report import read_episodes
 
@@ -11,10 +15,17 @@ TINY = ["run.total_agent_steps=4000", "env.num_envs=2", "env.params.max_steps=12
 def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
     report = reproduce("quick", seeds=1, out=tmp_path, workers=1, extra=TINY, progress=False)
     for name in ("curves.png", "lessons.png", "flexibility.png", "flexibility.csv",
-                 "summary.md", "chapter3.md"):  # fmt: skip
+                 "robustness.png", "robustness.csv", "summary.md", "chapter3.md"):  # fmt: skip
         assert (report / name).stat().st_size > 0, name
     md = (report / "chapter3.md").read_text()
-    assert "| STACL |" in md and "~0.43" in md and "7 m" in md
+    assert "| STACL |" in md and "~0.43" in md and "7 m" in md and "| STACL, vote shares |" in md
+    assert "| STACL | STACL, vote shares | +" in md and "seeds solving" in md
+    assert "48 robots" in md and "8 disabled halfway" in md and "ray noise 10%" in md
+    robust = {r["condition"]: r for r in csv.DictReader((report / "robustness.csv").open())
+              if r["method"] == "stacl"}  # fmt: skip
+    assert (
+        robust["36 robots"]["num_agents"] == "36" and robust["2 disabled at start"]["faults"] == "2"
+    )
     lessons = {
         m: set(read_episodes(tmp_path / f"ch3-quick-{m}" / "seed_0")["lesson"]) for m in METHODS
     }
@@ -26,6 +37,23 @@ def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
     clip = render_clip("walljump", str(tmp_path / "ch3-quick-stacl" / "seed_0"), tmp_path / "s.gif",
                        steps=2, every=1, params={"wall_height": 6.0})  # fmt: skip
     assert clip["frames"] == 3
-    # running it again reuses the finished runs
-    again = reproduce("quick", seeds=1, out=tmp_path, workers=1, extra=TINY, progress=False)
-    assert again == report
+    # running it again reuses the finished runs and their saved evaluations
+    before = (report / "chapter3.md").read_text()
+    again = reproduce("quick", seeds=1, out=tmp_path, workers=1, extra=TINY, progress=False,
+                      report_only=True)  # fmt: skip
+    assert again == report and (report / "chapter3.md").read_text() == before
+
+
+def test_seed_statistics_separate_clear_differences_from_noise():
+    from swarmdrl.experiments.stats import bootstrap_diff_ci, permutation_p
+
+    rng = np.random.default_rng(0)
+    solved, failed = 0.4 + 0.02 * rng.standard_normal(10), -1 + 0.02 * rng.standard_normal(10)
+    assert permutation_p(solved, failed) < 0.001
+    lo, hi = bootstrap_diff_ci(solved, failed)
+    assert 1.3 < lo < 1.4 < hi < 1.5
+    same = rng.standard_normal(10), rng.standard_normal(10)
+    assert permutation_p(*same) > 0.05
+    lo, hi = bootstrap_diff_ci(*same)
+    assert lo < 0 < hi
+    assert np.isnan(permutation_p([np.nan], [1.0]))  # a method with no finished seed

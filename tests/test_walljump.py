@@ -199,6 +199,9 @@ def test_faulty_robots_leave_the_task_but_stay_as_motionless_obstacles():
     assert np.abs(q1[:, :2] - q0[:, :2]).max() < 0.05 and np.allclose(q1[:, 2], 0.5, atol=0.02)
     start = make("walljump", num_envs=3, seed=1, num_agents=6, faults=4, arrivals_to_finish=2)
     assert (start.active.sum(1) == 2).all()  # fault_step 0: disabled from the start
+    idle = make("walljump", num_envs=1, seed=0, num_agents=6, faults=2, max_steps=5)
+    _, episodes = drive(idle, IDLE, 5)
+    assert episodes[0]["reward"] == pytest.approx(-1.0)  # per robot never disabled
     with pytest.raises(Exception, match="<= num_agents - faults = 2"):
         make("walljump", num_agents=6, faults=4, arrivals_to_finish=3)
 

@@ -145,7 +145,8 @@ def _reproduce(args: argparse.Namespace) -> int:
     from swarmdrl.experiments.chapter3 import reproduce
 
     out = args.out or f"runs/chapter3-{args.preset}"
-    report = reproduce(args.preset, args.seeds, out, args.workers, args.set, not args.no_progress)
+    report = reproduce(args.preset, args.seeds, out, args.workers, args.set, not args.no_progress,
+                       report_only=args.report_only)  # fmt: skip
     print(f"report: {report}\n")
     print((report / "chapter3.md").read_text())
     return 0
@@ -265,6 +266,11 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--workers", type=positive_int, default=2, help="parallel processes")
     x.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     x.add_argument("--no-progress", action="store_true")
+    x.add_argument(
+        "--report-only",
+        action="store_true",
+        help="walljump: train nothing; report the finished runs (a study run in parts)",
+    )
     x.set_defaults(fn=_reproduce)
 
     sub.add_parser("envs", help="list environments and their parameters").set_defaults(fn=_envs)

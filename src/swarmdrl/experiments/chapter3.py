@@ -11,6 +11,7 @@ calling the command again continues unfinished runs and reuses finished ones.
 from __future__ import annotations
 
 import json
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, write_report
 from swarmdrl.experiments.seeds import train_trials
+from swarmdrl.experiments.stats import bootstrap_diff_ci, permutation_p
 from swarmdrl.experiments.train import BEST, FINAL, run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
 
@@ -36,6 +38,9 @@ THESIS = {
     "stacl_share": {"reward": "(not in the thesis)", "length": ""},  # our variant
 }
 FLEX_HEIGHTS = (3.0, 4.0, 5.0, 6.0, 7.0)
+SWARM_SIZES = (12, 18, 36, 48)  # besides the trained 24
+FAULTS = (2, 4, 8)  # robots disabled
+RAY_NOISE = (0.05, 0.10)  # std of the ray distance noise, fraction of the ray range
 PRESETS: dict[str, dict[str, Any]] = {
     # the whole pipeline in minutes on 2 cores: short episodes, a small budget
     "quick": {
@@ -61,18 +66,62 @@ def method_config(preset: str, method: str, out: Path, extra: list[str]):
     )  # fmt: skip
 
 
-def _flex_job(job: tuple[str, float, int, int]) -> dict[str, Any]:
+def _eval_job(job: tuple[str, dict[str, Any], int, str]) -> dict[str, Any]:
+    """Evaluate a run's best checkpoint (final if none) with ``params`` for ``episodes``
+    stochastic episodes, or read the result an earlier call saved in the run folder
+    (``eval_<checkpoint><tag>.json``: committed runs keep no checkpoints)."""
     import torch
 
     from swarmdrl.experiments.evaluate import evaluate_run
 
+    run_dir, params, episodes, tag = job
+    for ckpt in ("best", "final"):
+        cached = Path(run_dir) / f"eval_{ckpt}{tag}.json"
+        if cached.exists():
+            res = json.loads(cached.read_text())
+            if res["episodes"] == episodes and res["env_params"] == params:
+                return {"checkpoint": ckpt, **res["metrics"]}
     torch.set_num_threads(1)  # one process per core: contended threads slow torch a lot
-    run_dir, height, episodes, max_steps = job
     ckpt = "best" if (Path(run_dir) / BEST).exists() else "final"
     res = evaluate_run(Path(run_dir), episodes, ckpt, deterministic=False, num_envs=episodes,
-                       env_params={"wall_height": height, "max_steps": max_steps},
-                       tag=f"_wall{height:g}")  # fmt: skip
-    return {"run_dir": run_dir, "height": height, "checkpoint": ckpt, **res["metrics"]}
+                       env_params=params, tag=tag)  # fmt: skip
+    return {"checkpoint": ckpt, **res["metrics"]}
+
+
+def robustness_conditions(fault_step: int) -> list[tuple[str, dict[str, Any]]]:
+    """Beyond the thesis: other swarm sizes (the arrival target stays half the swarm),
+    robots disabled at the start and at ``fault_step`` (half the method's episode length
+    on the target wall), and noisy rays. Each is (label, env params)."""
+    return [
+        *((f"{n} robots", {"num_agents": n}) for n in SWARM_SIZES),
+        *((f"{k} disabled at start", {"faults": k, "fault_step": 0}) for k in FAULTS),
+        *((f"{k} disabled halfway", {"faults": k, "fault_step": fault_step}) for k in FAULTS),
+        *((f"ray noise {100 * x:g}%", {"ray_noise": x}) for x in RAY_NOISE),
+    ]  # fmt: skip
+
+
+def evaluate_methods(
+    chosen: dict[str, Path],
+    conditions: dict[str, list[tuple[str, dict[str, Any]]]],
+    episodes: int,
+    workers: int,
+) -> list[dict[str, Any]]:
+    """One row per (method, condition): each method's chosen run evaluated under its
+    conditions (label, env params) over ``episodes`` episodes, in parallel processes."""
+    keys = [(m, label, params) for m in chosen for label, params in conditions[m]]
+    jobs = [(str(chosen[m]), params, episodes, "_" + _tag(params)) for m, _, params in keys]
+    results = get_executor("process", workers).map(_eval_job, jobs)
+    return [
+        {"method": m, "condition": label, "run": str(chosen[m]), "checkpoint": r["checkpoint"],
+         "reward_mean": r["reward"]["mean"], "reward_std": r["reward"]["std"],
+         "arrivals_mean": r["arrivals"]["mean"], "length_mean": r["length"]["mean"],
+         "episodes": episodes, **params}
+        for (m, label, params), r in zip(keys, results, strict=True)
+    ]  # fmt: skip
+
+
+def _tag(params: dict[str, Any]) -> str:
+    return "_".join(f"{k}{v:g}" for k, v in sorted(params.items()))
 
 
 def best_run(runs: list[Path]) -> Path:
@@ -114,50 +163,69 @@ def reproduce(
     workers: int = 2,
     extra: list[str] | None = None,
     progress: bool = True,
+    report_only: bool = False,
 ) -> Path:
-    """Train the four methods, run the flexibility test and write the report folder."""
+    """Train the methods, run the flexibility and robustness tests of each method's best
+    seed and write the report folder; ``report_only``: train nothing, report the runs
+    that have finished (a study run in parts)."""
     if preset not in PRESETS:
         raise ValueError(f"preset: got {preset!r}, allowed: {', '.join(PRESETS)}")
     out = Path(out)
     seeds = seeds or PRESETS[preset]["seeds"]
     cfgs = {m: method_config(preset, m, out, extra or []) for m in METHODS}
-    train_trials([(cfgs[m], s) for s in range(seeds) for m in METHODS], workers, progress)
+    if not report_only:  # seed-major: a study stopped early has every method's first seeds
+        train_trials([(cfgs[m], s) for s in range(seeds) for m in METHODS], workers, progress)
     groups = {m: run_dir_for(cfgs[m]).parent for m in METHODS}
+    runs = {m: find_runs(groups[m], finished=True)[:seeds] for m in METHODS}
     report = out / "report"
-    write_report(list(groups.values()), report, metrics=("reward", "length", "arrivals"))
+    write_report(list(groups.values()), report, metrics=("reward", "length", "arrivals"),
+                 finished=True)  # fmt: skip
 
-    lessons = cfgs["stacl"].curriculum.lessons
-    target = cfgs["stacl"].curriculum.target % len(lessons)
-    fig_lessons(groups, len(lessons), report)
+    cur = cfgs["stacl"].curriculum
+    target = cur.target % len(cur.lessons)
+    fig_lessons(runs, len(cur.lessons), report)
 
-    # flexibility: each method's best checkpoint on higher and lower walls
+    # flexibility (thesis Fig. 3.10), then robustness: each method's best seed
     episodes = PRESETS[preset]["flex_episodes"]
     max_steps = cfgs["none"].env.params.get("max_steps", 5000)
-    chosen = {m: best_run(find_runs(groups[m])) for m in METHODS}
-    flex_jobs = [(str(chosen[m]), h, episodes, max_steps) for m in METHODS for h in FLEX_HEIGHTS]
-    flex = get_executor("process", workers).map(_flex_job, flex_jobs)
-    rows = [{"method": m, "height": j[1], "run": j[0], "checkpoint": r["checkpoint"],
-             "reward_mean": r["reward"]["mean"], "reward_std": r["reward"]["std"],
-             "arrivals_mean": r["arrivals"]["mean"], "length_mean": r["length"]["mean"],
-             "episodes": episodes}
-            for m, j, r in zip([m for m in METHODS for _ in FLEX_HEIGHTS], flex_jobs, flex,
-                               strict=True)]  # fmt: skip
-    write_csv(report / "flexibility.csv", rows, list(rows[0]))
-    fig_flexibility(rows, report)
-    write_text(report / "chapter3.md", summary_markdown(groups, target, rows, preset, seeds, cfgs))
+    chosen = {m: best_run(runs[m]) for m in METHODS}
+    flex_conditions = [(f"{h:g} m", {"wall_height": h, "max_steps": max_steps})
+                       for h in FLEX_HEIGHTS]  # fmt: skip
+    flex = evaluate_methods(chosen, dict.fromkeys(METHODS, flex_conditions), episodes, workers)
+    for r in flex:
+        r["height"] = r["wall_height"]
+    write_csv(report / "flexibility.csv", flex, list(flex[0]))
+    fig_flexibility(flex, report)
+    target_wall = {"wall_height": cur.lessons[target].get("wall_height", 5.0),
+                   "max_steps": max_steps}  # fmt: skip
+    half = {r["method"]: max(1, round(r["length_mean"] / 2))
+            for r in flex if r["wall_height"] == target_wall["wall_height"]}  # fmt: skip
+    robust_conditions = {
+        m: [(label, {**target_wall, **params}) for label, params in robustness_conditions(half[m])]
+        for m in METHODS
+    }
+    robust = evaluate_methods(chosen, robust_conditions, episodes, workers)
+    write_csv(report / "robustness.csv", robust, _union_fields(robust))
+    fig_robustness(robust, flex, target_wall["wall_height"], report)
+    write_text(report / "chapter3.md",
+               summary_markdown(runs, target, flex, robust, preset, seeds, cfgs))  # fmt: skip
     return report
 
 
-def fig_lessons(groups: dict[str, Path], lessons: int, report: Path) -> None:
+def _union_fields(rows: list[dict[str, Any]]) -> list[str]:
+    return list(dict.fromkeys(k for r in rows for k in r))
+
+
+def fig_lessons(runs: dict[str, list[Path]], lessons: int, report: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    methods = [m for m in METHODS if m != "none" and m in groups]
+    methods = [m for m in METHODS if m != "none" and m in runs]
     fig, axes = plt.subplots(1, len(methods), figsize=(4.5 * len(methods), 3.2), squeeze=False)
     for ax, m in zip(axes[0], methods, strict=True):
-        x, share = lesson_shares(find_runs(groups[m]), lessons)
+        x, share = lesson_shares(runs[m], lessons)
         ax.stackplot(x, share, labels=[f"lesson {k + 1}" for k in range(lessons)], alpha=0.85)
         ax.set_title(f"{LABELS[m]}: lessons trained")
         ax.set_xlabel("agent steps")
@@ -191,45 +259,106 @@ def fig_flexibility(rows: list[dict[str, Any]], report: Path) -> None:
     plt.close(fig)
 
 
-def _final_on_target(runs: list[Path], target: int, frac: float = 0.1) -> dict[str, list[float]]:
-    out: dict[str, list[float]] = {"reward": [], "length": [], "share": []}
+def fig_robustness(robust: list[dict[str, Any]], flex: list[dict[str, Any]], height: float,
+                   report: Path) -> None:  # fmt: skip
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    base = {r["method"]: r for r in flex if r["wall_height"] == height}
+    labels = ["24 robots (trained)"] + list(dict.fromkeys(r["condition"]
+                                                          for r in robust))  # fmt: skip
+    fig, ax = plt.subplots(figsize=(12, 3.8))
+    width = 0.8 / len(METHODS)
+    for i, m in enumerate(METHODS):
+        rows = [base[m]] + [r for r in robust if r["method"] == m]
+        by_label = {"24 robots (trained)": base[m]}
+        by_label.update({r["condition"]: r for r in rows[1:]})
+        x = np.arange(len(labels)) + (i - (len(METHODS) - 1) / 2) * width
+        ax.bar(x, [by_label[k]["reward_mean"] for k in labels], width,
+               yerr=[by_label[k]["reward_std"] for k in labels], label=LABELS[m], capsize=1.5)  # fmt: skip
+    ax.set_xticks(np.arange(len(labels)), [textwrap.fill(k, 11) for k in labels], fontsize=7)
+    ax.set_ylabel("episode reward")
+    ax.set_title(f"Robustness of the best checkpoint ({height:g} m wall; 'halfway': at half the method's "
+                 "episode length)")  # fmt: skip
+    ax.legend(fontsize=7, ncol=len(METHODS))
+    fig.tight_layout()
+    atomic_write(report / "robustness.png", lambda f: fig.savefig(f, format="png", dpi=110))
+    plt.close(fig)
+
+
+def final_on_target(runs: list[Path], target: int, needed: int, frac: float = 0.1
+                    ) -> dict[str, list[float]]:  # fmt: skip
+    """Per seed, over the last ``frac`` of its episodes on the target lesson: mean reward
+    and length, the target lesson's share of all episodes, and the share of those
+    episodes that met the arrival target (``needed`` robots over the wall)."""
+    out: dict[str, list[float]] = {"reward": [], "length": [], "share": [], "finished": []}
     for r in runs:
         d = read_episodes(r)
         on = d["lesson"] == target
         n = max(1, int(on.sum() * frac))
-        out["reward"].append(float(d["reward"][on][-n:].mean()) if on.any() else np.nan)
-        out["length"].append(float(d["length"][on][-n:].mean()) if on.any() else np.nan)
+        last = {k: d[k][on][-n:] for k in ("reward", "length", "arrivals")}
+        for key in ("reward", "length"):
+            out[key].append(float(last[key].mean()) if on.any() else np.nan)
         out["share"].append(float(on.mean()))
+        out["finished"].append(float((last["arrivals"] >= needed).mean()) if on.any() else 0.0)
     return out
 
 
-def summary_markdown(groups, target, flex_rows, preset, seeds, cfgs) -> str:
+#: A seed *solves* the target wall when at least this share of its last target-lesson
+#: episodes ends with the arrival target met (not by the 5000-step timeout).
+SOLVED = 0.9
+
+
+def summary_markdown(runs, target, flex_rows, robust_rows, preset, seeds, cfgs) -> str:
+    from swarmdrl.envs import env_class
+    from swarmdrl.validation import build
+
     cfg = cfgs["stacl"]
+    needed = build(env_class(cfg.env.name).Params, cfg.env.params).arrivals_needed
+    fin = {m: final_on_target(runs[m], target, needed) for m in METHODS}
+    counts = ", ".join(f"{LABELS[m]} {len(runs[m])}" for m in METHODS)
     lines = [
         f"# Chapter 3 reproduction ({preset} preset, {seeds} seed(s) per method)",
         "",
-        f"Budget {cfg.run.total_agent_steps:,} agent-steps per trial, {cfg.env.num_envs} "
-        f"environments x 24 robots, episodes of at most {cfg.env.params.get('max_steps', 5000)} "
-        "steps. Ours: the last 10% of each seed's episodes on the target lesson (5 m wall), "
-        "mean ± std over seeds.",
+        f"Finished seeds: {counts}. Budget {cfg.run.total_agent_steps:,} agent-steps per "
+        f"trial, {cfg.env.num_envs} environments x 24 robots, episodes of at most "
+        f"{cfg.env.params.get('max_steps', 5000)} steps. Ours: the last 10% of each seed's "
+        "episodes on the target lesson (5 m wall), mean ± std over seeds. A seed *solves* "
+        f"the wall when >= {SOLVED:.0%} of those episodes end with {needed} robots across.",
         "",
         "| method | reward (ours) | reward (thesis) | length (ours) | length (thesis) | "
-        "target-lesson share (ours) | target share (thesis) |",
-        "|---|---|---|---|---|---|---|",
+        "target-lesson share (ours) | target share (thesis) | seeds solving |",
+        "|---|---|---|---|---|---|---|---|",
     ]
+
+    def ms(v):
+        v = np.array(v, float)
+        return "n/a" if np.isnan(v).all() else f"{np.nanmean(v):.3f} ± {np.nanstd(v):.3f}"
+
     for m in METHODS:
-        fin = _final_on_target(find_runs(groups[m]), target)
-
-        def ms(v):
-            v = np.array(v, float)
-            return "n/a" if np.isnan(v).all() else f"{np.nanmean(v):.3f} ± {np.nanstd(v):.3f}"
-
-        share = f"{100 * np.mean(fin['share']):.0f}%"
+        f = fin[m]
+        solved = sum(x >= SOLVED for x in f["finished"])
         lines.append(
-            f"| {LABELS[m]} | {ms(fin['reward'])} | {THESIS[m]['reward']} | "
-            f"{ms(fin['length']).replace('.000', '')} | {THESIS[m]['length']} | {share} | "
-            f"{THESIS[m].get('target_share', '')} |"
+            f"| {LABELS[m]} | {ms(f['reward'])} | {THESIS[m]['reward']} | "
+            f"{ms(f['length']).replace('.000', '')} | {THESIS[m]['length']} | "
+            f"{100 * np.mean(f['share']):.0f}% | {THESIS[m].get('target_share', '')} | "
+            f"{solved} / {len(f['finished'])} |"
         )
+    lines += ["", "Do the methods differ? Final target-lesson reward, difference of the seed "
+              "means (row minus column method), its 95% bootstrap interval and a two-sided "
+              "permutation test over seeds (no normality assumed: seeds are often bimodal).",
+              "", "| A | B | mean(A) - mean(B) | 95% CI | p | at 5% |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for i, a in enumerate(METHODS):
+        for b in METHODS[i + 1 :]:
+            ra, rb = fin[a]["reward"], fin[b]["reward"]
+            diff = np.nanmean(ra) - np.nanmean(rb)
+            lo, hi = bootstrap_diff_ci(ra, rb)
+            pval = permutation_p(ra, rb)
+            verdict = "differ" if pval < 0.05 else "no evidence"
+            lines.append(f"| {LABELS[a]} | {LABELS[b]} | {diff:+.3f} | [{lo:+.3f}, {hi:+.3f}] "
+                         f"| {pval:.3f} | {verdict} |")  # fmt: skip
     lines += ["", "Flexibility (best checkpoint of each method, reward mean ± std over "
               f"{flex_rows[0]['episodes']} episodes per height; thesis Fig. 3.10: STACL best "
               "with least variance at every height):", "",
@@ -239,6 +368,16 @@ def summary_markdown(groups, target, flex_rows, preset, seeds, cfgs) -> str:
         rs = [r for r in flex_rows if r["method"] == m]
         cells = [f"{r['reward_mean']:.3f} ± {r['reward_std']:.3f}" for r in rs]
         lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
-    lines += ["", "Figures: `curves.png` (reward, length, arrivals: all episodes, as Figs. "
-              "3.7-3.8), `lessons.png` (Fig. 3.9), `flexibility.png` (Fig. 3.10)."]  # fmt: skip
+    labels = list(dict.fromkeys(r["condition"] for r in robust_rows))
+    lines += ["", "Robustness, beyond the thesis (same best checkpoints, 5 m wall, reward mean "
+              "/ arrivals mean over the same number of episodes; the arrival target stays half "
+              "the swarm; 'halfway': at half the method's own mean episode length at 5 m; rewards are per robot that was never disabled):",
+              "", "| method | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]  # fmt: skip
+    for m in METHODS:
+        rs = {r["condition"]: r for r in robust_rows if r["method"] == m}
+        cells = [f"{rs[k]['reward_mean']:.3f} / {rs[k]['arrivals_mean']:.1f}" for k in labels]
+        lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
+    lines += ["", "Figures: `curves.png` (reward, length, arrivals: all episodes, mean ± std "
+              "and each seed faintly, as Figs. 3.7-3.8), `lessons.png` (Fig. 3.9), "
+              "`flexibility.png` (Fig. 3.10), `robustness.png`."]  # fmt: skip
     return "\n".join(lines) + "\n"

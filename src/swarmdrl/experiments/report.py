@@ -17,14 +17,19 @@ from swarmdrl.io import atomic_write, write_csv, write_text
 SKIP = {"update", "agent_step", "env"}
 
 
-def find_runs(folder: Path) -> list[Path]:
-    """The run folders in ``folder`` (itself if it is one)."""
+def find_runs(folder: Path, finished: bool = False) -> list[Path]:
+    """The run folders in ``folder`` (itself if it is one); with ``finished``, only those
+    that completed (``summary.json``), leaving out runs still training."""
     folder = Path(folder)
     if (folder / "episodes.csv").exists():
-        return [folder]
-    runs = sorted(p.parent for p in folder.glob("*/episodes.csv"))
+        runs = [folder]
+    else:
+        runs = sorted(p.parent for p in folder.glob("*/episodes.csv"))
+    if finished:
+        runs = [r for r in runs if (r / "summary.json").exists()]
     if not runs:
-        raise FileNotFoundError(f"{folder}: no episodes.csv in it or in its sub-folders")
+        what = "finished run (summary.json)" if finished else "episodes.csv"
+        raise FileNotFoundError(f"{folder}: no {what} in it or in its sub-folders")
     return runs
 
 
@@ -107,18 +112,23 @@ def final_values(run: Path, frac: float = 0.1) -> dict[str, float]:
 
 
 def write_report(
-    folders: list[Path], out: Path, points: int = 50, metrics: tuple[str, ...] | None = None
+    folders: list[Path],
+    out: Path,
+    points: int = 50,
+    metrics: tuple[str, ...] | None = None,
+    finished: bool = False,
 ) -> Path:
-    """Write ``curves.png`` (one panel per metric, mean +/- std over seeds),
-    ``curves.csv``, ``summary.csv`` and ``summary.md`` into ``out``; ``metrics``: the
-    episode metrics to show (default: all)."""
+    """Write ``curves.png`` (one panel per metric, mean +/- std over seeds, each seed a
+    faint line), ``curves.csv``, ``summary.csv`` and ``summary.md`` into ``out``;
+    ``metrics``: the episode metrics to show (default: all); ``finished``: only runs
+    that completed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out = Path(out)
-    groups = {Path(f).name: find_runs(Path(f)) for f in folders}
+    groups = {Path(f).name: find_runs(Path(f), finished) for f in folders}
     curves = {name: group_curves(runs, points) for name, runs in groups.items()}
     metrics = [m for m in next(iter(curves.values()))[1] if metrics is None or m in metrics]
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.4), squeeze=False)
@@ -129,8 +139,10 @@ def write_report(
                 continue
             mean, std = np.nanmean(per_metric[m], 0), np.nanstd(per_metric[m], 0)
             n = per_metric[m].shape[0]
-            ax.plot(grid, mean, label=f"{name} ({n} seed{'s' * (n > 1)})")
-            ax.fill_between(grid, mean - std, mean + std, alpha=0.25)
+            (line,) = ax.plot(grid, mean, label=f"{name} ({n} seed{'s' * (n > 1)})")
+            ax.fill_between(grid, mean - std, mean + std, alpha=0.2, color=line.get_color())
+            for seed_curve in per_metric[m] if n > 1 else ():
+                ax.plot(grid, seed_curve, color=line.get_color(), alpha=0.25, lw=0.6)
             ax.set_title(m)
             ax.set_xlabel("agent steps")
             for x, mu, sd in zip(grid, mean, std, strict=True):

@@ -24,7 +24,8 @@ per robot), ``length``, ``arrivals``, ``wall_height``.
 Faults and noise, for robustness tests: ``faults`` robots of each episode, chosen at
 random among those still out, are disabled at decision step ``fault_step`` (0: from the
 start): they leave the task (``terminated`` once, then inactive) but stay where they are
-as motionless physical obstacles, like a robot under another; ``ray_noise`` adds
+as motionless physical obstacles, like a robot under another, and the episode's
+``reward`` is the mean return of the robots never disabled; ``ray_noise`` adds
 Gaussian noise of that std (a fraction of ``ray_length``) to the observed ray distances.
 """
 
@@ -154,6 +155,7 @@ class WallJumpEnv(BatchedEnv):
         self.on_ground = np.zeros((E, N), bool)
         self.overhead = np.zeros((E, N), bool)
         self.grounded = np.zeros((E, N), bool)
+        self.failed = np.zeros((E, N), bool)  # disabled in this episode (faults)
         self._renderer: mujoco.Renderer | None = None
         self._reset_envs(np.arange(E))
         self._sense(None)
@@ -215,6 +217,7 @@ class WallJumpEnv(BatchedEnv):
         if p.faults and p.fault_step:
             failed = self._pick_faults(act & (self.t + 1 == p.fault_step)[:, None])
             act = act & ~failed
+            self.failed |= failed
         else:
             failed = None
         moving = act & ~self.overhead
@@ -259,7 +262,7 @@ class WallJumpEnv(BatchedEnv):
         metrics = final_obs = None
         if done.any():
             metrics = {
-                "reward": self.ep_return.mean(1).astype(np.float32),
+                "reward": self._mean_return(),
                 "length": self.t.copy(),
                 "arrivals": self.arrivals.copy(),
                 "wall_height": self.wall_height.astype(np.float32),
@@ -272,7 +275,7 @@ class WallJumpEnv(BatchedEnv):
 
     def get_state(self) -> dict[str, Any]:
         names = ("wall_height", "next_wall_height", "goal_xy", "_active", "t", "ep_return",
-                 "arrivals", "on_ground", "overhead", "grounded")  # fmt: skip
+                 "arrivals", "on_ground", "overhead", "grounded", "failed")  # fmt: skip
         state = {k: getattr(self, k).copy() for k in names}
         state.update(qpos=self.qpos.copy(), qvel=self.qvel.copy(), mocap=self.mocap.copy())
         state["rng"] = self.rng.bit_generator.state
@@ -345,10 +348,19 @@ class WallJumpEnv(BatchedEnv):
         if p.faults and not p.fault_step:
             sel = np.zeros((self.num_envs, N), bool)
             sel[ids] = True
-            self._active &= ~self._pick_faults(sel)
+            failed = self._pick_faults(sel)
+            self._active &= ~failed
+            self.failed[ids] = failed[ids]
+        else:
+            self.failed[ids] = False
         self.t[ids] = 0
         self.ep_return[ids] = 0.0
         self.arrivals[ids] = 0
+
+    def _mean_return(self) -> np.ndarray:
+        """float32 ``[E]``: the episode return per robot, over robots never disabled."""
+        ok = ~self.failed
+        return ((self.ep_return * ok).sum(1) / np.maximum(ok.sum(1), 1)).astype(np.float32)
 
     def _pick_faults(self, candidates: np.ndarray) -> np.ndarray:
         """bool ``[E, N]``: ``faults`` robots chosen at random among ``candidates`` in each
