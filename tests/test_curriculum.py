@@ -78,7 +78,7 @@ def run(wrapper, steps):
         _, reward, _, _, info = wrapper.step(actions)
         if "_episode" in info:
             for e in np.flatnonzero(info["_episode"]):
-                episodes.append({k: v[e] for k, v in info["episode"].items()}
+                episodes.append({k: v[e] for k, v in info["episode_metrics"].items()}
                                 | {"step_reward": reward[e, 0], "at": wrapper.progress.agent_steps})  # fmt: skip
     return episodes
 

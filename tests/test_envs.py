@@ -32,8 +32,8 @@ def test_gymnasium_episode_returns_match_gymnasium():
             _, _, _, _, info = env.step(env.sample_actions(rng))
             if "_episode" in info:
                 done = info["_episode"]
-                np.testing.assert_array_equal(info["episode"]["reward"][done],
-                                              info["episode"]["length"][done])  # fmt: skip
+                np.testing.assert_array_equal(info["episode_metrics"]["reward"][done],
+                                              info["episode_metrics"]["length"][done])  # fmt: skip
                 seen += done.sum()
         assert seen > 10
 
@@ -90,7 +90,7 @@ def test_reach_agents_stay_in_arena_and_arrivals_are_counted():
         assert not (term & trunc).any()
         terminated_total += term.sum()
         if "_episode" in info:
-            arrivals_total += info["episode"]["arrivals"][info["_episode"]].sum()
+            arrivals_total += info["episode_metrics"]["arrivals"][info["_episode"]].sum()
     # every arrival is one terminated agent; unfinished episodes hold the difference
     assert 0 < arrivals_total <= terminated_total
     assert terminated_total - arrivals_total <= env.num_envs * env.num_agents
@@ -151,7 +151,7 @@ class UnevenEnv(BatchedEnv):
         info = {}
         if done.any():
             info = {"_episode": done, "final_obs": np.zeros((self.num_envs, 1, 1), np.float32),
-                    "episode": {"reward": np.arange(self.num_envs, dtype=float),
+                    "episode_metrics": {"reward": np.arange(self.num_envs, dtype=float),
                                 "length": self.t.copy()}}  # fmt: skip
             self.t[done] = 0
         zeros = np.zeros((self.num_envs, 1), bool)

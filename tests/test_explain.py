@@ -66,7 +66,7 @@ def test_the_occlusion_map_marks_what_the_output_depends_on():
 def test_snapshots_and_galleries_are_written(tmp_path):
     net = CameraQNet((6, 32, 32), 12, 6, DQNConfig())
     images = np.random.default_rng(0).integers(0, 256, (3, 6, 32, 32), dtype=np.uint8)
-    assert save_snapshot(net, images, tmp_path / "rec.png").stat().st_size > 0
+    assert save_snapshot(net, images, tmp_path / "rec.png", slice(3, 6)).stat().st_size > 0
     heat = gradcam(ImagePolicy(net, torch.zeros(1, 12)), net.last_conv, torch.as_tensor(images))
     frames = [im[3:6].transpose(1, 2, 0) for im in images]
     assert save_gallery(frames, list(heat), tmp_path / "cam.png").stat().st_size > 0

@@ -70,7 +70,7 @@ def test_each_av_crashes_arrives_or_misses_the_exit_on_its_own():
                 assert sim.controlled_vehicles[i] not in sim.road.vehicles  # off the road
         assert (rew[0][~was] == 0).all()
         if "_episode" in info:
-            episode = {k: v[0] for k, v in info["episode"].items()}
+            episode = {k: v[0] for k, v in info["episode_metrics"].items()}
             break
     assert episode is not None and set(ended) == {0, 1, 2}
     assert ended[1][0] < 3 and ended[1][1] < -49  # crashed into the merge lane's end

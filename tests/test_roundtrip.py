@@ -18,7 +18,7 @@ def scene(xy, heading=0.0, dest=0, **params):
     """One environment of len(xy) robots placed by hand (no obstacles unless asked)."""
     params = {"obstacle_block": 0.0, "image_size": 64, **params}
     env = make("roundtrip", num_envs=1, seed=0, num_agents=len(xy), **params)
-    obs = env.place(0, np.array(xy, float), heading, dest)
+    obs = {k: v[None] for k, v in env.place(0, np.array(xy, float), heading, dest).items()}
     return env, obs
 
 
@@ -144,7 +144,7 @@ def test_arrival_switches_the_destination_and_pays_r_d():
     assert reward[0, 0] == pytest.approx(REWARD_SETTINGS["A"][0])
     *_, info = step(env, [IDLE])
     *_, info = step(env, [IDLE])
-    assert info["_episode"][0] and info["episode"]["arrivals"][0] == 1
+    assert info["_episode"][0] and info["episode_metrics"]["arrivals"][0] == 1
 
 
 def test_r_l_when_the_destination_landmark_grows_in_view():
@@ -181,7 +181,7 @@ def test_a_refused_move_is_a_collision_and_pressing_on_counts_once():
     step(env, [FORWARD])
     step(env, [IDLE])
     *_, info = step(env, [FORWARD])  # a new collision after a step without one
-    assert info["episode"]["collisions"][0] == 2
+    assert info["episode_metrics"]["collisions"][0] == 2
 
 
 def test_seeded_runs_are_identical_and_state_restores_exactly():

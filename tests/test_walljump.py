@@ -25,7 +25,7 @@ def drive(env, action, steps):
         _, _, _, _, info = env.step(acts)
         xs.append(env.qpos.reshape(env.num_agents, 4)[:, 0].copy())
         if "_episode" in info:
-            episodes.append({k: v[0] for k, v in info["episode"].items()})
+            episodes.append({k: v[0] for k, v in info["episode_metrics"].items()})
             break
     return np.array(xs), episodes
 
@@ -70,7 +70,9 @@ def test_a_staircase_of_10_robots_stands_and_a_robot_climbs_it_over_a_5m_wall():
         _, _, _, _, info = env.step(acts)
         if "_episode" in info:
             break
-    assert "_episode" in info and info["episode"]["arrivals"][0] == 1, "the climber did not cross"
+    assert "_episode" in info and info["episode_metrics"]["arrivals"][0] == 1, (
+        "the climber did not cross"
+    )
 
 
 def test_random_robots_stay_in_the_arena_never_pass_the_wall_and_stay_finite():
@@ -110,7 +112,7 @@ def test_wall_height_is_set_per_environment_for_the_next_episode():
     rng = np.random.default_rng(0)
     for _ in range(5):
         _, _, _, _, info = env.step(env.sample_actions(rng))
-    assert info["episode"]["wall_height"].tolist() == [5.0, 5.0, 5.0]  # the old episode
+    assert info["episode_metrics"]["wall_height"].tolist() == [5.0, 5.0, 5.0]  # the old episode
     np.testing.assert_allclose(env.wall_height, [1.0, 5.0, 3.0])
     top = env.mocap[:, env.ids.wall_mocap, 2] + 5.0  # WALL_DEPTH / 2
     np.testing.assert_allclose(top, [1.0, 5.0, 3.0])
@@ -127,8 +129,8 @@ def test_the_scripted_staircase_demo_gets_12_robots_over_a_5m_wall():
         _, _, _, _, info = env.step(policy(None))
         if "_episode" in info:
             break
-    assert info["episode"]["arrivals"][0] == 12
-    assert info["episode"]["reward"][0] > 0.4  # thesis: STACL converges to ~0.43
+    assert info["episode_metrics"]["arrivals"][0] == 12
+    assert info["episode_metrics"]["reward"][0] > 0.4  # thesis: STACL converges to ~0.43
 
 
 def test_render_writes_a_gif_of_the_scripted_demo(tmp_path):

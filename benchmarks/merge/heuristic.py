@@ -31,7 +31,7 @@ def run(task: str, safety: float | None) -> dict[str, float]:
         right_free = obs[:, :, 1, 2].sum(-1) == 0  # current speed, right lane: no bin set
         obs, _, _, _, info = env.step(np.where(right_free, 2, 1)[..., None])
         if "_episode" in info:
-            rows += [{k: float(info["episode"][k][e]) for k in METRICS}
+            rows += [{k: float(info["episode_metrics"][k][e]) for k in METRICS}
                      for e in np.flatnonzero(info["_episode"])]  # fmt: skip
     return {k: float(np.mean([r[k] for r in rows[:EPISODES]])) for k in METRICS}
 

@@ -37,7 +37,7 @@ from typing import Any, Literal
 import numpy as np
 from gymnasium import spaces
 
-from swarmdrl.envs.core import BatchedEnv, BatchedWrapper, Info
+from swarmdrl.envs.core import METRICS, BatchedEnv, BatchedWrapper, Info, obs_map, zeros_obs
 from swarmdrl.validation import ConfigError, param
 
 
@@ -191,6 +191,15 @@ class _Progress:
     votes: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
 
+def _put(obs: Any, where: np.ndarray, values: Any) -> None:
+    """``obs[where] = values`` for an observation array or dict of arrays."""
+
+    def put(o: np.ndarray, v: np.ndarray) -> None:
+        o[where] = v
+
+    obs_map(put, obs, values)
+
+
 class CurriculumWrapper(BatchedWrapper):
     """Runs ``env`` under ``teacher``, restarting each finished episode on its next lesson.
 
@@ -204,17 +213,21 @@ class CurriculumWrapper(BatchedWrapper):
         if teacher.vote_branch:
             nvec = [*env.action_space.nvec, teacher.vote_branch]
             self.action_space = spaces.MultiDiscrete(nvec)
+            if env.action_names:
+                votes = tuple(f"vote lesson {k}" for k in range(teacher.vote_branch))
+                self.action_names = (*env.action_names, votes)
         self.progress = _Progress(
             lesson=np.zeros(env.num_envs, np.int64),
             votes=np.zeros((env.num_envs, teacher.num_lessons)),
         )
 
-    def _start(self, ids: np.ndarray, lessons: np.ndarray) -> np.ndarray:
-        """Restart environments ``ids`` on ``lessons``; their first observations."""
-        obs = np.empty((len(ids), self.num_agents, *self.observation_space.shape), np.float32)
+    def _start(self, ids: np.ndarray, lessons: np.ndarray) -> Any:
+        """Restart environments ``ids`` on ``lessons``; their first observations (an
+        array, or a dict of arrays for a ``Dict`` observation space)."""
+        obs = zeros_obs(self.observation_space, (len(ids), self.num_agents))
         for k in np.unique(lessons):  # one call per lesson, not per environment
             sel = lessons == k
-            obs[sel] = self.env.reset_envs(ids[sel], **self.lessons[k])
+            _put(obs, sel, self.env.reset_envs(ids[sel], **self.lessons[k]))
         self.progress.lesson[ids] = lessons
         self.progress.votes[ids] = 0.0
         return obs
@@ -241,17 +254,17 @@ class CurriculumWrapper(BatchedWrapper):
         if "_episode" in info:
             ids = np.flatnonzero(info["_episode"])
             done_lessons = pr.lesson[ids].copy()
-            bonus = self.teacher.bonus(done_lessons, info["episode"]["reward"][ids])
+            bonus = self.teacher.bonus(done_lessons, info[METRICS]["reward"][ids])
             last = (term | trunc)[ids]  # the agents acting on the episode's last step
             reward = reward.copy()
             reward[ids] += (bonus[:, None] * last).astype(np.float32)
-            episode = dict(info["episode"])
+            episode = dict(info[METRICS])
             episode["lesson"] = pr.lesson.copy()
             episode["lesson_bonus"] = np.zeros(self.num_envs, np.float32)
             episode["lesson_bonus"][ids] = bonus
-            info = {**info, "episode": episode}
-            obs = obs.copy()
-            obs[ids] = self._start(ids, self.teacher.choose(pr.votes[ids], pr.agent_steps))
+            info = {**info, METRICS: episode}
+            obs = obs_map(np.copy, obs)
+            _put(obs, ids, self._start(ids, self.teacher.choose(pr.votes[ids], pr.agent_steps)))
         return obs, reward, term, trunc, info
 
     def get_state(self) -> dict[str, Any]:

@@ -17,7 +17,7 @@ its own trajectory for GAE. Read top to bottom:
 
 A reward an environment gives at an episode's end (a curriculum's self-teaching reward)
 is just reward: nothing here treats it specially. Episode metrics come from the
-environment's ``info["episode"]``, so wrappers decide what is reported.
+environment's ``info["episode_metrics"]``, so wrappers decide what is reported.
 """
 
 from __future__ import annotations

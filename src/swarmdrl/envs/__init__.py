@@ -86,11 +86,21 @@ def make(name: str, num_envs: int = 1, seed: int | None = None, **params: Any) -
     return cls(num_envs=num_envs, seed=seed, params=build(cls.Params, params, f"{env_id} params"))
 
 
-def make_pettingzoo(name: str, seed: int | None = None, **params: Any):
-    """One environment of ``name`` as a PettingZoo ``ParallelEnv`` (see :func:`make`)."""
+def make_pettingzoo(
+    name: str,
+    seed: int | None = None,
+    render_mode: str | None = None,
+    keep_departed: bool = False,
+    discrete_actions: bool = False,
+    **params: Any,
+):
+    """One environment of ``name`` as a PettingZoo ``ParallelEnv`` (see :func:`make`;
+    ``render_mode``, ``keep_departed`` and ``discrete_actions``: see
+    :class:`~swarmdrl.envs.pettingzoo.PettingZooEnv`)."""
     from swarmdrl.envs.pettingzoo import PettingZooEnv
 
-    return PettingZooEnv(make(name, num_envs=1, seed=seed, **params))
+    env = make(name, num_envs=1, seed=seed, **params)
+    return PettingZooEnv(env, render_mode, keep_departed, discrete_actions)
 
 
 register("merge-v0", "swarmdrl.envs.merge.env:MergeEnv")

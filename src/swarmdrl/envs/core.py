@@ -24,10 +24,12 @@ Conventions (a trainer relies on them; :func:`check_batched_env` enforces them):
   (to bootstrap values on truncation). An environment that can only reset on the next
   step (``autoreset = "next_step"``, as Gymnasium's vectorised environments) marks all
   its agents inactive for that one step instead.
-* **Episode metrics.** When any episode ends, ``info["episode"]`` maps metric names
-  (``reward``: mean per-agent return, ``length``: decision steps, and env-specific ones)
-  to ``[E]`` arrays valid where ``info["_episode"]`` (bool ``[E]``) is True. Trainers log
-  these, not their own sums, so wrappers control what is reported.
+* **Episode metrics.** When any episode ends, ``info["episode_metrics"]`` maps metric
+  names (``reward``: mean per-agent return, ``length``: decision steps, and env-specific
+  ones) to ``[E]`` arrays valid where ``info["_episode"]`` (bool ``[E]``) is True.
+  Trainers log these, not their own sums, so wrappers control what is reported. (Not
+  ``info["episode"]``: Gymnasium's and Stable-Baselines3's episode statistics use that
+  key for their own ``{"r", "l", "t"}``.)
 * **Executed actions.** An environment (or a wrapper such as a safety layer) that
   replaces some actions puts the actions it really executed in
   ``info["executed_action"]`` (``[E, N, B]``) and a bool ``[E, N]`` mask of replaced ones in
@@ -36,6 +38,7 @@ Conventions (a trainer relies on them; :func:`check_batched_env` enforces them):
 
 from __future__ import annotations
 
+import copy
 from abc import ABC, abstractmethod
 from typing import Any, ClassVar
 
@@ -46,12 +49,43 @@ Info = dict[str, Any]
 
 
 class BatchedEnv(ABC):
-    """Base class of batched swarm environments. See the module docstring for the protocol."""
+    """Base class of batched swarm environments. See the module docstring for the protocol.
+
+    What :func:`swarmdrl.envs.make` and the tools rely on:
+
+    * ``Params``: a dataclass of the environment's parameters (see
+      :mod:`swarmdrl.validation`), and a constructor ``cls(num_envs, seed, params)``
+      that keeps them as ``self.p``;
+    * the metadata below (class attributes), which experiments and explanations read
+      instead of repeating them;
+    * optional methods, each raising ``NotImplementedError`` where an environment lacks
+      it: :meth:`reset_envs`, :meth:`get_state` / :meth:`set_state`, :meth:`render`,
+      :meth:`place` and :meth:`scripted_policy`.
+
+    Pickling (SuperSuit's and RLlib's vector environments copy environments by
+    pickling) works for environments whose attributes pickle; one holding a simulator
+    that cannot (MuJoCo's batch) sets ``pickle_by_rebuild``: its pickle is its
+    constructor arguments and :meth:`get_state`, and unpickling rebuilds it and restores
+    that state.
+    """
 
     #: ``name-vN`` under which the environment is registered.
     env_id: ClassVar[str] = ""
+    #: the dataclass of the environment's parameters.
+    Params: ClassVar[type]
+    #: agents per environment under the default parameters.
+    default_num_agents: ClassVar[int] = 1
+    #: names of each action branch's values, e.g. ``(("back", "none", "forward"), ...)``
+    #: (empty: unnamed).
+    action_names: ClassVar[tuple[tuple[str, ...], ...]] = ()
+    #: for a ``Dict`` observation with a stacked camera ``"image"`` ``[C, H, W]``: the
+    #: channels holding the current RGB frame (None: no camera).
+    current_frame: ClassVar[slice | None] = None
+    #: see the class docstring.
+    pickle_by_rebuild: ClassVar[bool] = False
     num_envs: int
     num_agents: int
+    p: Any
     observation_space: spaces.Box | spaces.Dict
     action_space: spaces.MultiDiscrete
     #: ``"same_step"`` or ``"next_step"`` (see the module docstring).
@@ -90,8 +124,29 @@ class BatchedEnv(ABC):
         """Restore a state returned by :meth:`get_state`."""
         raise NotImplementedError(f"{type(self).__name__} does not support set_state()")
 
+    def render(self, env: int = 0, view: str | None = None) -> np.ndarray:
+        """An RGB frame ``[H, W, 3]`` of environment ``env``; ``view`` names one of the
+        environment's views (None: its default)."""
+        raise NotImplementedError(f"{type(self).__name__} does not support render()")
+
+    def place(self, env: int, *scene: Any, **kwargs: Any) -> Any:
+        """Start a new episode in environment ``env`` from a hand-made scene (its
+        arguments are the environment's: positions, headings, vehicles) and return that
+        environment's observations ``[N, *obs_shape]`` (tests, demonstrations)."""
+        raise NotImplementedError(f"{type(self).__name__} does not support place()")
+
+    def scripted_policy(self) -> Any:
+        """A scripted demonstration: sets up its scene (e.g. with :meth:`place`) and
+        returns a policy ``obs -> actions [E, N, B]`` for it."""
+        raise NotImplementedError(f"{type(self).__name__} has no scripted demo")
+
     def close(self) -> None:  # noqa: B027 (optional hook: most envs hold nothing to free)
         """Release simulator resources."""
+
+    def __reduce__(self) -> Any:
+        if not self.pickle_by_rebuild:
+            return super().__reduce__()
+        return _rebuild, (type(self), self.num_envs, self.p, self.get_state())
 
     @property
     def num_branches(self) -> int:
@@ -108,11 +163,32 @@ class BatchedEnv(ABC):
         expected = (self.num_envs, self.num_agents, self.num_branches)
         if actions.shape != expected:
             raise ValueError(f"actions: expected shape {expected} [E, N, B], got {actions.shape}")
-        actions = actions.astype(np.int64, copy=False)
         nvec = np.asarray(self.action_space.nvec)
+        require_integers(actions, nvec)
+        actions = actions.astype(np.int64, copy=False)
         if (actions < 0).any() or (actions >= nvec).any():
             raise ValueError(f"actions: each branch b must lie in [0, nvec[b]) with nvec={nvec}")
         return actions
+
+
+def require_integers(actions: np.ndarray, nvec: np.ndarray) -> None:
+    """Raise ``ValueError`` unless ``actions`` are integers (a cast would truncate:
+    ``0.7`` would silently become action 0)."""
+    if np.issubdtype(actions.dtype, np.integer) or actions.dtype == np.bool_:
+        return
+    what = f"dtype {actions.dtype}"
+    if np.issubdtype(actions.dtype, np.floating) and not np.isfinite(actions).all():
+        what = "NaN or inf"
+    raise ValueError(
+        f"actions: got {what}; each branch b must be an integer in [0, nvec[b]) with nvec={nvec}"
+    )
+
+
+def _rebuild(cls: type[BatchedEnv], num_envs: int, params: Any, state: dict[str, Any]):
+    """Unpickle an environment with ``pickle_by_rebuild`` (see :class:`BatchedEnv`)."""
+    env = cls(num_envs=num_envs, seed=None, params=params)
+    env.set_state(state)
+    return env
 
 
 class BatchedWrapper(BatchedEnv):
@@ -126,6 +202,9 @@ class BatchedWrapper(BatchedEnv):
         self.env = env
         self.env_id = env.env_id
         self.num_envs, self.num_agents = env.num_envs, env.num_agents
+        self.p = getattr(env, "p", None)
+        self.default_num_agents, self.current_frame = env.default_num_agents, env.current_frame
+        self.action_names = env.action_names
         self.observation_space, self.action_space = env.observation_space, env.action_space
         self.autoreset = env.autoreset
 
@@ -147,6 +226,12 @@ class BatchedWrapper(BatchedEnv):
     def render(self, *args: Any, **kwargs: Any) -> np.ndarray:
         return self.env.render(*args, **kwargs)
 
+    def place(self, env: int, *scene: Any, **kwargs: Any) -> Any:
+        return self.env.place(env, *scene, **kwargs)
+
+    def scripted_policy(self) -> Any:
+        return self.env.scripted_policy()
+
     def get_state(self) -> dict[str, Any]:
         return {"env": self.env.get_state()}
 
@@ -157,16 +242,20 @@ class BatchedWrapper(BatchedEnv):
         self.env.close()
 
 
+#: the ``info`` key of the episode metrics (see the module docstring)
+METRICS = "episode_metrics"
+
+
 def wrap_step_info(
     info: Info,
     done: np.ndarray,
     final_obs: np.ndarray | None,
     metrics: dict[str, np.ndarray] | None,
 ) -> Info:
-    """Add the protocol's ``final_obs`` / ``episode`` / ``_episode`` keys to ``info``."""
+    """Add the protocol's ``final_obs`` / ``episode_metrics`` / ``_episode`` keys to ``info``."""
     if done.any():
         info["final_obs"] = final_obs
-        info["episode"] = metrics
+        info[METRICS] = metrics
         info["_episode"] = done.copy()
     return info
 
@@ -197,9 +286,16 @@ def obs_map(fn: Any, obs: Any, *more: Any) -> Any:
     return fn(obs, *more)
 
 
+def zeros_obs(space: spaces.Space, lead: tuple[int, ...] = ()) -> Any:
+    """All-zero observations ``[*lead, *shape]`` of a ``Box`` or ``Dict`` of ``Box`` space."""
+    if isinstance(space, spaces.Dict):
+        return {k: zeros_obs(s, lead) for k, s in space.spaces.items()}
+    return np.zeros((*lead, *space.shape), space.dtype)
+
+
 def episode_metrics(info: Info, env: int) -> dict[str, float]:
     """The metrics of environment ``env``'s episode that ended on this step, as numbers."""
-    return {k: np.asarray(v[env]).item() for k, v in info["episode"].items()}
+    return {k: np.asarray(v[env]).item() for k, v in info[METRICS].items()}
 
 
 def finished_episodes(info: Info) -> list[tuple[int, dict[str, float]]]:
@@ -227,8 +323,10 @@ def _check_obs(space: spaces.Space, obs: Any, lead: tuple[int, ...], what: str) 
 
 
 def check_batched_env(env: BatchedEnv, steps: int = 50, seed: int = 0) -> None:
-    """Assert that ``env`` follows the batched protocol (shapes, dtypes, bounds, masks,
-    auto-reset).
+    """Assert that ``env`` follows the batched protocol: shapes, dtypes, bounds, masks,
+    auto-reset, metadata, executed actions (when reported), and, where the environment
+    offers them, the ``reset_envs`` contract and a ``get_state`` / ``set_state`` round
+    trip that continues exactly.
 
     Raises:
         AssertionError: describing the first violation found.
@@ -242,6 +340,7 @@ def check_batched_env(env: BatchedEnv, steps: int = 50, seed: int = 0) -> None:
     if isinstance(space, spaces.Box):
         assert space.dtype == np.float32, "a Box observation space must be float32"
     assert isinstance(env.action_space, spaces.MultiDiscrete), "action_space must be MultiDiscrete"
+    _check_metadata(env)
     obs, info = env.reset(seed=seed)
     assert isinstance(info, dict), "reset must return (obs, info)"
     _check_obs(space, obs, (E, N), "obs")
@@ -249,24 +348,111 @@ def check_batched_env(env: BatchedEnv, steps: int = 50, seed: int = 0) -> None:
     rng = np.random.default_rng(seed)
     for _ in range(steps):
         was_active = env.active.copy()
-        obs, rew, term, trunc, info = env.step(env.sample_actions(rng))
+        actions = env.sample_actions(rng)
+        obs, rew, term, trunc, info = env.step(actions)
         _check_obs(space, obs, (E, N), "obs")
         assert rew.shape == (E, N) and rew.dtype == np.float32, "reward must be float32 [E, N]"
         assert term.shape == trunc.shape == (E, N), "terminated/truncated must be [E, N]"
         assert term.dtype == trunc.dtype == np.bool_, "terminated/truncated must be bool"
         assert not (rew[~was_active] != 0).any(), "inactive agents must get zero reward"
         assert not (term | trunc)[~was_active].any(), "inactive agents must not report done"
+        _check_executed(env, actions, was_active, info)
         if "_episode" in info:
             done = info["_episode"]
             assert done.shape == (E,), "_episode must be bool [E]"
             _check_obs(space, info["final_obs"], (E, N), "final_obs")
             for key in ("reward", "length"):
-                assert key in info["episode"], f"info['episode'] lacks {key!r}"
-                assert info["episode"][key].shape == (E,), f"episode[{key!r}] must be [E]"
+                assert key in info[METRICS], f"info[{METRICS!r}] lacks {key!r}"
+                assert info[METRICS][key].shape == (E,), f"{METRICS}[{key!r}] must be [E]"
             if env.autoreset == "same_step":
                 assert env.active[done].all(), "a reset environment must start all agents active"
             else:
                 assert not env.active[done].any(), "next-step reset: agents inactive one step"
+    _check_reset_envs(env)
+    _check_state_round_trip(env, rng)
+
+
+def _check_metadata(env: BatchedEnv) -> None:
+    nvec = [int(n) for n in env.action_space.nvec]
+    if env.action_names:
+        sizes = [len(names) for names in env.action_names]
+        assert sizes == nvec, f"action_names sizes {sizes} != action_space.nvec {nvec}"
+    if env.current_frame is not None:
+        space = env.observation_space
+        assert isinstance(space, spaces.Dict) and "image" in space.spaces, (
+            "current_frame needs a Dict observation with an 'image'"
+        )
+        channels = range(space["image"].shape[0])[env.current_frame]
+        assert len(channels) == 3, f"current_frame {env.current_frame} must select 3 channels"
+
+
+def _check_executed(
+    env: BatchedEnv, actions: np.ndarray, was_active: np.ndarray, info: Info
+) -> None:
+    """``executed_action`` / ``action_replaced``, where reported, describe the actions run."""
+    if "executed_action" not in info and "action_replaced" not in info:
+        return
+    E, N, B = env.num_envs, env.num_agents, env.num_branches
+    assert "executed_action" in info and "action_replaced" in info, (
+        "executed_action and action_replaced come together"
+    )
+    executed, replaced = np.asarray(info["executed_action"]), np.asarray(info["action_replaced"])
+    assert executed.shape == (E, N, B), f"executed_action shape {executed.shape} != {(E, N, B)}"
+    assert np.issubdtype(executed.dtype, np.integer), "executed_action must be integers"
+    assert ((executed >= 0) & (executed < env.action_space.nvec)).all(), (
+        "executed_action leaves the action space"
+    )
+    assert replaced.shape == (E, N) and replaced.dtype == np.bool_, (
+        "action_replaced must be bool [E, N]"
+    )
+    kept = was_active & ~replaced
+    assert (executed[kept] == actions[kept]).all(), (
+        "executed_action differs from the chosen action where action_replaced is False"
+    )
+    assert not replaced[~was_active].any(), "inactive agents' actions cannot be replaced"
+
+
+def _check_reset_envs(env: BatchedEnv) -> None:
+    """``reset_envs(ids)`` restarts exactly those environments, all agents active."""
+    ids = np.arange(0, env.num_envs, 2)
+    try:
+        obs = env.reset_envs(ids)
+    except NotImplementedError:
+        return
+    _check_obs(env.observation_space, obs, (len(ids), env.num_agents), "reset_envs obs")
+    assert env.active[ids].all(), "reset_envs must start all agents of those envs active"
+    try:
+        env.reset_envs(ids, no_such_parameter=1.0)
+    except (ValueError, TypeError):  # ConfigError is a ValueError
+        pass
+    else:
+        raise AssertionError("reset_envs must reject an unknown parameter")
+
+
+def _check_state_round_trip(env: BatchedEnv, rng: np.random.Generator, steps: int = 5) -> None:
+    """After ``set_state(get_state())`` the same actions give the same trajectory."""
+    try:
+        state = env.get_state()
+    except NotImplementedError:
+        return
+    state = copy.deepcopy(state)  # the env must not share arrays with its snapshot
+    actions = [env.sample_actions(rng) for _ in range(steps)]
+
+    def run() -> list[Any]:
+        out = []
+        for a in actions:
+            obs, rew, term, trunc, _ = env.step(a)
+            out.append((obs_map(np.copy, obs), rew.copy(), term.copy(), trunc.copy()))
+        return out
+
+    first = run()
+    env.set_state(state)
+    again = run()
+    for t, (a, b) in enumerate(zip(first, again, strict=True)):
+        for part, x, y in zip(("obs", "reward", "terminated", "truncated"), a, b, strict=True):
+            same = obs_map(lambda u, v: bool(np.array_equal(u, v)), x, y)
+            ok = all(same.values()) if isinstance(same, dict) else same
+            assert ok, f"get_state round trip: {part} differs {t + 1} steps after set_state"
 
 
 #: Largest memory an environment may plan for its arrays (bytes): beyond it ``make``

@@ -58,6 +58,8 @@ class ReachEnv(BatchedEnv):
 
     env_id = "reach-v0"
     Params = ReachParams
+    default_num_agents = 8
+    action_names = (("-x", "stay", "+x"), ("-y", "stay", "+y"))
 
     def __init__(
         self, num_envs: int = 1, seed: int | None = None, params: ReachParams | None = None
@@ -133,6 +135,14 @@ class ReachEnv(BatchedEnv):
             final_obs = None
         info = wrap_step_info({}, done, final_obs, metrics)
         return obs, reward, terminated, truncated, info
+
+    def reset_envs(self, env_ids: np.ndarray, **params: Any) -> np.ndarray:
+        if params:
+            raise ConfigError(f"reset_envs: {self.env_id} has no reset-time parameters")
+        mask = np.zeros(self.num_envs, bool)
+        mask[np.asarray(env_ids, np.int64)] = True
+        self._reset_envs(mask)
+        return self._obs()[np.asarray(env_ids, np.int64)]
 
     _STATE = ("pos", "goal", "_active", "t", "ep_return", "ep_arrivals", "ep_collisions")
 

@@ -33,7 +33,6 @@ from swarmdrl.io import atomic_write, write_csv, write_text
 EXPERIMENTS = ("lambda", "rewards", "occlusion")
 LAMBDAS = (1.0, 0.5, 0.1)
 SETTINGS = ("A", "B", "C")
-ROBOTS = 36
 PRESETS: dict[str, dict[str, Any]] = {
     # the whole pipeline in minutes: tiny images, short episodes
     "quick": {"image_size": 32, "max_steps": 200, "episodes": 6, "train_every": 4,
@@ -59,12 +58,15 @@ def trial_config(
     preset: str, lam: float, reward: str, out: Path, extra: list[str]
 ) -> ExperimentConfig:
     """The ``roundtrip_dqn`` config of one trial under ``preset``."""
+    from swarmdrl.envs import env_class
+
     p = PRESETS[preset]
     T = p["max_steps"]
+    robots = env_class("roundtrip").default_num_agents
     return load_config(
         "roundtrip_dqn",
         [f'run.name="ch5-{preset}-lambda{lam:g}-{reward}"', f'run.out_dir="{out}"',
-         f"run.total_agent_steps={p['episodes'] * T * ROBOTS}",
+         f"run.total_agent_steps={p['episodes'] * T * robots}",
          f"env.params.image_size={p['image_size']}", f"env.params.max_steps={T}",
          f'env.params.reward="{reward}"', f"dqn.recon_lambda={lam}", f"dqn.episode_steps={T}",
          f"dqn.learning_starts={T}", f"dqn.train_every={p['train_every']}",
@@ -82,6 +84,7 @@ def snapshot_callback(learner: Any, run_dir: Path, episodes: list[dict[str, Any]
     k = learner.env_steps // learner.cfg.episode_steps - 1
     images = learner.obs["image"][0, :4].copy()
     save_snapshot(learner.net, images, run_dir / "snapshots" / f"episode_{k:03d}.png",
+                  learner.env.current_frame,
                   f"lambda = {learner.cfg.recon_lambda:g}, after episode {k}")  # fmt: skip
 
 
@@ -250,13 +253,13 @@ def _explain_model(run: Path, setting: str, report: Path, steps: int = 120) -> N
     images = torch.as_tensor(obs["image"][0, robots])
     vec = vector_of({k: torch.as_tensor(v[0, robots]) for k, v in obs.items()})
     heats, frames, titles = [], [], []
-    names = ("stop", "forward", "left", "right", "slow left", "slow right")
+    (names,) = env.action_names  # one branch: the wheel speeds
     for i, r in enumerate(robots):
         policy = ImagePolicy(agent.net, vec[i : i + 1])
         heat = gradcam(policy, agent.net.last_conv, images[i : i + 1])[0]
         a = int(policy(images[i : i + 1].float() / 255).argmax())
         heats.append(heat)
-        frames.append(obs["image"][0, r, 3:6].transpose(1, 2, 0))
+        frames.append(obs["image"][0, r, env.current_frame].transpose(1, 2, 0))
         titles.append(f"robot {r}: {names[a]}")
     save_gallery(frames, heats, report / f"gradcam_{setting}.png", titles)
     frame = env.render(0, "top")
@@ -320,15 +323,17 @@ def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers:
     from swarmdrl.experiments.train import load_run_config, make_env
     from swarmdrl.explain.gradcam import ImagePolicy
 
-    agent = _agent(run, make_env(load_run_config(run), 40_000))
+    env = make_env(load_run_config(run), 40_000)
+    agent = _agent(run, env)
     obs = agent.obs
     vec = vector_of({k: torch.as_tensor(v[0, :1]) for k, v in obs.items()})
     image = torch.as_tensor(obs["image"][0, 0])
     size = image.shape[-1]
     drop = occlusion_map(ImagePolicy(agent.net, vec), image, max(size // 8, 1), max(size // 16, 1))
     _fig_occlusion_map(
-        obs["image"][0, 0, 3:6].transpose(1, 2, 0), drop, report / "occlusion_map.png"
-    )
+        obs["image"][0, 0, env.current_frame].transpose(1, 2, 0), drop,
+        report / "occlusion_map.png",
+    )  # fmt: skip
     lines += ["", "Figure: `occlusion_map.png`, one frame and the drop of its chosen action's "
               "Q-value when a grey patch covers each place."]  # fmt: skip
     write_text(report / "chapter5_occlusion.md", "\n".join(lines) + "\n")

@@ -25,7 +25,7 @@ def evaluate(policy: Policy, env: BatchedEnv, episodes: int, seed: int = 0) -> l
     ``ceil(episodes / E)`` episodes.
 
     Returns:
-        the metrics (``info["episode"]``) of ``episodes`` episodes, taken round by round
+        the metrics (``info["episode_metrics"]``) of ``episodes`` episodes, taken round by round
         over the environments: short episodes are not favoured over long ones.
     """
     torch.manual_seed(seed)

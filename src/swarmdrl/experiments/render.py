@@ -13,15 +13,16 @@ from swarmdrl.io import atomic_write
 
 
 def demo_policy(spec: str, env: Any, seed: int = 0):
-    """``"random"`` or ``"scripted"`` (the environment's demo scene)."""
+    """``"random"`` or ``"scripted"`` (the environment's ``scripted_policy``)."""
     if spec == "random":
         rng = np.random.default_rng(seed)
         return lambda obs: env.sample_actions(rng)
-    if env.env_id.startswith("walljump"):
-        from swarmdrl.envs.walljump.scripted import staircase_demo
-
-        return staircase_demo(env)
-    raise ValueError(f"policy: {env.env_id} has no scripted demo (try 'random' or a run)")
+    try:
+        return env.scripted_policy()
+    except NotImplementedError:
+        raise ValueError(
+            f"policy: {env.env_id} has no scripted demo (try 'random' or a run)"
+        ) from None
 
 
 def renderable() -> list[str]:

@@ -19,10 +19,14 @@ def reconstruct(net: torch.nn.Module, images: np.ndarray) -> np.ndarray:
 
 
 def save_snapshot(
-    net: torch.nn.Module, images: np.ndarray, path: str | Path, title: str = ""
+    net: torch.nn.Module,
+    images: np.ndarray,
+    path: str | Path,
+    current_frame: slice,
+    title: str = "",
 ) -> Path:
-    """PNG of the current frames (channels 3-5 of ``images [B, 6, H, W]``) above their
-    reconstructions."""
+    """PNG of the current frames (channels ``current_frame`` of ``images [B, C, H, W]``:
+    the environment's ``current_frame``) above their reconstructions."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -32,8 +36,8 @@ def save_snapshot(
     n = len(images)
     fig, axes = plt.subplots(2, n, figsize=(2.2 * n, 4.6), squeeze=False)
     for i in range(n):
-        axes[0, i].imshow(images[i, 3:6].transpose(1, 2, 0))
-        axes[1, i].imshow(rec[i, 3:6].transpose(1, 2, 0))
+        axes[0, i].imshow(images[i, current_frame].transpose(1, 2, 0))
+        axes[1, i].imshow(rec[i, current_frame].transpose(1, 2, 0))
         for ax in axes[:, i]:
             ax.set_xticks([])
             ax.set_yticks([])

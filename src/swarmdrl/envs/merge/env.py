@@ -25,7 +25,7 @@ speed while driving, m/s), ``replaced`` (actions the Safety Check replaced).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from gymnasium import spaces
@@ -109,6 +109,8 @@ class MergeEnv(BatchedEnv):
 
     env_id = "merge-v0"
     Params = MergeParams
+    default_num_agents = TASKS["simple"]["num_agents"]
+    action_names = (("lane left", "idle", "lane right", "faster", "slower"),)
 
     def __init__(
         self, num_envs: int = 1, seed: int | None = None, params: MergeParams | None = None
@@ -160,6 +162,13 @@ class MergeEnv(BatchedEnv):
             self.rng = np.random.default_rng(seed)
         self._reset_envs(np.arange(self.num_envs))
         return self._scene(), {}
+
+    def reset_envs(self, env_ids: np.ndarray, **params: Any) -> np.ndarray:
+        if params:
+            raise ConfigError(f"reset_envs: {self.env_id} has no reset-time parameters")
+        ids = np.asarray(env_ids, np.int64)
+        self._reset_envs(ids)
+        return self._scene()[ids]
 
     def place(self, env: int, avs: list[Placement], evs: list[Placement]) -> np.ndarray:
         """A hand-made scene in environment ``env`` (exactly ``num_agents`` AVs, at most
@@ -230,7 +239,7 @@ class MergeEnv(BatchedEnv):
         info = {"executed_action": executed[..., None], "action_replaced": replaced}
         return obs, reward, left & act, truncated, wrap_step_info(info, done, final_obs, metrics)
 
-    def render(self, env: int = 0, view: str = "top") -> np.ndarray:
+    def render(self, env: int = 0, view: str | None = "top") -> np.ndarray:
         """An RGB frame ``[H, W, 3]`` of environment ``env`` (highway-env's renderer, which
         draws the road from above whatever ``view`` says)."""
         sim = self.sims[env]

@@ -129,6 +129,9 @@ class RoundTripEnv(BatchedEnv):
 
     env_id = "roundtrip-v0"
     Params = RoundTripParams
+    default_num_agents = 36
+    action_names = (("stop", "forward", "left", "right", "slow left", "slow right"),)
+    current_frame = slice(3, 6)  # the image stacks the previous frame, then the current
 
     def __init__(
         self, num_envs: int = 1, seed: int | None = None, params: RoundTripParams | None = None
@@ -251,15 +254,15 @@ class RoundTripEnv(BatchedEnv):
         dest: np.ndarray | int = 0,
     ) -> dict[str, np.ndarray]:
         """Put env ``env``'s robots at ``xy`` (m, ``[N, 2]``) with ``heading`` (rad) and
-        destination (0 yellow, 1 blue), restart its episode there; return the new
-        observation of all environments. For tests and hand-made scenes: positions are
+        destination (0 yellow, 1 blue), restart its episode there; return its new
+        observations ``{key: [N, ...]}``. For tests and hand-made scenes: positions are
         not checked for overlap."""
         self._reset(np.array([env]))
         self.pos[env] = np.asarray(xy, np.float64).reshape(self.num_agents, 2)
         self.heading[env] = heading
         self.dest[env] = dest
         self._sense(shift=False)
-        return self._obs()
+        return {k: v[env] for k, v in self._obs().items()}
 
     def camera(self, env: int = 0, robot: int = 0, size: int | None = None) -> np.ndarray:
         """Robot ``robot``'s current camera frame, uint8 ``[size, size, 3]`` (HWC, for
@@ -270,10 +273,11 @@ class RoundTripEnv(BatchedEnv):
         K.render_camera(self.scene, self.pos, self.heading, self.dest, env, robot, fov, fov, img)
         return img.transpose(1, 2, 0)
 
-    def render(self, env: int = 0, view: str = "top", robot: int = 0) -> np.ndarray:
+    def render(self, env: int = 0, view: str | None = "top", robot: int = 0) -> np.ndarray:
         """An RGB frame ``[H, W, 3]`` of environment ``env``: ``"top"`` is a top-down view
         of the field (robot ``robot`` ringed in white) beside that robot's camera;
         ``"camera"`` is the camera alone."""
+        view = view or "top"
         if view not in ("top", "camera"):
             raise ValueError(f"view: got {view!r}, allowed: 'top', 'camera'")
         ppm = 12  # pixels per metre of the top-down view

@@ -111,6 +111,10 @@ class WallJumpEnv(BatchedEnv):
 
     env_id = "walljump-v0"
     Params = WallJumpParams
+    default_num_agents = 24
+    action_names = (("back", "none", "forward"), ("right", "none", "left"),
+                    ("clockwise", "none", "anticlockwise"), ("no jump", "jump"))  # fmt: skip
+    pickle_by_rebuild = True  # a mujoco.batch.Batch cannot be pickled
 
     def __init__(
         self, num_envs: int = 1, seed: int | None = None, params: WallJumpParams | None = None
@@ -193,12 +197,13 @@ class WallJumpEnv(BatchedEnv):
         return self._sense(ids)
 
     def place(self, env: int, xyz: np.ndarray, yaw: float | np.ndarray = 0.0) -> np.ndarray:
-        """Put the robots of environment ``env`` at ``xyz`` (``[N, 3]`` centres, m) with
-        headings ``yaw`` (rad), at rest, and return the fresh observations ``[N, obs]``
-        (hand-made scenes: scripted demos and physics tests)."""
+        """A new episode in environment ``env`` with its robots at ``xyz`` (``[N, 3]``
+        centres, m) and headings ``yaw`` (rad), at rest; returns their observations
+        ``[N, obs]`` (hand-made scenes: scripted demos and physics tests)."""
         xyz = np.asarray(xyz, float)
         if xyz.shape != (self.num_agents, 3):
             raise ValueError(f"xyz: expected shape ({self.num_agents}, 3), got {xyz.shape}")
+        self._reset_envs(np.array([env]))
         q = self.qpos[env].reshape(self.num_agents, 4)
         q[:, :3] = xyz
         q[:, 3] = yaw
@@ -290,12 +295,19 @@ class WallJumpEnv(BatchedEnv):
             elif k not in ("qpos", "qvel", "mocap"):
                 setattr(self, k, np.array(val, copy=True))
 
+    def scripted_policy(self):
+        """The staircase demo (:func:`~swarmdrl.envs.walljump.scripted.staircase_demo`)."""
+        from swarmdrl.envs.walljump.scripted import staircase_demo
+
+        return staircase_demo(self)
+
     def render(
-        self, env: int = 0, view: str = "side", size: tuple[int, int] = (360, 480)
+        self, env: int = 0, view: str | None = "side", size: tuple[int, int] = (360, 480)
     ) -> np.ndarray:
         """An RGB frame ``[H, W, 3]`` of environment ``env`` (MuJoCo's offscreen renderer:
         set ``MUJOCO_GL=egl`` on a machine without a display). ``view``: ``"side"`` (from
         behind the robots' start, looking across the wall) or ``"top"``."""
+        view = view or "side"
         if view not in ("side", "top"):
             raise ValueError(f"view: got {view!r}, allowed: 'side', 'top'")
         if self._renderer is None or (self._renderer.height, self._renderer.width) != size:
