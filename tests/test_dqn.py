@@ -74,9 +74,8 @@ def test_one_update_of_each_variant_on_camera_observations():
     for kw in ({}, {"double": True}, {"dueling": True}, {"prioritized": True}):
         cfg = DQNConfig(learning_starts=2, iteration_steps=4, batch_size=8, recon_lambda=0.5, **kw)
         agent = DQN(env, cfg)
-        agent.collect()
-        stats = agent.learn()
-        assert stats["gradient_steps"] == 3 and np.isfinite(stats["loss"])
+        _, stats = agent.train_iteration()
+        assert stats["optimizer_steps"] == 3 and np.isfinite(stats["loss"])
         assert "reconstruction" in stats
 
 
@@ -84,7 +83,7 @@ def test_prioritized_replay_samples_large_errors_more_often():
     env = make("reach", num_envs=1, seed=0, num_agents=4)
     agent = DQN(env, DQNConfig(prioritized=True, buffer_size=100, learning_starts=10**9))
     for _ in range(25):
-        agent.collect()
+        agent.train_iteration()
     rb = agent.replay
     td = np.full(rb.size, 0.01)
     td[:10] = 10.0
@@ -100,14 +99,14 @@ def test_resume_from_a_state_dict_continues_exactly():
         return DQN(env, DQNConfig(learning_starts=5, iteration_steps=10, batch_size=16), seed=1)
 
     a = agent()
-    a.collect()
+    a.train_iteration()
     state = copy.deepcopy(a.state_dict())  # as saved to a file: not live references
-    a.collect()
-    a.collect()
+    a.train_iteration()
+    a.train_iteration()
     b = agent()
     b.load_state_dict(state)
-    b.collect()
-    b.collect()
+    b.train_iteration()
+    b.train_iteration()
     for pa, pb in zip(a.net.parameters(), b.net.parameters(), strict=True):
         assert torch.equal(pa, pb)
 

@@ -9,6 +9,7 @@ from pettingzoo.test import parallel_api_test
 
 from swarmdrl.curriculum import STACL, CurriculumWrapper
 from swarmdrl.envs import BatchedWrapper, check_batched_env, env_class, make, make_pettingzoo
+from swarmdrl.envs.pettingzoo import PettingZooEnv
 from swarmdrl.envs.reach import ReachEnv
 
 SMALL = {  # every registered environment, small enough for seconds
@@ -77,7 +78,8 @@ class ForgetfulReach(ReachEnv):
     """set_state forgets the random generator: a resumed run would diverge."""
 
     def set_state(self, state):
-        super().set_state({k: v for k, v in state.items() if k != "rng"})
+        super().set_state(state)
+        self.rng = np.random.default_rng()
 
 
 class SilentReplacer(BatchedWrapper):
@@ -125,6 +127,9 @@ def test_a_curriculum_runs_on_the_dict_observations_of_roundtrip():
             ended += info["_episode"].sum()
             assert set(info["episode_metrics"]["lesson"].tolist()) <= {0, 1}
     assert ended == 2 and obs["image"].shape == (2, 3, 6, 16, 16)
+    one = make("roundtrip", num_envs=1, seed=0, **SMALL["roundtrip-v0"])
+    parallel_api_test(PettingZooEnv(CurriculumWrapper(one, STACL(2, 1, seed=0), [{}, {}])),
+                      num_cycles=25)  # fmt: skip
 
 
 # -- PettingZoo adapter parts for vectorised trainers -----------------------------------------
@@ -157,3 +162,22 @@ def test_render_mode_rgb_array_renders_the_environment():
     frame = pz.render()
     assert frame.ndim == 3 and frame.shape[-1] == 3 and frame.dtype == np.uint8
     assert make_pettingzoo("reach").render_mode is None
+
+
+# -- learners ------------------------------------------------------------------------------
+def test_ppo_and_dqn_are_learners_one_train_iteration_at_a_time():
+    from swarmdrl.algos.dqn import DQN, DQNConfig
+    from swarmdrl.algos.learner import Learner
+    from swarmdrl.algos.ppo import PPO, PPOConfig
+
+    env = make("reach", num_envs=2, seed=0, **SMALL["reach-v0"])
+    ppo = PPO(env, PPOConfig(num_steps=12, minibatch_size=16))
+    dqn = DQN(env, DQNConfig(learning_starts=4, iteration_steps=12, batch_size=8, gradient_steps=2))
+    for learner in (ppo, dqn):
+        assert isinstance(learner, Learner)
+        episodes, stats = learner.train_iteration()
+        assert learner.updates == 1 and learner.agent_steps > 0
+        assert episodes and {"agent_step", "env", "reward", "length"} <= set(episodes[0])
+        assert np.isfinite(stats["loss" if learner is dqn else "policy_loss"])
+    # (12 - 4 + 1) env steps past learning_starts, 2 gradient steps each
+    assert stats["optimizer_steps"] == dqn.optimizer_steps == 18

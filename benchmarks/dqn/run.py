@@ -35,7 +35,7 @@ def measure(size: int, channels_last: bool, threads: int) -> dict:
     env = make("roundtrip", num_envs=1, seed=0, image_size=size, threads=1)
     agent = DQN(env, DQNConfig(recon_lambda=0.5, channels_last=channels_last, learning_starts=10**9,
                                iteration_steps=100))  # fmt: skip
-    agent.collect()  # fill the replay
+    agent.train_iteration()  # fill the replay
     batch = agent._batch(agent.obs)
     n = 20 if size <= 64 else 8
 

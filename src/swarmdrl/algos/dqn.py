@@ -45,7 +45,7 @@ class DQNConfig:
     batch_size: int = param(32, ge=1, doc="transitions per minibatch")
     learning_starts: int = param(3000, ge=0, doc="env steps of exploration before learning")
     train_every: int = param(1, ge=1, doc="env steps between updates")
-    gradient_steps: int = param(1, ge=1, doc="minibatches per update")
+    gradient_steps: int = param(1, ge=1, doc="gradient steps (minibatches) per update")
     target_update: int = param(500, ge=1, doc="gradient steps between target-network copies")
     iteration_steps: int = param(100, ge=1, doc="env steps per logged iteration")
     eps_start: float = param(1.0, ge=0, le=1, doc="epsilon while exploring")
@@ -302,10 +302,11 @@ class Replay:
 class DQN:
     """Shared-Q DQN over a batched environment.
 
-    The training loop of :mod:`swarmdrl.experiments.train` drives it like PPO:
-    :meth:`collect` runs ``iteration_steps`` environment steps (acting epsilon-greedily,
-    storing one transition per active robot, updating every ``train_every`` steps) and
-    returns the finished episodes; :meth:`learn` returns that iteration's statistics.
+    A :class:`~swarmdrl.algos.learner.Learner`: :meth:`train_iteration` runs
+    ``iteration_steps`` environment steps (acting epsilon-greedily, storing one
+    transition per active robot, ``gradient_steps`` gradient steps every ``train_every``
+    steps) and returns the finished episodes and the iteration's statistics.
+    ``updates`` counts iterations, ``optimizer_steps`` gradient steps.
     """
 
     def __init__(
@@ -330,10 +331,9 @@ class DQN:
                              cfg.per_alpha)  # fmt: skip
         self.seed, self.rng = seed, np.random.default_rng(seed)
         self.total_agent_steps = total_agent_steps
-        self.agent_steps = self.env_steps = self.updates = self.gradient_steps = 0
+        self.agent_steps = self.env_steps = self.updates = self.optimizer_steps = 0
         self.replaced = 0
         self.obs, _ = env.reset(seed=seed)
-        self._losses: list[dict[str, float]] = []
 
     # acting -------------------------------------------------------------------------------
     @torch.inference_mode()
@@ -367,12 +367,13 @@ class DQN:
         return np.ravel_multi_index(tuple(np.moveaxis(actions, -1, 0)), tuple(self.nvec))
 
     # the loop -----------------------------------------------------------------------------
-    def collect(self) -> list[dict[str, Any]]:
-        """``iteration_steps`` environment steps with learning as scheduled."""
+    def train_iteration(self) -> tuple[list[dict[str, Any]], dict[str, float]]:
+        """``iteration_steps`` environment steps, learning as scheduled; the finished
+        episodes and the statistics of the iteration's gradient steps (means)."""
         env, cfg = self.env, self.cfg
         E, N = env.num_envs, env.num_agents
         episodes: list[dict[str, Any]] = []
-        self._losses: list[dict[str, float]] = []
+        losses: list[dict[str, float]] = []
         for _ in range(cfg.iteration_steps):
             m = env.active.reshape(-1).copy()
             actions = self.act(self.obs, epsilon(self.env_steps, cfg))
@@ -394,23 +395,19 @@ class DQN:
             self.agent_steps += int(m.sum())
             if self.env_steps >= cfg.learning_starts and self.env_steps % cfg.train_every == 0:
                 for _ in range(cfg.gradient_steps):
-                    self._losses.append(self.update())
+                    losses.append(self.gradient_step())
         self.updates += 1
-        return episodes
-
-    def learn(self) -> dict[str, float]:
-        """Statistics of the last :meth:`collect`'s updates (means)."""
-        stats: dict[str, float] = {"epsilon": epsilon(self.env_steps, self.cfg),
-                                   "gradient_steps": float(len(self._losses))}  # fmt: skip
+        stats: dict[str, float] = {"epsilon": epsilon(self.env_steps, cfg),
+                                   "optimizer_steps": float(len(losses))}  # fmt: skip
         keys = ["loss", "bellman", "q_mean"]  # the same columns before learning starts (NaN)
-        if isinstance(self.net, CameraQNet) and self.cfg.recon_lambda < 1.0:
+        if isinstance(self.net, CameraQNet) and cfg.recon_lambda < 1.0:
             keys.append("reconstruction")
         for key in keys:
-            vals = [s[key] for s in self._losses]
+            vals = [s[key] for s in losses]
             stats[key] = float(np.mean(vals)) if vals else float("nan")
-        return stats
+        return episodes, stats
 
-    def update(self) -> dict[str, float]:
+    def gradient_step(self) -> dict[str, float]:
         """One gradient step on a minibatch of ``batch_size`` transitions."""
         cfg, rb = self.cfg, self.replay
         beta = cfg.per_beta
@@ -452,8 +449,8 @@ class DQN:
         self.optimizer.step()
         if cfg.prioritized:
             rb.update_priorities(idx, (target - q_taken).detach().cpu().numpy())
-        self.gradient_steps += 1
-        if self.gradient_steps % cfg.target_update == 0:
+        self.optimizer_steps += 1
+        if self.optimizer_steps % cfg.target_update == 0:
             self.target.load_state_dict(self.net.state_dict())
         stats.update(loss=float(loss.detach()), q_mean=float(q_taken.detach().mean()))
         return stats
@@ -471,7 +468,7 @@ class DQN:
                 self.agent_steps,
                 self.env_steps,
                 self.updates,
-                self.gradient_steps,
+                self.optimizer_steps,
                 self.replaced,
             ),  # fmt: skip
             "agent_steps": self.agent_steps,
@@ -484,7 +481,7 @@ class DQN:
         self.optimizer.load_state_dict(state["optimizer"])
         self.replay.load_state_dict(state["replay"])
         self.rng.bit_generator.state = state["rng"]
-        (self.agent_steps, self.env_steps, self.updates, self.gradient_steps,
+        (self.agent_steps, self.env_steps, self.updates, self.optimizer_steps,
          self.replaced) = state["counters"]  # fmt: skip
         self.obs = restore_env(self.env, state, self.seed + self.updates)
 

@@ -215,12 +215,11 @@ class Rollout:
 class PPO:
     """Shared-policy PPO on a :class:`~swarmdrl.envs.core.BatchedEnv`.
 
-    Usage::
+    Usage (a :class:`~swarmdrl.algos.learner.Learner`)::
 
         ppo = PPO(env, PPOConfig(), seed=0)
         while ppo.agent_steps < budget:
-            episodes = ppo.collect()    # list of per-episode metric dicts
-            stats = ppo.learn()         # losses, KL, clip fraction, ...
+            episodes, stats = ppo.train_iteration()  # = collect(), then learn()
 
     ``agent_steps`` counts active agent-steps (the samples learnt from).
     """
@@ -311,6 +310,11 @@ class PPO:
         self.replaced += replaced
         buf.stats = {"replaced_frac": replaced / max(int(buf.mask.sum()), 1)}
         return episodes
+
+    def train_iteration(self) -> tuple[list[dict[str, Any]], dict[str, float]]:
+        """One rollout (:meth:`collect`) and its update (:meth:`learn`)."""
+        episodes = self.collect()
+        return episodes, self.learn()
 
     def _advantages(self) -> tuple[np.ndarray, np.ndarray]:
         """GAE advantages and returns, float32 ``[T, M]``."""

@@ -26,6 +26,7 @@ import torch
 from tqdm import tqdm
 
 from swarmdrl.algos.dqn import DQN
+from swarmdrl.algos.learner import Learner
 from swarmdrl.algos.ppo import PPO
 from swarmdrl.checkpoint import load_checkpoint, require, save_checkpoint
 from swarmdrl.curriculum import CurriculumWrapper, NoCurriculum, make_teacher
@@ -299,7 +300,7 @@ def train(
     seed_everything(cfg.run.seed)
     env = make_env(cfg, cfg.run.seed)
     algo_class, hyper = (PPO, cfg.ppo) if cfg.dqn is None else (DQN, cfg.dqn)
-    learner = algo_class(env, hyper, seed=cfg.run.seed, device=cfg.run.device,
+    learner: Learner = algo_class(env, hyper, seed=cfg.run.seed, device=cfg.run.device,
                          total_agent_steps=cfg.run.total_agent_steps)  # fmt: skip
     run = RunState(cfg)
     if resuming:
@@ -317,7 +318,7 @@ def train(
     return summary
 
 
-def _loop(cfg, learner, run: RunState, rec: Recorder, run_dir: Path, progress: bool,
+def _loop(cfg, learner: Learner, run: RunState, rec: Recorder, run_dir: Path, progress: bool,
           position: int, callback) -> tuple[float, int]:  # fmt: skip
     """Collect and learn until the budget is spent, checkpointing as configured; returns
     (seconds, agent-steps) of this process's share of the run."""
@@ -335,8 +336,7 @@ def _loop(cfg, learner, run: RunState, rec: Recorder, run_dir: Path, progress: b
     try:
         while learner.agent_steps < total:
             t0, before = time.perf_counter(), learner.agent_steps
-            episodes = learner.collect()
-            stats = learner.learn()
+            episodes, stats = learner.train_iteration()
             stats["samples_per_s"] = (learner.agent_steps - before) / (time.perf_counter() - t0)
             rec.log(learner.updates, learner.agent_steps, episodes, stats)
             if callback is not None:
