@@ -46,10 +46,7 @@ def test_every_environment_pickles_and_continues_exactly(env_id):
     for _ in range(3):
         env.step(env.sample_actions(rng))
     copy = pickle.loads(pickle.dumps(env))
-    if env_id == "merge-v0":  # highway-env pickles as is; its RNG states differ in use
-        assert copy.step(copy.sample_actions(rng))[1].shape == (2, env.num_agents)
-        return
-    for _ in range(4):
+    for _ in range(4):  # merge-v0: crosses an auto-reset (max_steps 4)
         a = env.sample_actions(rng)
         (o1, r1, *_), (o2, r2, *_) = env.step(a), copy.step(a)
         np.testing.assert_array_equal(r1, r2)

@@ -301,7 +301,7 @@ def train(
     env = make_env(cfg, cfg.run.seed)
     algo_class, hyper = (PPO, cfg.ppo) if cfg.dqn is None else (DQN, cfg.dqn)
     learner: Learner = algo_class(env, hyper, seed=cfg.run.seed, device=cfg.run.device,
-                         total_agent_steps=cfg.run.total_agent_steps)  # fmt: skip
+                                  total_agent_steps=cfg.run.total_agent_steps)  # fmt: skip
     run = RunState(cfg)
     if resuming:
         run.load_state_dict(load_checkpoint(run_dir / LATEST, cfg.run.device), learner,
