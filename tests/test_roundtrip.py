@@ -235,3 +235,45 @@ def test_render_shows_the_field_beside_the_camera():
     assert is_colour(img, YELLOW).any() and is_colour(img, ORANGE).any()
     with pytest.raises(ValueError, match="view"):
         env.render(0, "side")
+
+
+def test_landmark_pixels_are_counted_exactly_when_the_rim_rises_above_the_image():
+    env = make("roundtrip", num_envs=1, seed=0, num_agents=1, image_size=32, threads=1)
+    obs = env.place(0, [[-9.4, 0.0]], heading=np.pi, dest=0)  # 0.6 m from the yellow rim
+    frame = obs["image"][0, env.current_frame]
+    yellow = (frame == COLOURS[3][:, None, None]).all(0)
+    assert yellow[0].all()  # the rim fills the top row: its top edge is above the image
+    assert env.land_px[0, 0] == yellow.sum() < 32 * 32
+
+
+def shaped_returns(mode, steps=600):
+    from swarmdrl.envs.roundtrip.scripted import POLICIES
+
+    out = {}
+    for name in ("navigator_memory", "turn", "spread_turn", "alternate", "still", "random"):
+        env = make("roundtrip", num_envs=2, seed=0, image_size=32, max_steps=steps,
+                   reward_mode=mode, threads=1)  # fmt: skip
+        obs, _ = env.reset(seed=0)
+        policy = POLICIES[name](env)
+        for _ in range(steps):
+            obs, _, _, _, info = env.step(policy(obs))
+        out[name] = {k: float(v.mean()) for k, v in info["episode_metrics"].items()}
+    return out
+
+
+def test_under_the_shaped_reward_travelling_pays_best():
+    """The thesis reward pays turning on the spot more than arriving (see
+    benchmarks/roundtrip_rewards); the shaped mode must rank the navigator first."""
+    shaped = shaped_returns("shaped")
+    nav = shaped["navigator_memory"]
+    assert nav["arrivals"] >= 2
+    for name, r in shaped.items():
+        if name != "navigator_memory":
+            assert nav["reward"] > r["reward"], name
+    # the terms add up to the reward; pixel shaping telescopes, so it stays small
+    terms = sum(nav[f"return_{k}"] for k in "dlfp")
+    assert terms == pytest.approx(nav["reward"], rel=1e-4, abs=1e-3)
+    assert abs(nav["return_l"]) + abs(nav["return_f"]) < 6
+    thesis = shaped_returns("thesis")
+    assert thesis["spread_turn"]["reward"] > thesis["navigator_memory"]["reward"]
+    assert thesis["navigator_memory"]["near_steps"] == nav["near_steps"]  # same motion

@@ -64,6 +64,15 @@ class RoundTripParams:
 
     num_agents: int = param(36, ge=1, le=400, doc="robots per environment")
     reward: Literal["A", "B", "C"] = param("A", doc="reward setting (r_d, r_l, r_f, r_p)")
+    reward_mode: Literal["thesis", "shaped"] = param(
+        "thesis", doc="thesis: Eqs. as written; shaped: potential-based pixel terms (see docs)"
+    )
+    arrival_reward: float | None = param(
+        None, doc="r_d of an arrival (None: the setting's; shaped: SHAPED_ARRIVAL)"
+    )
+    shaping_gamma: float = param(
+        1.0, gt=0, le=1, doc="shaped: discount of the potential terms (1: they telescope)"
+    )
     image_size: int = param(128, ge=8, le=512, doc="camera image side, pixels")
     field_length: float = param(40.0, gt=0, doc="field extent along x, m")
     field_width: float = param(30.0, gt=0, doc="field extent along y, m")
@@ -108,6 +117,11 @@ class RoundTripParams:
             raise ConfigError(f"{where}.camera_height: must be below the LED's top")
 
 
+#: r_d of the shaped mode, from ``benchmarks/roundtrip_rewards``: an arrival must outweigh
+#: what a leg's turning and proximity terms can change.
+SHAPED_ARRIVAL = 200.0
+
+
 class RoundTripEnv(BatchedEnv):
     """Observation per robot (a ``spaces.Dict``):
 
@@ -119,12 +133,32 @@ class RoundTripEnv(BatchedEnv):
     * ``compass``: float32 ``[2]``, (cos, sin) of the heading (x axis: towards blue).
     * ``destination``: float32 ``[2]``, one-hot (0: yellow, left; 1: blue, right).
 
-    Action: one branch of 6 (thesis Eq. 5.1). Reward: ``r_d`` on arrival, ``r_l`` when the
-    destination landmark covers more pixels than at the last step, ``r_f`` when LEDs of
-    robots with the same destination do, ``r_p`` (< 0) when an IR distance is below
-    ``proximity``. Episode metrics: ``reward``, ``length``, ``arrivals`` (of the whole
-    swarm), ``collisions`` (collision onsets: a robot's move refused after a step in which
-    it was not; pressing on counts once).
+    Action: one branch of 6 (thesis Eq. 5.1).
+
+    Reward, ``reward_mode = "thesis"`` (the default, as the thesis writes it): ``r_d`` on
+    arrival, ``r_l`` when the destination landmark covers more pixels than at the last
+    step, ``r_f`` when LEDs of robots with the same destination do, ``r_p`` (< 0) at every
+    step an IR distance is below ``proximity``. This pays a robot turning on the spot more
+    than one travelling (``benchmarks/roundtrip_rewards``): each turn brings new pixels in
+    view about every other step, while an arrival pays ``r_d`` = 5 or 1 about every 100
+    steps.
+
+    ``reward_mode = "shaped"``, a reward whose best behaviour is the round trip: ``r_l`` and
+    ``r_f`` become potential-based shaping, ``r x (gamma_s * share_now - share_before)``
+    where ``share`` is the fraction of the image the destination landmark (fellow LEDs)
+    covers and ``gamma_s = shaping_gamma`` (1: the terms telescope to the share at the end
+    minus the share at the start, so turning back and forth earns nothing; set it to the
+    learner's gamma for exact policy invariance, Ng et al. 1999); ``r_p`` is charged once
+    per contact (a refused move after a free one) instead of every step near something;
+    ``r_d`` is ``SHAPED_ARRIVAL`` = 200 (``arrival_reward`` overrides it in either mode),
+    so an arrival outweighs the contacts of a leg even under setting C (``r_p`` = -5).
+    The settings keep their ``r_l``, ``r_f`` and ``r_p``.
+
+    Episode metrics: ``reward``, ``length``, ``arrivals`` (of the whole swarm),
+    ``collisions`` (contact onsets: a robot's move refused after a step in which it was
+    not; pressing on counts once), ``near_steps`` (robot-steps with an IR distance below
+    ``proximity``: the thesis' collision count) and ``return_d`` / ``return_l`` /
+    ``return_f`` / ``return_p`` (each term's return per robot).
     """
 
     env_id = "roundtrip-v0"
@@ -145,6 +179,8 @@ class RoundTripEnv(BatchedEnv):
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
         self.scene = self._scene(p)
         self.rewards = np.array(REWARD_SETTINGS[p.reward])
+        if p.arrival_reward is not None or p.reward_mode == "shaped":
+            self.rewards[0] = SHAPED_ARRIVAL if p.arrival_reward is None else p.arrival_reward
         S = p.image_size
         self.observation_space = spaces.Dict(
             {
@@ -165,6 +201,9 @@ class RoundTripEnv(BatchedEnv):
         self.led_px = np.zeros((E, N), np.int64)
         self.blocked = np.zeros((E, N), np.bool_)
         self.was_blocked = np.zeros((E, N), np.bool_)
+        self.near = np.zeros((E, N), np.bool_)  # an IR distance below ``proximity``
+        self.ep_terms = np.zeros((E, N, 4))  # return of each of r_d, r_l, r_f, r_p
+        self.ep_near = np.zeros(E, np.int64)  # robot-steps near something: thesis collisions
         self._active = np.ones((E, N), bool)
         self.t = np.zeros(E, np.int64)
         self.ep_return = np.zeros((E, N))
@@ -200,14 +239,19 @@ class RoundTripEnv(BatchedEnv):
         self.dest[arrived] = 1 - self.dest[arrived]
         land_before, led_before = self.land_px.copy(), self.led_px.copy()
         self._sense(shift=True)
-        r_d, r_l, r_f, r_p = self.rewards
-        # a robot whose destination just switched compares counts of different things
-        reward = (
-            r_d * arrived
-            + r_l * (~arrived & (self.land_px > land_before))
-            + r_f * (~arrived & (self.led_px > led_before))
-            + r_p * (self.ir.min(-1) < p.proximity)
-        ).astype(np.float32)
+        contact = self.blocked & ~self.was_blocked
+        if p.reward_mode == "thesis":
+            # a robot whose destination just switched compares counts of different things
+            terms = (arrived, ~arrived & (self.land_px > land_before),
+                     ~arrived & (self.led_px > led_before), self.near)  # fmt: skip
+        else:  # potential-based: Phi = share of the image in view; r_p once per contact
+            g, px = p.shaping_gamma, float(p.image_size**2)
+            terms = (arrived, (g * self.land_px - land_before) / px,
+                     (g * self.led_px - led_before) / px, contact)  # fmt: skip
+        terms = np.stack(terms, -1) * self.rewards  # [E, N, 4]
+        reward = terms.sum(-1).astype(np.float32)
+        self.ep_terms += terms
+        self.ep_near += self.near.sum(1)
         self.ep_return += reward
         self.ep_arrivals += arrived.sum(1)
         self.ep_collisions += (self.blocked & ~self.was_blocked).sum(1)  # contact onsets
@@ -224,15 +268,19 @@ class RoundTripEnv(BatchedEnv):
                 "length": self.t.copy(),
                 "arrivals": self.ep_arrivals.copy(),
                 "collisions": self.ep_collisions.copy(),
-            }
+                "near_steps": self.ep_near.copy(),
+                **{f"return_{k}": self.ep_terms[..., i].mean(1).astype(np.float32)
+                   for i, k in enumerate(("d", "l", "f", "p"))},
+            }  # fmt: skip
             final_obs = {k: v.copy() for k, v in obs.items()}
             self._reset(np.flatnonzero(done))
             obs = self._obs()
         info = wrap_step_info({}, done, final_obs, metrics)
         return obs, reward, terminated, truncated, info
 
-    _STATE = ("pos", "heading", "dest", "images", "ir", "land_px", "led_px", "blocked", "was_blocked", "t",
-              "ep_return", "ep_arrivals", "ep_collisions")  # fmt: skip
+    _STATE = ("pos", "heading", "dest", "images", "ir", "land_px", "led_px", "blocked",
+              "was_blocked", "near", "t", "ep_return", "ep_arrivals", "ep_collisions",
+              "ep_terms", "ep_near")  # fmt: skip
 
     def get_state(self) -> dict[str, Any]:
         state = {k: getattr(self, k).copy() for k in self._STATE}
@@ -263,6 +311,12 @@ class RoundTripEnv(BatchedEnv):
         self.dest[env] = dest
         self._sense(shift=False)
         return {k: v[env] for k, v in self._obs().items()}
+
+    def scripted_policy(self):
+        """The compass + IR navigator with memory (:mod:`.scripted`), for demo clips."""
+        from swarmdrl.envs.roundtrip.scripted import Navigator
+
+        return Navigator(memory=True)
 
     def camera(self, env: int = 0, robot: int = 0, size: int | None = None) -> np.ndarray:
         """Robot ``robot``'s current camera frame, uint8 ``[size, size, 3]`` (HWC, for
@@ -326,13 +380,19 @@ class RoundTripEnv(BatchedEnv):
         self.ep_return[ids] = 0.0
         self.ep_arrivals[ids] = 0
         self.ep_collisions[ids] = 0
+        self.ep_terms[ids] = 0.0
+        self.ep_near[ids] = 0
         self.blocked[ids] = False
         self.was_blocked[ids] = False
         self._sense(shift=False, ids=ids)
 
     def _sense(self, shift: bool, ids: np.ndarray | None = None) -> None:
-        """Cameras, IR and pixel counts, for all environments or only ``ids``."""
+        """Cameras, IR, pixel counts and proximity, for all environments or only ``ids``."""
         fov = math.radians(self.p.fov)
+        self._sense_kernel(fov, shift, ids)
+        self.near = self.ir.min(-1) < self.p.proximity
+
+    def _sense_kernel(self, fov: float, shift: bool, ids: np.ndarray | None) -> None:
         if ids is None or len(ids) == self.num_envs:
             K.sense(self.scene, self.pos, self.heading, self.dest, fov, fov, self.images,
                     shift, self.ir, self.land_px, self.led_px)  # fmt: skip

@@ -276,8 +276,8 @@ def _camera(sc, pos, dest, e, i, th, fov_h, fov_v, img, c0):
                     seg_start[c, q], seg_col[c, q] = cur, COL_BODY
                     q += 1
                 if cur > r_top:  # the LED band: the colour of the landmark *not* sought
-                    if dest[e, j] == my_dest:
-                        led_px += cur - r_top
+                    if dest[e, j] == my_dest:  # rows [max(r_top, 0), cur) are in view
+                        led_px += cur - max(r_top, 0)
                     seg_start[c, q], seg_col[c, q] = r_top, COL_LAND1 - dest[e, j]
                     q += 1
             else:
@@ -287,8 +287,8 @@ def _camera(sc, pos, dest, e, i, th, fov_h, fov_v, img, c0):
                     ci = COL_OBSTACLE
                 else:
                     ci = COL_LAND0 + oid - OBJ_LANDMARK0
-                    if oid - OBJ_LANDMARK0 == my_dest:
-                        land_px += cur - r_top
+                    if oid - OBJ_LANDMARK0 == my_dest:  # r_top is -1 above the image
+                        land_px += cur - max(r_top, 0)
                 seg_start[c, q], seg_col[c, q] = r_top, ci
                 q += 1
             cur = r_top
