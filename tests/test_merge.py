@@ -55,7 +55,7 @@ def test_each_av_crashes_arrives_or_misses_the_exit_on_its_own():
     env.place(0, [Placement(("d", "e", 2), 20.0, 25.0),  # on the exit lane: arrives
                   Placement(("b", "c", 2), 40.0, 25.0),  # merge lane, 36 m from its end
                   Placement(("c", "d", 0), 100.0, 25.0)], [])  # fmt: skip
-    sim = env.sims[0]
+    sim = env.sim.sims[0]
     ret, ended, episode = np.zeros(3), {}, None
     for t in range(30):
         was = env.active[0].copy()
@@ -86,7 +86,7 @@ def test_environmental_vehicles_stay_on_the_highway_or_take_the_off_ramp_as_rout
     env.place(0, [Placement(("a", "b", 0), 0.0, 20.0)],
               [Placement(("c", "d", 0), 20.0, 25.0, exits=True),
                Placement(("c", "d", 1), 60.0, 25.0, exits=False)])  # fmt: skip
-    sim = env.sims[0]
+    sim = env.sim.sims[0]
     leaver, stayer = sim.road.vehicles[1:]
     roads = {id(leaver): set(), id(stayer): set()}
     for _ in range(25):
@@ -107,7 +107,7 @@ def test_a_stopped_car_gets_around_the_obstacles_where_highway_env_idm_dead_lock
         env.place(0, [Placement(("a", "b", 0), 0.0, 20.0)],
                   [Placement(("c", "d", 0), 380.0 - 310.0 - 10.0, 0.0),
                    Placement(("b", "c", 2), 80.0 - 10.0, 0.0)])  # fmt: skip
-        cars = env.sims[0].road.vehicles[1:]
+        cars = env.sim.sims[0].road.vehicles[1:]
         for _ in range(12):
             env.step(idle(env))
         return cars

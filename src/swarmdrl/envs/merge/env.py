@@ -1,10 +1,16 @@
 """``merge-v0``: autonomous vehicles merge onto a highway and leave it by the off-ramp
-(thesis chapter 4), on highway-env (the reference backend).
+(thesis chapter 4), on one of two backends (``backend``):
 
-``E`` highway-env simulations (:class:`~swarmdrl.envs.merge.highway.MultiAgentMerge`)
-are stepped one after another (highway-env is per instance); the scene of all of them is
-then gathered into ``[E, K]`` arrays, and the observations, rewards and the Safety Check
-are computed on those arrays at once (:mod:`swarmdrl.safety`).
+* ``"highway"`` (the reference): ``E`` highway-env simulations
+  (:class:`~swarmdrl.envs.merge.highway.MultiAgentMerge`) stepped one after another;
+* ``"fast"``: the same road, vehicles and rules as arrays
+  (:class:`~swarmdrl.envs.merge.fast.FastMerge`, numba), trajectory for trajectory the
+  same as highway-env's from the same state (``tests/test_merge_fast.py``), and the same
+  random scenes from the same seed.
+
+Either backend's scene is an ``[E, K]`` :class:`~swarmdrl.envs.merge.fast.Scene`; the
+observations, rewards and the Safety Check are computed on it at once
+(:mod:`swarmdrl.safety`).
 
 Per decision step (1 s, 15 simulation frames by default) each AV picks one of
 highway-env's meta-actions (0 lane left, 1 idle, 2 lane right, 3 faster, 4 slower; target
@@ -24,6 +30,7 @@ speed while driving, m/s), ``replaced`` (actions the Safety Check replaced).
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -31,13 +38,8 @@ import numpy as np
 from gymnasium import spaces
 
 from swarmdrl.envs.core import BatchedEnv, Info, wrap_step_info
-from swarmdrl.envs.merge.highway import (
-    X_H,
-    MultiAgentMerge,
-    Placement,
-    lane_slot,
-    start_slots,
-)
+from swarmdrl.envs.merge.fast import FastMerge, lane_options
+from swarmdrl.envs.merge.highway import X_H, HighwayBatch, Placement, start_slots
 from swarmdrl.safety import MotionModel, Traffic, option_ttc, safety_check, ttc_one_hot
 from swarmdrl.validation import ConfigError, build, param
 
@@ -60,6 +62,9 @@ class MergeParams:
     and ``obstacle`` default to the task's (simple: 4, 6, no; hard: 8, 8, yes)."""
 
     task: Literal["simple", "hard"] = param("simple", doc="thesis task: 'simple' or 'hard'")
+    backend: Literal["highway", "fast"] = param(
+        "highway", doc="simulator: highway-env (reference) or our vectorised one"
+    )
     obs: Literal["kinematic", "ttc"] = param("kinematic", doc="16 x 5 kinematics or 3 x 3 x 10 TTC")
     safety: float | None = param(None, gt=0, doc="Safety Check threshold, s (None: off)")
     num_agents: int | None = param(None, ge=1, le=12, doc="AVs (None: the task's)")
@@ -131,9 +136,16 @@ class MergeEnv(BatchedEnv):
             },
             "observation": {"type": "Kinematics"},  # computed by highway-env at reset only
         }
-        self.sims = [MultiAgentMerge(config=config) for _ in range(E)]
         self.num_obstacles = 1 + int(p.obstacle)
         self.K = N + p.num_evs + self.num_obstacles
+        if p.backend == "fast":
+            self.sim = FastMerge(E, N, p.num_evs, config["obstacle_x"],
+                                 target_speeds=tuple(p.target_speeds),
+                                 simulation_frequency=p.simulation_frequency,
+                                 policy_frequency=p.policy_frequency,
+                                 ev_exit_prob=p.ev_exit_prob, spawn_spacing=SPAWN_SPACING)  # fmt: skip
+        else:
+            self.sim = HighwayBatch(E, config, N, p.num_evs, self.num_obstacles)
         self.speeds = np.asarray(p.target_speeds, float)
         self.model = MotionModel(horizon=p.ttc_horizon)
         self.observation_space = (
@@ -177,7 +189,7 @@ class MergeEnv(BatchedEnv):
         if len(avs) != self.num_agents or len(evs) > self.p.num_evs:
             raise ValueError(f"place: need {self.num_agents} AVs and <= {self.p.num_evs} others")
         self._reset_envs(np.array([env]))
-        self.sims[env].populate(avs, evs)
+        self.sim.place(env, avs, evs)
         return self._scene()[env]
 
     def step(self, actions: np.ndarray):
@@ -189,15 +201,8 @@ class MergeEnv(BatchedEnv):
             res = safety_check(self.traffic, chosen, act, *self.options, ACTION_OPTIONS,
                                p.safety, self.model, self.grid)  # fmt: skip
             executed, replaced = np.where(act, res.actions, chosen), res.replaced & act
-        for e, sim in enumerate(self.sims):
-            sim.advance(
-                tuple(int(a) if on else IDLE for a, on in zip(executed[e], act[e], strict=True))
-            )
-        events = {k: np.zeros((E, N), bool) for k in ("crashed", "arrived", "missed")}
-        for e, sim in enumerate(self.sims):
-            for i, event in sim.events.items():
-                events[event][e, i] = act[e, i]
-        crashed, arrived, missed = events["crashed"], events["arrived"], events["missed"]
+        events = self.sim.advance(np.where(act, executed, IDLE))[:, :N]
+        crashed, arrived, missed = ((events == code) & act for code in (1, 2, 3))
         left = crashed | arrived | missed
         self._active = act & ~left
         obs = self._scene()
@@ -240,20 +245,39 @@ class MergeEnv(BatchedEnv):
         return obs, reward, left & act, truncated, wrap_step_info(info, done, final_obs, metrics)
 
     def render(self, env: int = 0, view: str | None = "top") -> np.ndarray:
-        """An RGB frame ``[H, W, 3]`` of environment ``env`` (highway-env's renderer, which
-        draws the road from above whatever ``view`` says)."""
-        sim = self.sims[env]
-        sim.render_mode = "rgb_array"
-        return sim.render()
+        """An RGB frame ``[H, W, 3]`` of environment ``env`` from above, whatever ``view``
+        says (highway-env's renderer, or the fast backend's top view of the whole road)."""
+        return self.sim.render(env)
 
     def close(self) -> None:
-        for sim in self.sims:
-            sim.close()
+        if isinstance(self.sim, HighwayBatch):
+            self.sim.close()
+
+    def get_state(self) -> dict[str, Any]:
+        """A snapshot (fast backend only: highway-env's objects have no state arrays)."""
+        if not isinstance(self.sim, FastMerge):
+            raise NotImplementedError("merge-v0: get_state() needs backend='fast'")
+        return copy.deepcopy({"sim": self.sim.get_state(), "rng": self.rng.bit_generator.state,
+                              "active": self._active, "t": self.t, "ep": self.ep,
+                              "ep_count": self.ep_count})  # fmt: skip
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        if not isinstance(self.sim, FastMerge):
+            raise NotImplementedError("merge-v0: set_state() needs backend='fast'")
+        state = copy.deepcopy(state)
+        self.sim.set_state(state["sim"])
+        self.rng.bit_generator.state = state["rng"]
+        self._active[:], self.t[:] = state["active"], state["t"]
+        for key in self.ep:
+            self.ep[key][:] = state["ep"][key]
+        for key in self.ep_count:
+            self.ep_count[key][:] = state["ep_count"][key]
+        self._scene()  # the traffic and options the next step's Safety Check reads
 
     # -- internals ------------------------------------------------------------------------
     def _reset_envs(self, ids: np.ndarray) -> None:
-        for e in ids:
-            self.sims[e].reset(seed=int(self.rng.integers(2**31)))
+        # one seed per scene, drawn alike for both backends: the same seed, the same scenes
+        self.sim.reset(ids, [int(self.rng.integers(2**31)) for _ in ids])
         self._active[ids] = True
         self.t[ids] = 0
         for arr in (*self.ep.values(), *self.ep_count.values()):
@@ -262,32 +286,12 @@ class MergeEnv(BatchedEnv):
     def _scene(self) -> np.ndarray:
         """Gather every simulation into arrays (``self.traffic``, the AVs' lane and speed
         options ``self.options``) and return the observations ``[E, N, *obs_shape]``."""
-        E, N, K = self.num_envs, self.num_agents, self.K
-        x, y, vx, vy, length = (np.zeros((E, K)) for _ in range(5))
-        lane = np.zeros((E, K), np.int64)
-        present = np.zeros((E, K), bool)
-        n_lanes = np.ones((E, N), np.int64)  # lanes on the AV's road, and its lane there
-        lane_id = np.zeros((E, N), np.int64)
-        right_ok = np.zeros((E, N), bool)
-        target = np.zeros((E, N))
-        for e, sim in enumerate(self.sims):
-            on_road = {id(v) for v in sim.road.vehicles}
-            rows = [(i, v) for i, v in enumerate(sim.controlled_vehicles) if id(v) in on_road]
-            avs = {id(v) for v in sim.controlled_vehicles}
-            others = [v for v in sim.road.vehicles if id(v) not in avs] + sim.road.objects
-            rows += list(enumerate(others, start=N))
-            net = sim.road.network
-            for k, v in rows:
-                x[e, k], y[e, k] = v.position
-                vx[e, k], vy[e, k] = v.speed * np.cos(v.heading), v.speed * np.sin(v.heading)
-                lane[e, k], length[e, k], present[e, k] = lane_slot(v.lane_index), v.LENGTH, True
-                if k < N:
-                    road_lanes = net.graph[v.lane_index[0]][v.lane_index[1]]
-                    n_lanes[e, k], lane_id[e, k] = len(road_lanes), v.lane_index[2]
-                    right_ok[e, k] = (v.lane_index[2] + 1 < len(road_lanes)
-                                      and not road_lanes[v.lane_index[2] + 1].forbidden)  # fmt: skip
-                    target[e, k] = v.target_speed
-        self.traffic = Traffic(x, vx, lane, length, present)
+        N = self.num_agents
+        sc = self.sim.scene()
+        x, y, vx, vy, lane, present = sc.x, sc.y, sc.vx, sc.vy, sc.slot, sc.present
+        _, lane_id, right_ok = lane_options(sc.lane[:, :N])  # on the AV's current road
+        target = sc.target_speed[:, :N]
+        self.traffic = Traffic(x, vx, lane, sc.length, present)
         # options: lanes left / current / right, target speeds slower / current / faster
         slot = lane[:, :N]
         lanes = slot[..., None] + np.array([-1, 0, 1])

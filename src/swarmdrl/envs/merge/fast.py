@@ -25,6 +25,7 @@ changes decided before it in the same frame).
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numba as nb
@@ -585,7 +586,8 @@ def _run(f, i, route, actions, speeds, frames: int, dt: float, events) -> None:
 
 
 # -- batched simulator (Python side) ----------------------------------------------------------
-_LANE_OF_INDEX = {index: n for n, index in enumerate(LANE_INDEX)}
+#: lane row of each highway-env lane index
+LANE_ROW = {index: n for n, index in enumerate(LANE_INDEX)}
 _ROAD_OF = {road: n for n, road in enumerate(ROADS)}
 
 
@@ -599,6 +601,14 @@ def _route(start_road: int, exits: bool) -> list[tuple[int, int]]:
         roads.append(int(r))
     wish = _ROAD_OF[LANE_INDEX[EXIT_LANE][:2]]
     return [(q, LANE_ID[EXIT_LANE] if exits and q == wish else -1) for q in roads]
+
+
+def lane_options(lane: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For lane rows ``lane [...]``: lanes on their road, their id there, and whether a
+    lane to the right exists and may be changed into (not forbidden)."""
+    n, j = ROAD_N_LANES[LANE_ROAD[lane]], LANE_ID[lane]
+    right = np.minimum(lane + 1, len(LANES) - 1)
+    return n, j, (j + 1 < n) & (LANES[right, LANE_FORBIDDEN] == 0)
 
 
 @dataclass
@@ -656,6 +666,9 @@ class FastMerge:
         self.ev_exit_prob, self.spacing = ev_exit_prob, spawn_spacing
         self.speed_range, self.ev_target_speed_range = speed_range, ev_target_speed_range
         self.slots = start_slots(spawn_spacing)
+        # each scene's generator, which (as highway-env's np_random after its reset) also
+        # draws the target speeds of cars placed by hand
+        self.rngs = [np.random.default_rng(0) for _ in range(num_envs)]
         self._init_arrays()
 
     # -- scenes ---------------------------------------------------------------------------
@@ -676,13 +689,14 @@ class FastMerge:
             place = [Placement(lane, x, v) for lane, x, v in zip(lanes, xs, speeds, strict=True)]
             for p, ex in zip(place[self.n_av :], exits, strict=True):
                 p.exits = bool(ex)
-            self.place(int(e), place[: self.n_av], place[self.n_av :], rng)
+            self.rngs[e] = rng
+            self.place(int(e), place[: self.n_av], place[self.n_av :])
 
-    def place(
-        self, env: int, avs: list[Placement], evs: list[Placement], rng: np.random.Generator
-    ) -> None:
+    def place(self, env: int, avs: list[Placement], evs: list[Placement]) -> None:
         """Put vehicles on scene ``env`` as :meth:`MultiAgentMerge.populate` does (AV rows
-        first; absent rows are off the road); ``rng`` draws the cars' target speeds."""
+        first; absent rows are off the road); the scene's generator draws the cars'
+        target speeds."""
+        rng = self.rngs[env]
         if len(avs) > self.n_av or len(evs) > self.n_ev:
             raise ValueError(f"place: at most {self.n_av} AVs and {self.n_ev} others")
         f, i, route = self.f[env], self.i[env], self.route[env]
@@ -691,7 +705,7 @@ class FastMerge:
         lo, hi = self.ev_target_speed_range
         rows = [(k, p) for k, p in enumerate(avs)] + [(self.n_av + k, p) for k, p in enumerate(evs)]
         for k, p in rows:
-            lane = _LANE_OF_INDEX[p.lane]
+            lane = LANE_ROW[p.lane]
             x, y = LANES[lane, LANE_X0] + p.x, _lane_y(lane, p.x)
             is_av = k < self.n_av
             heading = 0.0 if is_av else _lane_heading(lane, p.x)  # MDPVehicle starts at 0
@@ -741,12 +755,12 @@ class FastMerge:
             f[k, [X, Y, HEADING, SPEED, LENGTH, VWIDTH]] = (*v.position, v.heading, v.speed,
                                                             v.LENGTH, v.WIDTH)  # fmt: skip
             i[k, PRESENT], i[k, CRASHED] = 1, int(v.crashed)
-            i[k, LANE] = _LANE_OF_INDEX[v.lane_index]
+            i[k, LANE] = LANE_ROW[v.lane_index]
             if k >= len(vehicles):
                 i[k, KIND], i[k, TARGET_LANE] = OBSTACLE, i[k, LANE]
                 continue
             i[k, KIND] = AV if id(v) in avs else EV
-            i[k, TARGET_LANE] = _LANE_OF_INDEX[v.target_lane_index]
+            i[k, TARGET_LANE] = LANE_ROW[v.target_lane_index]
             f[k, TARGET_SPEED] = v.target_speed
             if v.impact is not None:
                 f[k, [IMPACT_X, IMPACT_Y]], i[k, HAS_IMPACT] = v.impact, 1
@@ -755,7 +769,7 @@ class FastMerge:
                 rows = [(_ROAD_OF[r[:2]], -1 if r[2] is None else int(r[2])) for r in v.route or []]
                 route[k, : len(rows)] = rows
                 i[k, ROUTE_LEN] = len(rows)
-                i[k, AVOID] = _LANE_OF_INDEX[next(iter(v.avoid))] if v.avoid else -1
+                i[k, AVOID] = LANE_ROW[next(iter(v.avoid))] if v.avoid else -1
         return out
 
     def _init_arrays(self) -> None:
@@ -784,12 +798,16 @@ class FastMerge:
         return Scene(f[..., X], f[..., Y], v * np.cos(h), v * np.sin(h), LANE_SLOT[i[..., LANE]],
                      f[..., LENGTH], i[..., PRESENT] != 0, i[..., LANE], f[..., TARGET_SPEED])  # fmt: skip
 
-    def get_state(self) -> dict[str, np.ndarray]:
-        return {"f": self.f.copy(), "i": self.i.copy(), "route": self.route.copy()}
+    def get_state(self) -> dict:
+        """The scenes' arrays and generators (copies)."""
+        return {"f": self.f.copy(), "i": self.i.copy(), "route": self.route.copy(),
+                "rngs": [copy.deepcopy(g.bit_generator.state) for g in self.rngs]}  # fmt: skip
 
-    def set_state(self, state: dict[str, np.ndarray]) -> None:
+    def set_state(self, state: dict) -> None:
         for key in ("f", "i", "route"):
             getattr(self, key)[:] = state[key]
+        for g, st in zip(self.rngs, state["rngs"], strict=True):
+            g.bit_generator.state = copy.deepcopy(st)
 
     # -- top view -------------------------------------------------------------------------------
     def render(self, env: int = 0, scale: float = 2.0) -> np.ndarray:

@@ -53,11 +53,6 @@ GOAL_LANE: LaneIndex = ("f", "g", 0)
 SPAWN_LANES: tuple[LaneIndex, ...] = (("a", "b", 0), ("a", "b", 1), ("j", "k", 0))
 
 
-def lane_slot(lane_index: LaneIndex) -> int:
-    """Lateral slot of a lane: 0 and 1 the main lanes, 2 the ramps, merge and exit lanes."""
-    return 2 if lane_index[:2] in RAMP_ROADS else int(lane_index[2])
-
-
 def start_slots(spacing: float) -> list[tuple[LaneIndex, float]]:
     """Random starts are drawn from these (lane, x) slots, ``spacing`` m apart on the two
     main lanes before the merge and on the on-ramp's straight part."""
@@ -305,3 +300,62 @@ class MultiAgentMerge(MergeEnv):
 
     def _info(self, obs, action=None) -> dict:
         return {"events": dict(self.events)}
+
+
+class HighwayBatch:
+    """``E`` :class:`MultiAgentMerge` simulations stepped one after another, with the
+    interface of :class:`~swarmdrl.envs.merge.fast.FastMerge` (the reference backend of
+    ``merge-v0``): rows of :meth:`scene` are the AVs (by index, present while on the
+    road), then the cars on the road, then the obstacles."""
+
+    def __init__(self, num_envs: int, config: dict, n_av: int, n_ev: int, n_obstacles: int):
+        self.sims = [MultiAgentMerge(config=config) for _ in range(num_envs)]
+        self.E, self.n_av, self.K = num_envs, n_av, n_av + n_ev + n_obstacles
+
+    def reset(self, env_ids: np.ndarray, seeds: np.ndarray) -> None:
+        for e, seed in zip(env_ids, seeds, strict=True):
+            self.sims[e].reset(seed=int(seed))
+
+    def place(self, env: int, avs: list[Placement], evs: list[Placement]) -> None:
+        self.sims[env].populate(avs, evs)
+
+    def advance(self, actions: np.ndarray) -> np.ndarray:
+        """Meta-actions ``[E, n_av]``; returns each AV's event ``[E, n_av]`` (0 none,
+        1 crashed, 2 arrived, 3 missed: :mod:`~swarmdrl.envs.merge.fast`'s codes)."""
+        codes = {"crashed": 1, "arrived": 2, "missed": 3}
+        events = np.zeros((self.E, self.n_av), np.int64)
+        for e, sim in enumerate(self.sims):
+            sim.advance(tuple(int(a) for a in actions[e]))
+            for k, event in sim.events.items():
+                events[e, k] = codes[event]
+        return events
+
+    def scene(self):
+        """The simulations gathered into a :class:`~swarmdrl.envs.merge.fast.Scene`."""
+        from swarmdrl.envs.merge.fast import LANE_ROW, LANE_SLOT, Scene  # (fast imports us)
+
+        E, N, K = self.E, self.n_av, self.K
+        x, y, vx, vy, length, target = (np.zeros((E, K)) for _ in range(6))
+        lane = np.zeros((E, K), np.int64)
+        present = np.zeros((E, K), bool)
+        for e, sim in enumerate(self.sims):
+            on_road = {id(v) for v in sim.road.vehicles}
+            rows = [(i, v) for i, v in enumerate(sim.controlled_vehicles) if id(v) in on_road]
+            avs = {id(v) for v in sim.controlled_vehicles}
+            others = [v for v in sim.road.vehicles if id(v) not in avs] + sim.road.objects
+            rows += list(enumerate(others, start=N))
+            for k, v in rows:
+                x[e, k], y[e, k] = v.position
+                vx[e, k], vy[e, k] = v.speed * np.cos(v.heading), v.speed * np.sin(v.heading)
+                lane[e, k], length[e, k], present[e, k] = LANE_ROW[v.lane_index], v.LENGTH, True
+                target[e, k] = getattr(v, "target_speed", 0.0)
+        return Scene(x, y, vx, vy, LANE_SLOT[lane], length, present, lane, target)
+
+    def render(self, env: int = 0) -> np.ndarray:
+        sim = self.sims[env]
+        sim.render_mode = "rgb_array"
+        return sim.render()
+
+    def close(self) -> None:
+        for sim in self.sims:
+            sim.close()
