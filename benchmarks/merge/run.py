@@ -3,9 +3,10 @@
     OMP_NUM_THREADS=1 taskset -c 1 python benchmarks/merge/run.py
 
 For the simple (4 AVs + 6 cars) and hard (8 + 8 + an obstacle) tasks: our batched
-environment under random actions (``swarmdrl bench merge``: highway-env simulation,
-gathering the scene, observations, rewards, auto-resets) with each observation type, with
-and without the Safety Check; and highway-env's own ``step`` on the same scene
+environment under random actions (``swarmdrl bench merge``: simulation, gathering the
+scene, observations, rewards, auto-resets) on each backend (``highway``: highway-env
+instances one after another, 8 environments; ``fast``: our vectorised simulator, 64) with
+each observation type, with and without the Safety Check; and highway-env's own ``step`` on the same scene
 (:class:`MultiAgentMerge` with highway-env's multi-agent ``Kinematics`` observation of 16
 vehicles, and its ``TimeToCollision`` observation, which fails with several vehicles).
 Decisions are 1 s of 15 simulation frames; episodes at most 50 decisions.
@@ -13,6 +14,7 @@ Decisions are 1 s of 15 simulation frames; episodes at most 50 decisions.
 
 from __future__ import annotations
 
+import itertools
 import json
 import time
 from pathlib import Path
@@ -26,6 +28,7 @@ from swarmdrl.io import write_text
 
 HERE = Path(__file__).parent
 E, STEPS = 8, 150
+BACKENDS = {"highway": 8, "fast": 64}  # environments each (the fast one gains from batching)
 VARIANTS = [("kinematic", None), ("ttc", None), ("ttc", 3.0)]
 
 
@@ -58,11 +61,12 @@ def plain_highway_env(task: str, observation: str, steps: int) -> dict:
 def main() -> None:
     rows = []
     for task in TASKS:
-        for obs, safety in VARIANTS:
-            params = {"task": task, "obs": obs} | ({"safety": safety} if safety else {})
-            r = bench_env("merge", E, STEPS, seed=0, warmup=5, **params)
-            rows.append({"backend": "swarmdrl merge-v0", "task": task, "obs": obs,
-                         "safety": safety, "num_envs": E,
+        for (backend, envs), (obs, safety) in itertools.product(BACKENDS.items(), VARIANTS):
+            params = {"task": task, "obs": obs, "backend": backend}
+            params |= {"safety": safety} if safety else {}
+            r = bench_env("merge", envs, STEPS, seed=0, warmup=5, **params)
+            rows.append({"backend": f"merge-v0 {backend}", "task": task, "obs": obs,
+                         "safety": safety, "num_envs": envs,
                          "env_steps_per_s": r["env_steps_per_s"],
                          "agent_steps_per_s": r["agent_steps_per_s"],
                          "active_agent_steps_per_s": r["active_agent_steps_per_s"]})  # fmt: skip
@@ -84,8 +88,9 @@ def main() -> None:
                      f"{1000 / r['env_steps_per_s']:.1f}"]  # fmt: skip
         lines.append(f"| {r['backend']} | {r['task']} | {r['obs']} | {scs} | " + " | ".join(cells)
                      + " |")  # fmt: skip
-    note = (f"\nOne core (taskset -c 1), random actions, {E} environments x {STEPS} decisions "
-            "for ours (one environment for plain highway-env); an env-step is one decision "
+    note = (f"\nOne core (taskset -c 1; core 0 ran another experiment), random actions, "
+            f"{STEPS} decisions of each backend's environments (one environment for plain "
+            "highway-env); an env-step is one decision "
             "(1 s, 15 frames) of one environment; agent-steps count every AV slot. Random "
             "actions crash AVs early, so these are upper bounds for trained policies; "
             "repeated runs on this shared machine varied by up to a third.\n")  # fmt: skip
