@@ -1,10 +1,13 @@
 """``swarmdrl``: train, evaluate, report and benchmark from the command line.
 
-swarmdrl train CONFIG [--set key=value ...] [--seeds K] [--resume | --overwrite]
+swarmdrl train CONFIG [--set key=value ...] [--seeds K] [--resume | --overwrite] [EXECUTOR]
 swarmdrl eval RUN_DIR [--episodes N] [--checkpoint final|latest] [--stochastic]
 swarmdrl report DIR [DIR ...] [--out FOLDER]
 swarmdrl bench ENV --envs E --steps S [--set param=value ...] [--json]
 swarmdrl reproduce walljump|merge|roundtrip [--task simple|hard] [--preset quick|full] [--seeds K]
+                   [EXECUTOR]
+  EXECUTOR: [--executor process|serial|ray] [--address auto|ray://HOST:PORT]
+            [--cpus-per-trial C] [--gpus-per-trial G] [--storage-path PATH]
 swarmdrl envs | configs
 """
 
@@ -16,6 +19,7 @@ import json
 import sys
 from pathlib import Path
 
+from swarmdrl.experiments.executors import EXECUTORS, Executor, get_executor
 from swarmdrl.validation import ConfigError
 
 
@@ -30,6 +34,44 @@ def positive_int(text: str) -> int:
     return value
 
 
+def non_negative_float(text: str) -> float:
+    """argparse type: a number >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"got {text!r}, allowed: a number >= 0") from None
+    if not value >= 0:  # also refuses nan
+        raise argparse.ArgumentTypeError(f"got {text}, allowed: a number >= 0")
+    return value
+
+
+def add_executor_args(p: argparse.ArgumentParser) -> None:
+    """The options of the commands that run trials: where they run (docs/cluster.md)."""
+    g = p.add_argument_group("where trials run (docs/cluster.md)")
+    g.add_argument("--executor", choices=EXECUTORS, help="default: process (run.executor)")
+    g.add_argument(
+        "--address", help="ray: a running cluster, auto or ray://HOST:PORT (default: a local Ray)"
+    )
+    g.add_argument("--cpus-per-trial", type=non_negative_float, help="ray: CPUs per trial (1)")
+    g.add_argument("--gpus-per-trial", type=non_negative_float, help="ray: GPUs per trial (0)")
+    g.add_argument(
+        "--storage-path",
+        help="ray: Tune's experiment folder, reachable by every node (default: a temporary one)",
+    )
+
+
+RAY_OPTIONS = ("address", "cpus_per_trial", "gpus_per_trial", "storage_path")
+
+
+def executor_from(args: argparse.Namespace, name: str, workers: int) -> Executor:
+    """The executor ``name`` with the Ray options given on the command line."""
+    given = {k: getattr(args, k) for k in RAY_OPTIONS if getattr(args, k) is not None}
+    if given and name != "ray":
+        flags = ", ".join("--" + k.replace("_", "-") for k in given)
+        raise ConfigError(f"{flags}: Ray options, allowed only with --executor ray")
+    return get_executor(name, workers, **given)
+
+
 def _train(args: argparse.Namespace) -> int:
     from swarmdrl.experiments.config import load_config
     from swarmdrl.experiments.seeds import run_seeds
@@ -40,14 +82,17 @@ def _train(args: argparse.Namespace) -> int:
         overrides.append(f"run.seeds={args.seeds}")
     if args.device is not None:
         overrides.append(f'run.device="{args.device}"')
+    if args.executor is not None:
+        overrides.append(f'run.executor="{args.executor}"')
     cfg = load_config(args.config, overrides)
+    executor = executor_from(args, cfg.run.executor, cfg.run.workers)
     progress = not args.no_progress
-    if cfg.run.seeds == 1:
+    if cfg.run.seeds == 1 and cfg.run.executor != "ray":  # one seed: here, no pool
         summary = train(cfg, resume=args.resume, overwrite=args.overwrite, progress=progress)
         print(json.dumps(summary, indent=2))
         return 0
     summaries, report = run_seeds(
-        cfg, resume=args.resume, overwrite=args.overwrite, progress=progress
+        cfg, resume=args.resume, overwrite=args.overwrite, progress=progress, executor=executor
     )
     for s in summaries:
         print(f"{s['run_dir']}: {s['agent_steps']} agent-steps, final {s['final']}")
@@ -115,13 +160,14 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    executor = executor_from(args, args.executor or "process", args.workers)
     if args.experiment == "roundtrip":
         from swarmdrl.experiments import chapter5
 
         part = args.part or "lambda"
         out = args.out or f"runs/chapter5-{args.preset}"
         report = chapter5.reproduce(part, args.preset, args.seeds, out, args.workers, args.set,
-                                    not args.no_progress)  # fmt: skip
+                                    not args.no_progress, executor=executor)  # fmt: skip
         print(f"report: {report}\n")
         print((report / f"chapter5_{part}.md").read_text())
         return 0
@@ -138,7 +184,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
         out = args.out or f"runs/chapter4-{args.task}-{args.preset}"
         report = reproduce_merge(args.task, args.preset, args.seeds, out, args.workers, args.set,
-                                 not args.no_progress)  # fmt: skip
+                                 not args.no_progress, executor=executor)  # fmt: skip
         print(f"report: {report}\n")
         print((report / "chapter4.md").read_text())
         return 0
@@ -146,7 +192,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     out = args.out or f"runs/chapter3-{args.preset}"
     report = reproduce(args.preset, args.seeds, out, args.workers, args.set, not args.no_progress,
-                       report_only=args.report_only)  # fmt: skip
+                       report_only=args.report_only, executor=executor)  # fmt: skip
     print(f"report: {report}\n")
     print((report / "chapter3.md").read_text())
     return 0
@@ -194,6 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="discard an earlier run of this name"
     )
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_executor_args(t)
     t.set_defaults(fn=_train)
 
     e = sub.add_parser("eval", help="evaluate a run's checkpoint")
@@ -271,6 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="walljump: train nothing; report the finished runs (a study run in parts)",
     )
+    add_executor_args(x)
     x.set_defaults(fn=_reproduce)
 
     sub.add_parser("envs", help="list environments and their parameters").set_defaults(fn=_envs)

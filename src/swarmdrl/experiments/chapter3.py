@@ -19,7 +19,7 @@ import numpy as np
 
 from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.experiments.config import load_config
-from swarmdrl.experiments.executors import get_executor
+from swarmdrl.experiments.executors import Executor, ProcessExecutor, get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, write_report
 from swarmdrl.experiments.seeds import train_trials
 from swarmdrl.experiments.stats import bootstrap_diff_ci, permutation_p
@@ -164,17 +164,20 @@ def reproduce(
     extra: list[str] | None = None,
     progress: bool = True,
     report_only: bool = False,
+    executor: Executor | None = None,
 ) -> Path:
-    """Train the methods, run the flexibility and robustness tests of each method's best
-    seed and write the report folder; ``report_only``: train nothing, report the runs
-    that have finished (a study run in parts)."""
+    """Train the methods on ``executor`` (default: ``workers`` processes), run the
+    flexibility and robustness tests of each method's best seed (``workers`` local
+    processes) and write the report folder; ``report_only``: train nothing, report the
+    runs that have finished (a study run in parts)."""
     if preset not in PRESETS:
         raise ValueError(f"preset: got {preset!r}, allowed: {', '.join(PRESETS)}")
     out = Path(out)
     seeds = seeds or PRESETS[preset]["seeds"]
     cfgs = {m: method_config(preset, m, out, extra or []) for m in METHODS}
     if not report_only:  # seed-major: a study stopped early has every method's first seeds
-        train_trials([(cfgs[m], s) for s in range(seeds) for m in METHODS], workers, progress)
+        trials = [(cfgs[m], s) for s in range(seeds) for m in METHODS]
+        train_trials(trials, executor or ProcessExecutor(workers), progress)
     groups = {m: run_dir_for(cfgs[m]).parent for m in METHODS}
     runs = {m: find_runs(groups[m], finished=True)[:seeds] for m in METHODS}
     report = out / "report"

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from swarmdrl.experiments.config import load_config
-from swarmdrl.experiments.executors import get_executor
+from swarmdrl.experiments.executors import Executor, ProcessExecutor, get_executor
 from swarmdrl.experiments.report import final_values, find_runs, write_report
 from swarmdrl.experiments.seeds import train_trials
 from swarmdrl.experiments.train import run_dir_for
@@ -91,9 +91,10 @@ def reproduce(
     extra: list[str] | None = None,
     progress: bool = True,
     sweep_episodes: int | None = None,
+    executor: Executor | None = None,
 ) -> Path:
-    """Train the three methods (and, with the full preset, the sweep's controllers),
-    run the threshold sweep (``sweep_episodes`` per threshold, default: the preset's) and
+    """Train the three methods (and, with the full preset, the sweep's controllers) on
+    ``executor`` (default: ``workers`` processes), run the threshold sweep (``sweep_episodes`` per threshold, default: the preset's) and
     write the report folder; returns it."""
     if task not in THESIS:
         raise ValueError(f"task: got {task!r}, allowed: {', '.join(THESIS)}")
@@ -105,7 +106,7 @@ def reproduce(
     cfgs = {m: method_config(task, preset, m, out, extra or []) for m in (*METHODS, *sweep)}
     jobs = [(cfgs[m], s) for s in range(seeds) for m in METHODS]
     jobs += [(cfgs[m], 0) for m in sweep]  # one controller per threshold (thesis)
-    train_trials(jobs, workers, progress)
+    train_trials(jobs, executor or ProcessExecutor(workers), progress)
     groups = {m: run_dir_for(cfgs[m]).parent for m in METHODS}
     report = out / "report"
     write_report(list(groups.values()), report, metrics=METRICS)

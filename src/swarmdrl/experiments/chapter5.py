@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from swarmdrl.experiments.config import ExperimentConfig, load_config
-from swarmdrl.experiments.executors import get_executor
+from swarmdrl.experiments.executors import Executor, ProcessExecutor, get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, write_report
 from swarmdrl.experiments.seeds import train_trials
 from swarmdrl.experiments.train import BEST, FINAL, run_dir_for
@@ -88,9 +88,9 @@ def snapshot_callback(learner: Any, run_dir: Path, episodes: list[dict[str, Any]
                   f"lambda = {learner.cfg.recon_lambda:g}, after episode {k}")  # fmt: skip
 
 
-def _train(cfgs: list[ExperimentConfig], seeds: int, workers: int, progress: bool) -> None:
+def _train(cfgs: list[ExperimentConfig], seeds: int, executor: Executor, progress: bool) -> None:
     trials = [(c, s) for s in range(seeds) for c in cfgs]
-    train_trials(trials, workers, progress, callback=snapshot_callback)
+    train_trials(trials, executor, progress, callback=snapshot_callback)
 
 
 def best_model(cfg: ExperimentConfig) -> Path:
@@ -144,26 +144,29 @@ def reproduce(
     workers: int = 2,
     extra: list[str] | None = None,
     progress: bool = True,
+    executor: Executor | None = None,
 ) -> Path:
-    """Run one chapter 5 experiment end to end; returns its report folder."""
+    """Run one chapter 5 experiment end to end, its trials on ``executor`` (default:
+    ``workers`` processes, which also run the tests); returns its report folder."""
     if experiment not in EXPERIMENTS:
         raise ValueError(f"experiment: got {experiment!r}, allowed: {', '.join(EXPERIMENTS)}")
     if preset not in PRESETS:
         raise ValueError(f"preset: got {preset!r}, allowed: {', '.join(PRESETS)}")
     out, extra = Path(out), extra or []
+    executor = executor or ProcessExecutor(workers)
     report = out / f"report-{experiment}"
     if experiment == "lambda":
         seeds = seeds or PRESETS[preset]["seeds"]
         cfgs = {lam: trial_config(preset, lam, "A", out, extra) for lam in LAMBDAS}
-        _train(list(cfgs.values()), seeds, workers, progress)
+        _train(list(cfgs.values()), seeds, executor, progress)
         _lambda_report(cfgs, report, preset)
     elif experiment == "rewards":
         cfgs = {s: trial_config(preset, 0.5, s, out, extra) for s in SETTINGS}
-        _train(list(cfgs.values()), seeds or 1, workers, progress)
+        _train(list(cfgs.values()), seeds or 1, executor, progress)
         _rewards_report(cfgs, report, preset, workers)
     else:
         cfg = trial_config(preset, 0.5, "A", out, extra)
-        _train([cfg], seeds or 1, workers, progress)
+        _train([cfg], seeds or 1, executor, progress)
         _occlusion_report(cfg, report, preset, workers)
     return report
 

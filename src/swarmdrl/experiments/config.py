@@ -32,6 +32,7 @@ from swarmdrl.algos.dqn import DQNConfig
 from swarmdrl.algos.ppo import PPOConfig
 from swarmdrl.curriculum import CurriculumConfig
 from swarmdrl.envs import env_class, resolve
+from swarmdrl.experiments.executors import EXECUTORS
 from swarmdrl.validation import ConfigError, build, param
 
 
@@ -44,7 +45,7 @@ class RunConfig:
     seed: int = param(0, ge=0, doc="seed of the first run; seed runs use seed, seed+1, ...")
     seeds: int = param(1, ge=1, doc="number of seeds to run")
     workers: int = param(2, ge=1, doc="parallel processes for seed runs")
-    executor: str = param("process", doc="seed executor: 'process' or 'serial'")
+    executor: str = param("process", doc="trial executor: 'process', 'serial' or 'ray'")
     total_agent_steps: int = param(100_000, ge=1, doc="training budget in active agent-steps")
     device: str = param("cpu", doc="torch device: 'cpu', 'cuda' or 'cuda:N'")
     threads: int = param(1, ge=1, doc="torch CPU threads per run")
@@ -56,10 +57,9 @@ class RunConfig:
             raise ConfigError(
                 f"{where}.device: got {self.device!r}, allowed: 'cpu', 'cuda', 'cuda:N'"
             )
-        if self.executor not in ("process", "serial"):
-            raise ConfigError(
-                f"{where}.executor: got {self.executor!r}, allowed: 'process', 'serial'"
-            )
+        if self.executor not in EXECUTORS:
+            allowed = ", ".join(map(repr, EXECUTORS))
+            raise ConfigError(f"{where}.executor: got {self.executor!r}, allowed: {allowed}")
         if not re.fullmatch(r"[\w.-]+", self.name) or self.name in (".", ".."):
             raise ConfigError(
                 f"{where}.name: got {self.name!r}, allowed: letters, digits, _ . - "

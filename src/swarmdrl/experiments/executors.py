@@ -1,16 +1,26 @@
-"""Where seed runs execute. A small interface so that a cluster backend (Ray) can be
-added without touching the seed runner: an executor maps a picklable function over
-a list of work items and returns the results in order."""
+"""Where trials execute. An executor maps a picklable function over a list of work items
+and returns the results in order: ``serial`` (this process), ``process`` (fresh local
+processes) or ``ray`` (Ray Tune trials, on a local Ray or a cluster; docs/cluster.md).
+
+A work item may define ``for_retry()``: the item to run when an executor restarts it after
+its worker died (a seed job then resumes from its last checkpoint instead of starting
+again)."""
 
 from __future__ import annotations
 
 import multiprocessing
+import os
+import pickle
+import shutil
+import tempfile
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
-from typing import Protocol, TypeVar
+from typing import Any, Protocol, TypeVar
 
 T = TypeVar("T")
 R = TypeVar("R")
+
+EXECUTORS = ("process", "serial", "ray")
 
 
 class Executor(Protocol):
@@ -39,10 +49,102 @@ class ProcessExecutor:
             return list(pool.map(fn, items))
 
 
-def get_executor(name: str, workers: int) -> Executor:
-    """``"process"`` (default) or ``"serial"``."""
+def _ray_trial(config: dict[str, Any], fn: Callable, items: Sequence, cwd: str) -> None:
+    """One Tune trial: ``fn(items[config["index"]])``, its outcome reported pickled."""
+    from ray import tune
+
+    # Tune starts trials in their own folder; relative run folders (run.out_dir = "runs")
+    # mean the driver's, as with the other executors (on a cluster: a shared filesystem
+    # mounted at the same path on every node, docs/cluster.md)
+    if os.path.isdir(cwd):
+        os.chdir(cwd)
+    item = items[config["index"]]
+    if tune.get_checkpoint() is not None:  # restored by Tune: the first worker died
+        item = item.for_retry() if hasattr(item, "for_retry") else item
+    else:  # mark the trial as started, so that a retry knows it is one
+        with tempfile.TemporaryDirectory() as d:
+            tune.report({"started": 1}, checkpoint=tune.Checkpoint.from_directory(d))
+    # an exception is an outcome, not a failure: Tune retries only trials whose worker died
+    try:
+        outcome: tuple[str, Any] = ("ok", fn(item))
+    except Exception as e:
+        outcome = ("error", e)
+    tune.report({"outcome": pickle.dumps(outcome)})
+
+
+class RayExecutor:
+    """Runs each item as a Ray Tune trial with ``cpus_per_trial`` CPUs and
+    ``gpus_per_trial`` GPUs; a trial whose worker dies is started again (up to
+    ``max_failures`` times) with the item's ``for_retry()``.
+
+    ``address``: None starts a local Ray with ``workers`` CPUs (so ``--workers`` caps the
+    parallel trials as with ``process``); ``"auto"`` or ``"ray://HOST:PORT"`` joins a
+    running cluster. A Ray already initialised in this process is used as it is.
+    ``storage_path``: Tune's experiment folder (its trial state, reachable by every node on
+    a cluster); default: a temporary folder removed afterwards (the run folders hold the
+    results).
+    """
+
+    def __init__(
+        self,
+        workers: int = 2,
+        address: str | None = None,
+        cpus_per_trial: float = 1,
+        gpus_per_trial: float = 0,
+        storage_path: str | None = None,
+        max_failures: int = 3,
+    ):
+        self.workers, self.address = workers, address
+        self.resources = {"cpu": cpus_per_trial, "gpu": gpus_per_trial}
+        self.storage_path, self.max_failures = storage_path, max_failures
+
+    def map(self, fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
+        if not items:
+            return []
+        import ray
+        from ray import tune
+
+        started = not ray.is_initialized()
+        if started:
+            local = {"num_cpus": self.workers} if self.address is None else {}
+            ray.init(address=self.address, include_dashboard=False, **local)
+        storage = self.storage_path or tempfile.mkdtemp(prefix="swarmdrl-tune-")
+        try:
+            trainable = tune.with_parameters(_ray_trial, fn=fn, items=list(items), cwd=os.getcwd())
+            tuner = tune.Tuner(
+                tune.with_resources(trainable, self.resources),
+                param_space={"index": tune.grid_search(list(range(len(items))))},
+                run_config=tune.RunConfig(
+                    name="swarmdrl",
+                    storage_path=os.path.abspath(storage),
+                    verbose=0,
+                    failure_config=tune.FailureConfig(max_failures=self.max_failures),
+                ),
+            )
+            grid = tuner.fit()
+        finally:
+            if started:
+                ray.shutdown()
+            if self.storage_path is None:
+                shutil.rmtree(storage, ignore_errors=True)
+        outcomes: list[Any] = [None] * len(items)
+        for result in grid:
+            if result.error is not None:  # the worker died more than max_failures times
+                raise RuntimeError(f"ray trial {result.config}: {result.error}")
+            outcomes[result.config["index"]] = pickle.loads(result.metrics["outcome"])
+        for status, value in outcomes:
+            if status == "error":
+                raise value
+        return [value for _, value in outcomes]
+
+
+def get_executor(name: str, workers: int, **ray_options: Any) -> Executor:
+    """``"process"`` (default), ``"serial"`` or ``"ray"`` (``ray_options``: the keyword
+    arguments of :class:`RayExecutor` but ``workers``)."""
     if name == "process":
         return ProcessExecutor(workers)
     if name == "serial":
         return SerialExecutor()
-    raise ValueError(f"executor: got {name!r}, allowed: 'process', 'serial'")
+    if name == "ray":
+        return RayExecutor(workers, **ray_options)
+    raise ValueError(f"executor: got {name!r}, allowed: {', '.join(map(repr, EXECUTORS))}")
