@@ -6,9 +6,10 @@ swarmdrl report DIR [DIR ...] [--out FOLDER]
 swarmdrl bench ENV --envs E --steps S [--set param=value ...] [--json]
 swarmdrl reproduce walljump|merge|roundtrip [--task simple|hard] [--preset quick|full] [--seeds K]
                    [EXECUTOR]
+swarmdrl sweep CONFIG --grid key=[v1,v2] [--grid ...] [--seeds K] [--set ...] [EXECUTOR]
+swarmdrl envs | configs
   EXECUTOR: [--executor process|serial|ray] [--address auto|ray://HOST:PORT]
             [--cpus-per-trial C] [--gpus-per-trial G] [--storage-path PATH]
-swarmdrl envs | configs
 """
 
 from __future__ import annotations
@@ -198,6 +199,21 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from swarmdrl.experiments.config import load_config
+    from swarmdrl.experiments.sweep import parse_grid, sweep
+
+    grid = parse_grid(args.grid)
+    base = load_config(args.config, args.set)
+    workers = args.workers or base.run.workers
+    executor = executor_from(args, args.executor or base.run.executor, workers)
+    report = sweep(args.config, grid, executor, args.out, args.seeds, args.set,
+                   not args.no_progress)  # fmt: skip
+    print(f"report: {report}\n")
+    print((report / "sweep.md").read_text())
+    return 0
+
+
 def _envs(args: argparse.Namespace) -> int:
     from swarmdrl.envs import env_class, registered
     from swarmdrl.validation import describe_fields
@@ -320,6 +336,23 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_executor_args(x)
     x.set_defaults(fn=_reproduce)
+
+    w = sub.add_parser("sweep", help="a grid over config keys, seeds per point, with a report")
+    w.add_argument("config")
+    w.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=[V1,V2]",
+        help="values of one config key (a TOML list), e.g. ppo.lr=[1e-4,3e-4]; repeat for more",
+    )
+    w.add_argument("--seeds", type=positive_int, help="seeds per point (default: run.seeds)")
+    w.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    w.add_argument("--out", help="folder of the points' runs and the report (runs/NAME-sweep)")
+    w.add_argument("--workers", type=positive_int, help="parallel trials (run.workers)")
+    w.add_argument("--no-progress", action="store_true")
+    add_executor_args(w)
+    w.set_defaults(fn=_sweep)
 
     sub.add_parser("envs", help="list environments and their parameters").set_defaults(fn=_envs)
     sub.add_parser("configs", help="list packaged configs").set_defaults(fn=_configs)

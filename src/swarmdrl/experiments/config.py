@@ -192,22 +192,23 @@ def config_from_dict(data: dict[str, Any]) -> ExperimentConfig:
     return build(ExperimentConfig, data, "")
 
 
+def toml_value(v: Any) -> str:
+    """A scalar, list or inline table as TOML text (what ``parse_value`` reads back)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
 def to_toml(data: dict[str, Any]) -> str:
     """Write a nested dict of scalars, lists and tables as TOML (round-trips with tomllib)."""
-
-    def value(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, int | float):
-            return repr(v)
-        if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-        if isinstance(v, list | tuple):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        if isinstance(v, dict):
-            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
-        raise TypeError(f"cannot write {v!r} as TOML")
-
     lines: list[str] = []
     for section, table in data.items():
         if table is None:  # an optional table that is absent
@@ -215,6 +216,6 @@ def to_toml(data: dict[str, Any]) -> str:
         lines.append(f"[{section}]")
         for k, v in table.items():
             if v is not None:  # TOML has no null: absent means the default (None)
-                lines.append(f"{k} = {value(v)}")
+                lines.append(f"{k} = {toml_value(v)}")
         lines.append("")
     return "\n".join(lines)
