@@ -3,6 +3,7 @@
 import csv
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -18,6 +19,7 @@ from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.evaluate import evaluate_run
 from swarmdrl.experiments.report import write_report
 from swarmdrl.experiments.seeds import run_seeds
+from swarmdrl.experiments.stop import Interrupted
 from swarmdrl.experiments.train import FINAL, LATEST, RunExistsError, train
 
 SMALL = [
@@ -163,3 +165,57 @@ def test_cli_train_eval_report_bench(tmp_path, capsys):
 def test_cli_entry_point_is_installed():
     out = subprocess.run(["swarmdrl", "--help"], capture_output=True, text=True, env=os.environ)
     assert out.returncode == 0 and "train" in out.stdout
+
+
+def test_ctrl_c_stops_a_run_at_once_with_a_checkpoint_and_resume_ends_as_uninterrupted(tmp_path):
+    def press_ctrl_c(learner, run_dir, episodes):  # in this process: the single-run path
+        if learner.updates == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+
+    cfg = small_cfg(tmp_path / "a", "run.tensorboard=false")
+    with pytest.raises(Interrupted, match=r"stopped at \d+ agent-steps, checkpoint saved"):
+        train(cfg, progress=False, callback=press_ctrl_c)
+    run_a = tmp_path / "a" / "reach-ppo" / "seed_0"
+    assert load_checkpoint(run_a / LATEST)["ppo"]["updates"] == 3  # not a periodic one (2, 4)
+    train(cfg, progress=False, resume=True)
+    run_b = Path(
+        train(small_cfg(tmp_path / "b", "run.tensorboard=false"), progress=False)["run_dir"]
+    )
+    assert comparable(run_a) == comparable(run_b)
+
+
+def test_ctrl_c_stops_the_seed_runner_and_nothing_new_starts(tmp_path):
+    """One SIGINT to `swarmdrl train --seeds 3` over two worker processes: both running
+    seeds save a checkpoint, the third never starts, and the printed command resumes."""
+    args = [*SMALL, "env.num_envs=8", "run.total_agent_steps=16000", "run.checkpoint_every=3",
+            "run.tensorboard=false", "run.workers=2", f'run.out_dir="{tmp_path}"']  # fmt: skip
+    argv = ["train", "reach_ppo", *[x for a in args for x in ("--set", a)], "--seeds", "3",
+            "--no-progress"]  # fmt: skip
+    cmd = [sys.executable, "-m", "swarmdrl.cli"]
+    proc = subprocess.Popen([*cmd, *argv], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    runs = [tmp_path / "reach-ppo" / f"seed_{s}" for s in range(3)]
+
+    def both_past_a_checkpoint():
+        updates = [r / "updates.csv" for r in runs[:2]]
+        return all(u.exists() and len(u.read_text().splitlines()) >= 5 for u in updates)
+
+    deadline = time.time() + 120
+    while not both_past_a_checkpoint() and time.time() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    t0 = time.time()
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert time.time() - t0 < 15, "did not stop at once"
+    assert not runs[2].exists(), "a new trial started after Ctrl-C"
+    for run in runs[:2]:
+        assert not (run / "summary.json").exists()
+        assert 0 < load_checkpoint(run / LATEST)["ppo"]["agent_steps"] < 16_000
+    assert "Traceback" not in err
+    resume = err.strip().splitlines()[-1].removeprefix("to continue: swarmdrl ")
+    assert resume.endswith("--resume")
+    subprocess.run([*cmd, *shlex.split(resume)], check=True, stdout=subprocess.DEVNULL)
+    cfg = load_config("reach_ppo", [*args, "run.seeds=3", f'run.out_dir="{tmp_path / "b"}"'])
+    run_b = Path(train(cfg, progress=False)["run_dir"])
+    assert comparable(runs[0]) == comparable(run_b)

@@ -17,10 +17,12 @@ from __future__ import annotations
 import argparse
 import errno
 import json
+import shlex
 import sys
 from pathlib import Path
 
 from swarmdrl.experiments.executors import EXECUTORS, Executor, get_executor
+from swarmdrl.experiments.stop import Interrupted
 from swarmdrl.validation import ConfigError
 
 
@@ -359,10 +361,23 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def resume_command(argv: list[str]) -> str:
+    """The command that continues an interrupted one: ``train`` with ``--resume`` (in place
+    of ``--overwrite``); the others resume by themselves."""
+    argv = [a for a in argv if a != "--overwrite"]
+    if argv[:1] == ["train"] and "--resume" not in argv:
+        argv.append("--resume")
+    return "swarmdrl " + shlex.join(argv)
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
     try:
         return args.fn(args)
+    except Interrupted as e:
+        print(f"\ninterrupted: {e}\nto continue: {resume_command(argv)}", file=sys.stderr)
+        return 130  # the shell's code for SIGINT
     except (ConfigError, FileNotFoundError, FileExistsError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

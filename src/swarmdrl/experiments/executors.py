@@ -14,8 +14,10 @@ import pickle
 import shutil
 import tempfile
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, wait
 from typing import Any, Protocol, TypeVar
+
+from swarmdrl.experiments import stop
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -36,7 +38,9 @@ class SerialExecutor:
 
 class ProcessExecutor:
     """Runs items in up to ``workers`` fresh processes on this machine ("spawn": no
-    state leaks between runs and torch's threads are not forked)."""
+    state leaks between runs and torch's threads are not forked). On Ctrl-C the running
+    items stop at their next safe point (:mod:`swarmdrl.experiments.stop`), queued ones
+    are cancelled, and :class:`stop.Interrupted` is raised once all have stopped."""
 
     def __init__(self, workers: int):
         self.workers = workers
@@ -45,8 +49,18 @@ class ProcessExecutor:
         if len(items) <= 1 or self.workers <= 1:
             return SerialExecutor().map(fn, items)
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(min(self.workers, len(items)), mp_context=ctx) as pool:
-            return list(pool.map(fn, items))
+        flag = ctx.Event()
+        with ProcessPoolExecutor(min(self.workers, len(items)), mp_context=ctx,
+                                 initializer=stop.share, initargs=(flag,)) as pool:  # fmt: skip
+            futures = [pool.submit(fn, x) for x in items]
+            try:
+                return [f.result() for f in futures]
+            except KeyboardInterrupt:  # in the driver only: the workers ignore SIGINT
+                flag.set()
+                for f in futures:
+                    f.cancel()
+                wait(futures)  # a second Ctrl-C here aborts without waiting
+        raise stop.Interrupted("the running trials saved a checkpoint; no other trial started")
 
 
 def _ray_trial(config: dict[str, Any], fn: Callable, items: Sequence, cwd: str) -> None:
@@ -131,6 +145,10 @@ class RayExecutor:
         for result in grid:
             if result.error is not None:  # the worker died more than max_failures times
                 raise RuntimeError(f"ray trial {result.config}: {result.error}")
+            if "outcome" not in result.metrics:  # Ctrl-C: Tune stopped the trials
+                raise stop.Interrupted(
+                    "Tune stopped the trials; each continues from its last checkpoint"
+                )
             outcomes[result.config["index"]] = pickle.loads(result.metrics["outcome"])
         for status, value in outcomes:
             if status == "error":

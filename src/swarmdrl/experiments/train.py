@@ -31,6 +31,7 @@ from swarmdrl.algos.ppo import PPO
 from swarmdrl.checkpoint import load_checkpoint, require, save_checkpoint
 from swarmdrl.curriculum import CurriculumWrapper, NoCurriculum, make_teacher
 from swarmdrl.envs import make
+from swarmdrl.experiments import stop
 from swarmdrl.experiments.config import ExperimentConfig, config_from_dict, to_toml
 from swarmdrl.experiments.recorder import Recorder
 from swarmdrl.io import write_json, write_text
@@ -290,7 +291,11 @@ def train(
     Raises:
         RunExistsError: ``run_dir`` holds results and neither ``resume`` nor ``overwrite``.
         ConfigError: a bad run folder, device, or a resume with a changed config.
+        stop.Interrupted: Ctrl-C (:mod:`swarmdrl.experiments.stop`); the run saved
+            ``checkpoints/latest.pt`` after its current iteration (resume continues it).
     """
+    if stop.requested():  # a stop of the whole group: this trial does not start
+        raise stop.Interrupted(f"{cfg.run.name}/seed_{cfg.run.seed}: not started")
     check_device(cfg.run.device)
     given = Path(run_dir) if run_dir is not None else run_dir_for(cfg)
     run_dir, resuming = prepare_run_dir(cfg, given, resume, overwrite)
@@ -309,7 +314,8 @@ def train(
     write_text(run_dir / "config.toml", to_toml(cfg.to_dict()))
     rec = Recorder(run_dir, run.rows, cfg.run.tensorboard, learner.agent_steps)
     try:
-        wall, steps = _loop(cfg, learner, run, rec, run_dir, progress, position, callback)
+        with stop.sigint_stops():
+            wall, steps = _loop(cfg, learner, run, rec, run_dir, progress, position, callback)
     finally:
         rec.close()
         env.close()
@@ -354,6 +360,11 @@ def _loop(cfg, learner: Learner, run: RunState, rec: Recorder, run_dir: Path, pr
                 if run.best.improved():
                     checkpoint(BEST)
                 checkpoint(LATEST)
+            if stop.requested() and learner.agent_steps < total:
+                checkpoint(LATEST)
+                raise stop.Interrupted(
+                    f"{run_dir}: stopped at {learner.agent_steps} agent-steps, checkpoint saved"
+                )
         checkpoint(LATEST)
         checkpoint(FINAL)
     finally:
