@@ -1,11 +1,15 @@
 """``swarmdrl``: train, evaluate, report and benchmark from the command line.
 
-swarmdrl train CONFIG [--set key=value ...] [--seeds K] [--resume | --overwrite]
+swarmdrl train CONFIG [--set key=value ...] [--seeds K] [--resume | --overwrite] [EXECUTOR]
 swarmdrl eval RUN_DIR [--episodes N] [--checkpoint final|latest] [--stochastic]
 swarmdrl report DIR [DIR ...] [--out FOLDER]
 swarmdrl bench ENV --envs E --steps S [--set param=value ...] [--json]
 swarmdrl reproduce walljump|merge|roundtrip [--task simple|hard] [--preset quick|full] [--seeds K]
+                   [EXECUTOR]
+swarmdrl sweep CONFIG --grid key=[v1,v2] [--grid ...] [--seeds K] [--set ...] [EXECUTOR]
 swarmdrl envs | configs
+  EXECUTOR: [--executor process|serial|ray] [--address auto|ray://HOST:PORT]
+            [--cpus-per-trial C] [--gpus-per-trial G] [--storage-path PATH]
 """
 
 from __future__ import annotations
@@ -13,9 +17,12 @@ from __future__ import annotations
 import argparse
 import errno
 import json
+import shlex
 import sys
 from pathlib import Path
 
+from swarmdrl.experiments.executors import EXECUTORS, Executor, get_executor
+from swarmdrl.experiments.stop import Interrupted
 from swarmdrl.validation import ConfigError
 
 
@@ -30,6 +37,44 @@ def positive_int(text: str) -> int:
     return value
 
 
+def non_negative_float(text: str) -> float:
+    """argparse type: a number >= 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"got {text!r}, allowed: a number >= 0") from None
+    if not value >= 0:  # also refuses nan
+        raise argparse.ArgumentTypeError(f"got {text}, allowed: a number >= 0")
+    return value
+
+
+def add_executor_args(p: argparse.ArgumentParser) -> None:
+    """The options of the commands that run trials: where they run (docs/cluster.md)."""
+    g = p.add_argument_group("where trials run (docs/cluster.md)")
+    g.add_argument("--executor", choices=EXECUTORS, help="default: process (run.executor)")
+    g.add_argument(
+        "--address", help="ray: a running cluster, auto or ray://HOST:PORT (default: a local Ray)"
+    )
+    g.add_argument("--cpus-per-trial", type=non_negative_float, help="ray: CPUs per trial (1)")
+    g.add_argument("--gpus-per-trial", type=non_negative_float, help="ray: GPUs per trial (0)")
+    g.add_argument(
+        "--storage-path",
+        help="ray: Tune's experiment folder, reachable by every node (default: a temporary one)",
+    )
+
+
+RAY_OPTIONS = ("address", "cpus_per_trial", "gpus_per_trial", "storage_path")
+
+
+def executor_from(args: argparse.Namespace, name: str, workers: int) -> Executor:
+    """The executor ``name`` with the Ray options given on the command line."""
+    given = {k: getattr(args, k) for k in RAY_OPTIONS if getattr(args, k) is not None}
+    if given and name != "ray":
+        flags = ", ".join("--" + k.replace("_", "-") for k in given)
+        raise ConfigError(f"{flags}: Ray options, allowed only with --executor ray")
+    return get_executor(name, workers, **given)
+
+
 def _train(args: argparse.Namespace) -> int:
     from swarmdrl.experiments.config import load_config
     from swarmdrl.experiments.seeds import run_seeds
@@ -40,14 +85,17 @@ def _train(args: argparse.Namespace) -> int:
         overrides.append(f"run.seeds={args.seeds}")
     if args.device is not None:
         overrides.append(f'run.device="{args.device}"')
+    if args.executor is not None:
+        overrides.append(f'run.executor="{args.executor}"')
     cfg = load_config(args.config, overrides)
+    executor = executor_from(args, cfg.run.executor, cfg.run.workers)
     progress = not args.no_progress
-    if cfg.run.seeds == 1:
+    if cfg.run.seeds == 1 and cfg.run.executor != "ray":  # one seed: here, no pool
         summary = train(cfg, resume=args.resume, overwrite=args.overwrite, progress=progress)
         print(json.dumps(summary, indent=2))
         return 0
     summaries, report = run_seeds(
-        cfg, resume=args.resume, overwrite=args.overwrite, progress=progress
+        cfg, resume=args.resume, overwrite=args.overwrite, progress=progress, executor=executor
     )
     for s in summaries:
         print(f"{s['run_dir']}: {s['agent_steps']} agent-steps, final {s['final']}")
@@ -115,13 +163,14 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    executor = executor_from(args, args.executor or "process", args.workers)
     if args.experiment == "roundtrip":
         from swarmdrl.experiments import chapter5
 
         part = args.part or "lambda"
         out = args.out or f"runs/chapter5-{args.preset}"
         report = chapter5.reproduce(part, args.preset, args.seeds, out, args.workers, args.set,
-                                    not args.no_progress)  # fmt: skip
+                                    not args.no_progress, executor=executor)  # fmt: skip
         print(f"report: {report}\n")
         print((report / f"chapter5_{part}.md").read_text())
         return 0
@@ -138,7 +187,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
         out = args.out or f"runs/chapter4-{args.task}-{args.preset}"
         report = reproduce_merge(args.task, args.preset, args.seeds, out, args.workers, args.set,
-                                 not args.no_progress)  # fmt: skip
+                                 not args.no_progress, executor=executor)  # fmt: skip
         print(f"report: {report}\n")
         print((report / "chapter4.md").read_text())
         return 0
@@ -146,9 +195,24 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     out = args.out or f"runs/chapter3-{args.preset}"
     report = reproduce(args.preset, args.seeds, out, args.workers, args.set, not args.no_progress,
-                       report_only=args.report_only)  # fmt: skip
+                       report_only=args.report_only, executor=executor)  # fmt: skip
     print(f"report: {report}\n")
     print((report / "chapter3.md").read_text())
+    return 0
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from swarmdrl.experiments.config import load_config
+    from swarmdrl.experiments.sweep import parse_grid, sweep
+
+    grid = parse_grid(args.grid)
+    base = load_config(args.config, args.set)
+    workers = args.workers or base.run.workers
+    executor = executor_from(args, args.executor or base.run.executor, workers)
+    report = sweep(args.config, grid, executor, args.out, args.seeds, args.set,
+                   not args.no_progress)  # fmt: skip
+    print(f"report: {report}\n")
+    print((report / "sweep.md").read_text())
     return 0
 
 
@@ -194,6 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="discard an earlier run of this name"
     )
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_executor_args(t)
     t.set_defaults(fn=_train)
 
     e = sub.add_parser("eval", help="evaluate a run's checkpoint")
@@ -271,17 +336,48 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="walljump: train nothing; report the finished runs (a study run in parts)",
     )
+    add_executor_args(x)
     x.set_defaults(fn=_reproduce)
+
+    w = sub.add_parser("sweep", help="a grid over config keys, seeds per point, with a report")
+    w.add_argument("config")
+    w.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=[V1,V2]",
+        help="values of one config key (a TOML list), e.g. ppo.lr=[1e-4,3e-4]; repeat for more",
+    )
+    w.add_argument("--seeds", type=positive_int, help="seeds per point (default: run.seeds)")
+    w.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    w.add_argument("--out", help="folder of the points' runs and the report (runs/NAME-sweep)")
+    w.add_argument("--workers", type=positive_int, help="parallel trials (run.workers)")
+    w.add_argument("--no-progress", action="store_true")
+    add_executor_args(w)
+    w.set_defaults(fn=_sweep)
 
     sub.add_parser("envs", help="list environments and their parameters").set_defaults(fn=_envs)
     sub.add_parser("configs", help="list packaged configs").set_defaults(fn=_configs)
     return p
 
 
+def resume_command(argv: list[str]) -> str:
+    """The command that continues an interrupted one: ``train`` with ``--resume`` (in place
+    of ``--overwrite``); the others resume by themselves."""
+    argv = [a for a in argv if a != "--overwrite"]
+    if argv[:1] == ["train"] and "--resume" not in argv:
+        argv.append("--resume")
+    return "swarmdrl " + shlex.join(argv)
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
     try:
         return args.fn(args)
+    except Interrupted as e:
+        print(f"\ninterrupted: {e}\nto continue: {resume_command(argv)}", file=sys.stderr)
+        return 130  # the shell's code for SIGINT
     except (ConfigError, FileNotFoundError, FileExistsError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

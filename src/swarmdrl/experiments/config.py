@@ -32,6 +32,7 @@ from swarmdrl.algos.dqn import DQNConfig
 from swarmdrl.algos.ppo import PPOConfig
 from swarmdrl.curriculum import CurriculumConfig
 from swarmdrl.envs import env_class, resolve
+from swarmdrl.experiments.executors import EXECUTORS
 from swarmdrl.validation import ConfigError, build, param
 
 
@@ -44,7 +45,7 @@ class RunConfig:
     seed: int = param(0, ge=0, doc="seed of the first run; seed runs use seed, seed+1, ...")
     seeds: int = param(1, ge=1, doc="number of seeds to run")
     workers: int = param(2, ge=1, doc="parallel processes for seed runs")
-    executor: str = param("process", doc="seed executor: 'process' or 'serial'")
+    executor: str = param("process", doc="trial executor: 'process', 'serial' or 'ray'")
     total_agent_steps: int = param(100_000, ge=1, doc="training budget in active agent-steps")
     device: str = param("cpu", doc="torch device: 'cpu', 'cuda' or 'cuda:N'")
     threads: int = param(1, ge=1, doc="torch CPU threads per run")
@@ -56,10 +57,9 @@ class RunConfig:
             raise ConfigError(
                 f"{where}.device: got {self.device!r}, allowed: 'cpu', 'cuda', 'cuda:N'"
             )
-        if self.executor not in ("process", "serial"):
-            raise ConfigError(
-                f"{where}.executor: got {self.executor!r}, allowed: 'process', 'serial'"
-            )
+        if self.executor not in EXECUTORS:
+            allowed = ", ".join(map(repr, EXECUTORS))
+            raise ConfigError(f"{where}.executor: got {self.executor!r}, allowed: {allowed}")
         if not re.fullmatch(r"[\w.-]+", self.name) or self.name in (".", ".."):
             raise ConfigError(
                 f"{where}.name: got {self.name!r}, allowed: letters, digits, _ . - "
@@ -192,22 +192,23 @@ def config_from_dict(data: dict[str, Any]) -> ExperimentConfig:
     return build(ExperimentConfig, data, "")
 
 
+def toml_value(v: Any) -> str:
+    """A scalar, list or inline table as TOML text (what ``parse_value`` reads back)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
 def to_toml(data: dict[str, Any]) -> str:
     """Write a nested dict of scalars, lists and tables as TOML (round-trips with tomllib)."""
-
-    def value(v: Any) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, int | float):
-            return repr(v)
-        if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-        if isinstance(v, list | tuple):
-            return "[" + ", ".join(value(x) for x in v) + "]"
-        if isinstance(v, dict):
-            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
-        raise TypeError(f"cannot write {v!r} as TOML")
-
     lines: list[str] = []
     for section, table in data.items():
         if table is None:  # an optional table that is absent
@@ -215,6 +216,6 @@ def to_toml(data: dict[str, Any]) -> str:
         lines.append(f"[{section}]")
         for k, v in table.items():
             if v is not None:  # TOML has no null: absent means the default (None)
-                lines.append(f"{k} = {value(v)}")
+                lines.append(f"{k} = {toml_value(v)}")
         lines.append("")
     return "\n".join(lines)
