@@ -61,7 +61,10 @@ def test_ray_options_need_the_ray_executor(tmp_path, capsys):
 
 
 def record_pid(learner, run_dir: Path, episodes) -> None:
-    """A seed-job callback: the worker processes that trained this run, one line each."""
+    """A seed-job callback: the worker processes that trained this run, one line each;
+    each iteration takes at least 0.2 s, so that the test's killer, polling every 10 ms,
+    always strikes before the run ends, however loaded the machine."""
+    time.sleep(0.2)
     pids = run_dir / "pids"
     seen = pids.read_text().split() if pids.exists() else []
     if str(os.getpid()) not in seen:
@@ -76,13 +79,14 @@ def test_a_killed_ray_trial_resumes_from_its_checkpoint(tmp_path, local_ray):
     killed: list[int] = []
 
     def kill_past_checkpoint() -> None:  # rows after the checkpoint must go on resume
-        deadline = time.time() + 120
+        # no tight deadline: on a loaded machine Ray's start alone can take minutes
+        deadline = time.time() + 900
 
         def ready() -> bool:
             files = [run / LATEST, run / "pids", run / "updates.csv"]
             return all(f.exists() for f in files) and len(files[2].read_text().splitlines()) >= 5
 
-        while time.time() < deadline:
+        while time.time() < deadline and not (run / "summary.json").exists():
             if ready():
                 killed.append(load_checkpoint(run / LATEST)["ppo"]["agent_steps"])
                 os.kill(int((run / "pids").read_text().split()[0]), signal.SIGKILL)
