@@ -23,6 +23,7 @@ from swarmdrl.envs import make
 from swarmdrl.envs.core import finished_episodes
 from swarmdrl.envs.roundtrip.scripted import POLICIES
 
+MODES = ("thesis", "shaped")
 COLUMNS = ("reward", "return_d", "return_l", "return_f", "return_p", "arrivals",
            "collisions", "near_steps")  # fmt: skip
 
@@ -45,11 +46,20 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--episodes", type=int, default=2)
     ap.add_argument("--out", default=str(Path(__file__).parent))
+    ap.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES,
+                    help="reward modes to run; the other modes' rows of an existing "
+                    "results.csv are kept")  # fmt: skip
     args = ap.parse_args()
     out = Path(args.out)
+    old = out / "results.csv"
     results = []
+    if old.exists():
+        results = [r for r in csv.DictReader(old.open()) if r["mode"] not in args.modes]
+        for r in results:  # back to numbers
+            r.update({k: float(r[k]) for k in COLUMNS}, image=int(r["image"]),
+                     steps=int(r["steps"]))  # fmt: skip
     t0 = time.perf_counter()
-    for mode in ("thesis", "shaped"):
+    for mode in args.modes:
         for setting in ("A", "B", "C"):
             for size in (64, 128):
                 for steps in (1000, 3000):
@@ -64,13 +74,16 @@ def main() -> None:
         writer = csv.DictWriter(f, fieldnames=list(results[0]), lineterminator="\n")
         writer.writeheader()
         writer.writerows(results)
+    order = {m: i for i, m in enumerate(MODES)}
+    results.sort(key=lambda r: (order[r["mode"]], r["setting"], r["image"], r["steps"],
+                                list(POLICIES).index(r["policy"])))  # fmt: skip
     lines = [
         f"Scripted policies on roundtrip-v0 (36 robots, mean of {args.episodes} episodes, "
         "one environment each): return per robot and its terms, swarm arrivals, contact "
         "onsets ('collisions') and robot-steps with an IR distance below 0.5 m ('near', "
         "the thesis' collisions). The best return of each block is in bold.",
     ]
-    for mode in ("thesis", "shaped"):
+    for mode in MODES:
         for setting in ("A", "B", "C"):
             for size in (64, 128):
                 for steps in (1000, 3000):

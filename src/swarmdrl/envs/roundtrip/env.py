@@ -118,8 +118,11 @@ class RoundTripParams:
 
 
 #: r_d of the shaped mode, from ``benchmarks/roundtrip_rewards``: an arrival must outweigh
-#: what a leg's turning and proximity terms can change.
-SHAPED_ARRIVAL = 200.0
+#: a leg's contacts even under setting C (r_p = -5). The compass + IR navigator with memory
+#: makes ~12.7 contacts per robot per 1000 steps while the swarm arrives ~10 times (0.28
+#: legs per robot), so a leg costs 5 x 12.7 / 0.28 = ~230: r_d = 300 keeps travelling
+#: better than standing still (0) at 1000 and 3000 steps in A, B and C.
+SHAPED_ARRIVAL = 300.0
 
 
 class RoundTripEnv(BatchedEnv):
@@ -150,7 +153,7 @@ class RoundTripEnv(BatchedEnv):
     minus the share at the start, so turning back and forth earns nothing; set it to the
     learner's gamma for exact policy invariance, Ng et al. 1999); ``r_p`` is charged once
     per contact (a refused move after a free one) instead of every step near something;
-    ``r_d`` is ``SHAPED_ARRIVAL`` = 200 (``arrival_reward`` overrides it in either mode),
+    ``r_d`` is ``SHAPED_ARRIVAL`` = 300 (``arrival_reward`` overrides it in either mode),
     so an arrival outweighs the contacts of a leg even under setting C (``r_p`` = -5).
     The settings keep their ``r_l``, ``r_f`` and ``r_p``.
 
