@@ -74,3 +74,14 @@ def test_packaged_configs_load(name):
 def test_unknown_config_name_lists_packaged_configs():
     with pytest.raises(ConfigError, match="packaged: .*reach_ppo"):
         load_config("no_such_config")
+
+
+def test_configs_lists_each_packaged_config_with_what_it_is_for(capsys):
+    from swarmdrl.cli import main
+
+    assert main(["configs"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == len(packaged_configs())
+    reach = next(line for line in lines if line.startswith("reach_ppo "))
+    assert "Shared-policy PPO on the built-in reach-v0 swarm task" in reach
+    assert all(len(line) < 130 for line in lines)

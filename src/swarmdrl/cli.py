@@ -231,9 +231,12 @@ def _envs(args: argparse.Namespace) -> int:
 
 
 def _configs(args: argparse.Namespace) -> int:
-    from swarmdrl.experiments.config import packaged_configs
+    from swarmdrl.experiments.config import config_description, packaged_configs
 
-    print("\n".join(packaged_configs()))
+    names = packaged_configs()
+    width = max(map(len, names))
+    for name in names:
+        print(f"{name:<{width}}  {config_description(name)}")
     return 0
 
 

@@ -182,7 +182,7 @@ def reproduce(
     runs = {m: find_runs(groups[m], finished=True)[:seeds] for m in METHODS}
     report = out / "report"
     write_report(list(groups.values()), report, metrics=("reward", "length", "arrivals"),
-                 finished=True)  # fmt: skip
+                 finished=True, labels={groups[m].name: LABELS[m] for m in METHODS})  # fmt: skip
 
     cur = cfgs["stacl"].curriculum
     target = cur.target % len(cur.lessons)

@@ -109,7 +109,8 @@ def reproduce(
     train_trials(jobs, executor or ProcessExecutor(workers), progress)
     groups = {m: run_dir_for(cfgs[m]).parent for m in METHODS}
     report = out / "report"
-    write_report(list(groups.values()), report, metrics=METRICS)
+    write_report(list(groups.values()), report, metrics=METRICS,
+                 labels={groups[m].name: LABELS[m] for m in METHODS})  # fmt: skip
 
     # threshold sweep: each threshold's controller (first seed), evaluated under it
     def controller(t: float) -> Path:

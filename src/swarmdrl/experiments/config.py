@@ -146,6 +146,20 @@ def packaged_configs() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
+def config_description(name: str, width: int = 100) -> str:
+    """The first sentence of a packaged config's leading comment (what it is for),
+    shortened to ``width`` characters."""
+    import textwrap
+
+    block = []
+    for line in find_config(name).read_text().splitlines():
+        if not line.startswith("#"):
+            break
+        block.append(line.lstrip("#").strip())
+    sentence = " ".join(block).split(". ")[0].rstrip(".")
+    return textwrap.shorten(sentence, width, placeholder=" ...")
+
+
 def find_config(path_or_name: str) -> Path:
     """A config file path, or the path of a packaged config named ``path_or_name``."""
     path = Path(path_or_name)

@@ -117,18 +117,22 @@ def write_report(
     points: int = 50,
     metrics: tuple[str, ...] | None = None,
     finished: bool = False,
+    labels: dict[str, str] | None = None,
 ) -> Path:
     """Write ``curves.png`` (one panel per metric, mean +/- std over seeds, each seed a
     faint line), ``curves.csv``, ``summary.csv`` and ``summary.md`` into ``out``;
     ``metrics``: the episode metrics to show (default: all); ``finished``: only runs
-    that completed."""
+    that completed; ``labels``: names for the groups (folder name -> label, e.g. the
+    method a run folder holds) in legends and tables."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out = Path(out)
-    groups = {Path(f).name: find_runs(Path(f), finished) for f in folders}
+    labels = labels or {}
+    groups = {labels.get(Path(f).name, Path(f).name): find_runs(Path(f), finished)
+              for f in folders}  # fmt: skip
     curves = {name: group_curves(runs, points) for name, runs in groups.items()}
     metrics = [m for m in next(iter(curves.values()))[1] if metrics is None or m in metrics]
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.4), squeeze=False)
