@@ -1,6 +1,7 @@
 """DQN (thesis ch. 5): targets, schedule, the Eq. 5.4 loss, the Fig. 5.5 network, learning."""
 
 import copy
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -14,9 +15,11 @@ from swarmdrl.algos.dqn import (
     combined_loss,
     epsilon,
 )
+from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.envs import make
 from swarmdrl.experiments.config import config_from_dict
-from swarmdrl.experiments.train import train
+from swarmdrl.experiments.evaluate import evaluate_run
+from swarmdrl.experiments.train import FINAL, LATEST, train
 
 
 def test_bellman_targets_bootstrap_only_non_terminal_transitions():
@@ -124,3 +127,8 @@ def test_dqn_learns_the_reach_task_in_seconds(tmp_path):
     })  # fmt: skip
     summary = train(cfg, progress=False)
     assert summary["final"]["arrivals"] >= 3.5  # of 4; random actions reach about 1
+    run = Path(summary["run_dir"])
+    final, latest = (load_checkpoint(run / name)["dqn"] for name in (FINAL, LATEST))
+    assert "replay" in latest and "replay" not in final and "optimizer" not in final
+    assert (run / FINAL).stat().st_size < (run / LATEST).stat().st_size / 5
+    assert evaluate_run(run, episodes=4)["metrics"]["arrivals"]["mean"] >= 3  # still usable

@@ -42,6 +42,9 @@ FINAL = "checkpoints/final.pt"
 BEST = "checkpoints/best.pt"
 #: What a run writes into its folder; ``--overwrite`` removes these and nothing else.
 RUN_FILES = ("config.toml", "episodes.csv", "updates.csv", "summary.json", "checkpoints", "tb")
+#: Learner state that only a resume needs: left out of best.pt and final.pt (a DQN's
+#: replay of camera images is most of a checkpoint: 53 MB at 32 px).
+RESUME_ONLY = ("replay", "optimizer", "env_state", "obs")
 #: Keys a resumed run may change: they decide where and how runs execute, not results.
 RESUMABLE_CHANGES = ("run.seeds", "run.workers", "run.executor", "run.tensorboard")
 
@@ -337,7 +340,10 @@ def _loop(cfg, learner: Learner, run: RunState, rec: Recorder, run_dir: Path, pr
     start_steps, t_start = learner.agent_steps, time.perf_counter()
 
     def checkpoint(path: str) -> None:
-        save_checkpoint(run_dir / path, run.state_dict(learner, rec))
+        state = run.state_dict(learner, rec)
+        if path != LATEST:  # best.pt and final.pt are for evaluation: no replay, no optimiser
+            state[cfg.algo] = {k: v for k, v in state[cfg.algo].items() if k not in RESUME_ONLY}
+        save_checkpoint(run_dir / path, state)
 
     try:
         while learner.agent_steps < total:
