@@ -128,6 +128,7 @@ def write_report(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import EngFormatter
 
     out = Path(out)
     labels = labels or {}
@@ -149,6 +150,7 @@ def write_report(
                 ax.plot(grid, seed_curve, color=line.get_color(), alpha=0.25, lw=0.6)
             ax.set_title(m)
             ax.set_xlabel("agent steps")
+            ax.xaxis.set_major_formatter(EngFormatter())  # 2M, not 2000000: labels stay apart
             for x, mu, sd in zip(grid, mean, std, strict=True):
                 curve_rows.append({"group": name, "metric": m, "agent_step": int(x),
                                    "mean": mu, "std": sd, "seeds": n})  # fmt: skip
