@@ -275,9 +275,8 @@ def fig_robustness(robust: list[dict[str, Any]], flex: list[dict[str, Any]], hei
     fig, ax = plt.subplots(figsize=(12, 3.8))
     width = 0.8 / len(METHODS)
     for i, m in enumerate(METHODS):
-        rows = [base[m]] + [r for r in robust if r["method"] == m]
-        by_label = {"24 robots (trained)": base[m]}
-        by_label.update({r["condition"]: r for r in rows[1:]})
+        by_label = {"24 robots (trained)": base[m],
+                    **{r["condition"]: r for r in robust if r["method"] == m}}  # fmt: skip
         x = np.arange(len(labels)) + (i - (len(METHODS) - 1) / 2) * width
         ax.bar(x, [by_label[k]["reward_mean"] for k in labels], width,
                yerr=[by_label[k]["reward_std"] for k in labels], label=LABELS[m], capsize=1.5)  # fmt: skip

@@ -45,8 +45,9 @@ RUN_FILES = ("config.toml", "episodes.csv", "updates.csv", "summary.json", "chec
 #: Learner state that only a resume needs: left out of best.pt and final.pt (a DQN's
 #: replay of camera images is most of a checkpoint: 53 MB at 32 px).
 RESUME_ONLY = ("replay", "optimizer", "env_state", "obs")
-#: Keys a resumed run may change: they decide where and how runs execute, not results.
-RESUMABLE_CHANGES = ("run.seeds", "run.workers", "run.executor", "run.tensorboard")
+#: Keys a resumed run may change: they decide where and how runs execute, not results
+#: (``run.out_dir``: the run's folder moved, or reached by another path).
+RESUMABLE_CHANGES = ("run.seeds", "run.workers", "run.executor", "run.tensorboard", "run.out_dir")
 
 
 class RunExistsError(FileExistsError):
@@ -185,7 +186,7 @@ def check_resume_config(run_dir: Path, cfg: ExperimentConfig) -> None:
     changed = [
         k
         for k in sorted(set(old) | set(new))
-        if old.get(k) != new.get(k) and k not in RESUMABLE_CHANGES and k != "run.out_dir"
+        if old.get(k) != new.get(k) and k not in RESUMABLE_CHANGES
     ]
     if changed:
         diffs = ", ".join(f"{k} ({old.get(k)!r} -> {new.get(k)!r})" for k in changed)
