@@ -1,11 +1,13 @@
 """The chapter 3 pipeline end to end on a tiny budget (the real runs are in benchmarks/)."""
 
 import csv
+from dataclasses import replace
 
 import numpy as np
 
-from swarmdrl.experiments.chapter3 import METHODS, reproduce
+from swarmdrl.experiments.chapter3 import METHODS
 from swarmdrl.experiments.report import read_episodes
+from swarmdrl.experiments.thesis import Request, reproduce
 
 TINY = ["run.total_agent_steps=4000", "env.num_envs=2", "env.params.max_steps=12",
         "ppo.num_steps=12", "ppo.minibatch_size=256", "ppo.hidden=[32, 32]",
@@ -13,7 +15,14 @@ TINY = ["run.total_agent_steps=4000", "env.num_envs=2", "env.params.max_steps=12
 
 
 def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
-    report = reproduce("quick", seeds=1, out=tmp_path, workers=1, extra=TINY, progress=False)
+    request = Request("quick", tmp_path, seeds=1, workers=1, extra=TINY, progress=False)
+    outcome = reproduce("walljump", None, request)
+    report = outcome.report
+    assert outcome.markdown == report / "chapter3.md" and all(f.exists() for f in outcome.figures)
+    rows = {r.quantity: r for r in outcome.rows}
+    assert rows["STACL: final reward"].thesis == "~0.43"
+    assert rows["STACL: final reward"].verdict.startswith(("matches", "differs"))
+    assert "flexibility: best method per wall height" in rows
     for name in ("curves.png", "lessons.png", "flexibility.png", "flexibility.csv",
                  "robustness.png", "robustness.csv", "summary.md", "chapter3.md"):  # fmt: skip
         assert (report / name).stat().st_size > 0, name
@@ -40,9 +49,12 @@ def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
     assert clip["frames"] == 3
     # running it again reuses the finished runs and their saved evaluations
     before = (report / "chapter3.md").read_text()
-    again = reproduce("quick", seeds=1, out=tmp_path, workers=1, extra=TINY, progress=False,
-                      report_only=True)  # fmt: skip
-    assert again == report and (report / "chapter3.md").read_text() == before
+    again = reproduce("walljump", "curricula", replace(request, report_only=True))
+    assert (
+        again.report == report
+        and again.rows == outcome.rows
+        and (report / "chapter3.md").read_text() == before
+    )
 
 
 def test_seed_statistics_separate_clear_differences_from_noise():

@@ -2,16 +2,22 @@
 
 import csv
 
-from swarmdrl.experiments.chapter4 import METHODS, THRESHOLDS, reproduce
+from swarmdrl.experiments.chapter4 import METHODS, THRESHOLDS
 from swarmdrl.experiments.report import read_episodes
+from swarmdrl.experiments.thesis import Request, reproduce
 
 TINY = ["run.total_agent_steps=160", "env.num_envs=2", "env.params.max_steps=8",
         "ppo.hidden=[32, 32]", "run.tensorboard=false"]  # fmt: skip
 
 
 def test_reproduce_merge_writes_curves_sweep_and_thesis_table(tmp_path):
-    report = reproduce("simple", "quick", seeds=1, out=tmp_path, extra=TINY, progress=False,
-                       sweep_episodes=2)  # fmt: skip
+    request = Request("quick", tmp_path, seeds=1, workers=1, extra=TINY, progress=False)
+    outcome = reproduce("merge", "simple", request)
+    report = outcome.report
+    rows = {r.quantity: r for r in outcome.rows}
+    assert rows["TTC + Safety Check: collisions"].thesis == "0.47"
+    assert rows["Safety Check threshold with the fewest collisions"].thesis == "3 s"
+    assert "backend fast" in outcome.budget  # the quick preset runs on the fast backend
     for name in ("curves.png", "curves.csv", "summary.md", "sweep.png", "sweep.csv",
                  "chapter4.md"):  # fmt: skip
         assert (report / name).stat().st_size > 0, name

@@ -1,7 +1,7 @@
 """The chapter 5 pipeline end to end on a tiny budget (the real runs are in benchmarks/)."""
 
-from swarmdrl.experiments.chapter5 import reproduce
 from swarmdrl.experiments.render import render_clip
+from swarmdrl.experiments.thesis import Request, reproduce
 
 TINY = ["env.params.num_agents=9", "env.params.image_size=24", "env.params.max_steps=30",
         "dqn.episode_steps=30", "dqn.learning_starts=30", "dqn.iteration_steps=10",
@@ -9,8 +9,10 @@ TINY = ["env.params.num_agents=9", "env.params.image_size=24", "env.params.max_s
 
 
 def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
-    kw = {"out": tmp_path, "workers": 1, "extra": TINY, "progress": False}
-    lam = reproduce("lambda", "quick", **kw)
+    req = Request("quick", tmp_path, workers=1, extra=TINY, progress=False)
+    outcome = reproduce("roundtrip", "lambda", req)
+    lam = outcome.report
+    assert [r.thesis for r in outcome.rows] == ["74", "81", "69", "0.5"]
     for name in ("curves.png", "lambda.csv", "chapter5_lambda.md",
                  "reconstruction_lambda0.5_episode_000.png",
                  "reconstruction_lambda0.5_episode_003.png"):  # fmt: skip
@@ -18,13 +20,20 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     md = (lam / "chapter5_lambda.md").read_text()
     assert "| 0.5 | 1 |" in md and "| 81 |" in md
 
-    rewards = reproduce("rewards", "quick", **kw)
+    outcome = reproduce("roundtrip", "rewards", req)
+    rewards = outcome.report
+    assert [r.thesis for r in outcome.rows] == ["A", "B", "C"]
     for s in "ABC":
         for name in (f"gradcam_{s}.png", f"swarm_{s}.png"):
             assert (rewards / name).stat().st_size > 0, name
     assert "| C | (1.0, 1.0, 5.0, -5.0) |" in (rewards / "chapter5_rewards.md").read_text()
 
-    occlusion = reproduce("occlusion", "quick", **kw)
+    outcome = reproduce("roundtrip", "occlusion", req)
+    occlusion = outcome.report
+    assert [r.quantity[:22] for r in outcome.rows] == [
+        "occluded upper-left: c",
+        "occluded centre: chang",
+    ]
     md = (occlusion / "chapter5_occlusion.md").read_text()
     assert "| upper_left |" in md and "~70%" in md
     assert (occlusion / "occlusion_map.png").stat().st_size > 0
@@ -33,4 +42,4 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     run = tmp_path / "ch5-quick-lambda0.5-A" / "seed_0"
     clip = render_clip("roundtrip", str(run), tmp_path / "dqn.gif", steps=3, every=1)
     assert clip["frames"] == 4
-    assert reproduce("lambda", "quick", **kw) == lam  # finished runs are reused
+    assert reproduce("roundtrip", "lambda", req).report == lam  # finished runs are reused

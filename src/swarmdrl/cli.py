@@ -4,8 +4,8 @@ swarmdrl train CONFIG [--set key=value ...] [--seeds K] [--resume | --overwrite]
 swarmdrl eval RUN_DIR [--episodes N] [--checkpoint final|latest] [--stochastic]
 swarmdrl report DIR [DIR ...] [--out FOLDER]
 swarmdrl bench ENV --envs E --steps S [--set param=value ...] [--json]
-swarmdrl reproduce walljump|merge|roundtrip [--task simple|hard] [--preset quick|full] [--seeds K]
-                   [EXECUTOR]
+swarmdrl reproduce walljump|merge|roundtrip|all [--part P] [--preset quick|full] [--seeds K]
+                   [--report-only] [EXECUTOR]
 swarmdrl sweep CONFIG --grid key=[v1,v2] [--grid ...] [--seeds K] [--set ...] [EXECUTOR]
 swarmdrl envs | configs
   EXECUTOR: [--executor process|serial|ray] [--address auto|ray://HOST:PORT]
@@ -19,6 +19,7 @@ import errno
 import json
 import shlex
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from swarmdrl.experiments.executors import EXECUTORS, Executor, get_executor
@@ -163,41 +164,25 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    from swarmdrl.experiments import thesis
+
     executor = executor_from(args, args.executor or "process", args.workers)
-    if args.experiment == "roundtrip":
-        from swarmdrl.experiments import chapter5
-
-        part = args.part or "lambda"
-        out = args.out or f"runs/chapter5-{args.preset}"
-        report = chapter5.reproduce(part, args.preset, args.seeds, out, args.workers, args.set,
-                                    not args.no_progress, executor=executor)  # fmt: skip
-        print(f"report: {report}\n")
-        print((report / f"chapter5_{part}.md").read_text())
+    request = thesis.Request(preset=args.preset, seeds=args.seeds, workers=args.workers,
+                             extra=tuple(args.set), progress=not args.no_progress,
+                             report_only=args.report_only, executor=executor)  # fmt: skip
+    if args.experiment == "all":
+        out = Path(args.out or f"runs/thesis-{args.preset}")
+        md = thesis.reproduce_all(replace(request, out=out))
+        print(f"report: {md} (and {md.with_suffix('.html')})\n")
+        print(md.read_text())
         return 0
-    if args.experiment not in ("walljump", "merge"):
-        raise ConfigError(
-            f"experiment: got {args.experiment!r}, allowed: walljump, merge, roundtrip"
-        )
-    if args.preset not in ("quick", "full"):
-        raise ConfigError(
-            f"preset: got {args.preset!r}, allowed for {args.experiment}: quick, full"
-        )
-    if args.experiment == "merge":
-        from swarmdrl.experiments.chapter4 import reproduce as reproduce_merge
-
-        out = args.out or f"runs/chapter4-{args.task}-{args.preset}"
-        report = reproduce_merge(args.task, args.preset, args.seeds, out, args.workers, args.set,
-                                 not args.no_progress, executor=executor)  # fmt: skip
-        print(f"report: {report}\n")
-        print((report / "chapter4.md").read_text())
-        return 0
-    from swarmdrl.experiments.chapter3 import reproduce
-
-    out = args.out or f"runs/chapter3-{args.preset}"
-    report = reproduce(args.preset, args.seeds, out, args.workers, args.set, not args.no_progress,
-                       report_only=args.report_only, executor=executor)  # fmt: skip
-    print(f"report: {report}\n")
-    print((report / "chapter3.md").read_text())
+    thesis.check_choice("experiment", args.experiment, [*thesis.CHAPTERS, "all"])
+    chapter = thesis.CHAPTERS[args.experiment]
+    part = args.part or chapter.parts[0]
+    out = args.out or f"runs/{chapter.folder_for(part)}-{args.preset}"
+    outcome = thesis.reproduce(args.experiment, part, replace(request, out=Path(out)))
+    print(f"report: {outcome.report}\n")
+    print(outcome.markdown.read_text())
     return 0
 
 
@@ -314,14 +299,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     x = sub.add_parser("reproduce", help="a thesis experiment end to end, with its report")
     x.add_argument(
-        "experiment", help="walljump (chapter 3), merge (chapter 4) or roundtrip (chapter 5)"
+        "experiment",
+        help="walljump (chapter 3), merge (chapter 4), roundtrip (chapter 5) or all (the "
+        "thesis: every part of every chapter, OUT/thesis.md and thesis.html)",
     )
-    x.add_argument("--task", default="simple", choices=["simple", "hard"], help="merge task")
     x.add_argument(
+        "--part",
+        "--task",
         "--experiment",
         dest="part",
-        choices=["lambda", "rewards", "occlusion"],
-        help="roundtrip: which chapter 5 experiment (default: lambda)",
+        help="which part: merge --task simple|hard (default simple), roundtrip "
+        "--experiment lambda|rewards|occlusion (default lambda)",
     )
     x.add_argument(
         "--preset",
@@ -337,7 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument(
         "--report-only",
         action="store_true",
-        help="walljump: train nothing; report the finished runs (a study run in parts)",
+        help="train nothing; report the finished runs (a study run in parts)",
     )
     add_executor_args(x)
     x.set_defaults(fn=_reproduce)

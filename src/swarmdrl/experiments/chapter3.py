@@ -19,10 +19,18 @@ import numpy as np
 
 from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.experiments.config import load_config
-from swarmdrl.experiments.executors import Executor, ProcessExecutor, get_executor
+from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, write_report
-from swarmdrl.experiments.seeds import train_trials
 from swarmdrl.experiments.stats import bootstrap_diff_ci, permutation_p
+from swarmdrl.experiments.thesis import (
+    Outcome,
+    Request,
+    Row,
+    claim,
+    compare,
+    describe_budget,
+    strict_best,
+)
 from swarmdrl.experiments.train import BEST, FINAL, run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
 
@@ -37,21 +45,25 @@ THESIS = {
     "stacl": {"reward": "~0.43", "length": "~350", "target_share": "> 70%"},
     "stacl_share": {"reward": "(not in the thesis)", "length": ""},  # our variant
 }
+# the same as numbers (None: the thesis gives none) and when ours match them
+THESIS_VALUES = {"none": (-1.0, 5000.0), "manual": (0.36, 700.0), "random": (0.36, None),
+                 "stacl": (0.43, 350.0)}  # fmt: skip
+REWARD_TOL, LENGTH_TOL = 0.1, 0.25  # reward units; a fraction of the thesis' length
 FLEX_HEIGHTS = (3.0, 4.0, 5.0, 6.0, 7.0)
 SWARM_SIZES = (12, 18, 36, 48)  # besides the trained 24
 FAULTS = (2, 4, 8)  # robots disabled
 RAY_NOISE = (0.05, 0.10)  # std of the ray distance noise, fraction of the ray range
 PRESETS: dict[str, dict[str, Any]] = {
-    # the whole pipeline in minutes on 2 cores: short episodes, a small budget
+    # the whole pipeline in a few minutes on 2 cores: short episodes, a small budget
     "quick": {
         "overrides": [
-            "run.total_agent_steps=1_200_000",
+            "run.total_agent_steps=480_000",
             "env.num_envs=8",
-            "env.params.max_steps=1000",
+            "env.params.max_steps=300",
             "ppo.num_steps=64",
         ],  # fmt: skip
         "seeds": 1,
-        "flex_episodes": 4,
+        "flex_episodes": 2,
     },
     # the thesis budget: 1e7 agent-steps, 5000-step episodes (thesis: 10 seeds)
     "full": {"overrides": [], "seeds": 10, "flex_episodes": 20},
@@ -156,28 +168,16 @@ def lesson_shares(runs: list[Path], lessons: int, points: int = 40):
     return (grid[1:] + grid[:-1]) / 2, np.mean(shares, 0)
 
 
-def reproduce(
-    preset: str = "quick",
-    seeds: int | None = None,
-    out: str | Path = "runs/chapter3",
-    workers: int = 2,
-    extra: list[str] | None = None,
-    progress: bool = True,
-    report_only: bool = False,
-    executor: Executor | None = None,
-) -> Path:
-    """Train the methods on ``executor`` (default: ``workers`` processes), run the
-    flexibility and robustness tests of each method's best seed (``workers`` local
-    processes) and write the report folder; ``report_only``: train nothing, report the
-    runs that have finished (a study run in parts)."""
-    if preset not in PRESETS:
-        raise ValueError(f"preset: got {preset!r}, allowed: {', '.join(PRESETS)}")
-    out = Path(out)
-    seeds = seeds or PRESETS[preset]["seeds"]
-    cfgs = {m: method_config(preset, m, out, extra or []) for m in METHODS}
-    if not report_only:  # seed-major: a study stopped early has every method's first seeds
-        trials = [(cfgs[m], s) for s in range(seeds) for m in METHODS]
-        train_trials(trials, executor or ProcessExecutor(workers), progress)
+def reproduce(part: str, req: Request) -> Outcome:
+    """Train the methods (``part``: ``curricula``, the only one), run the flexibility and
+    robustness tests of each method's best seed (``req.workers`` local processes) and
+    write ``req.out/report``; ``req.report_only``: report the runs that have finished (a
+    study run in parts)."""
+    out, preset = req.out, req.preset
+    seeds = req.seeds or PRESETS[preset]["seeds"]
+    cfgs = {m: method_config(preset, m, out, list(req.extra)) for m in METHODS}
+    # seed-major: a study stopped early has every method's first seeds
+    req.train([(cfgs[m], s) for s in range(seeds) for m in METHODS])
     groups = {m: run_dir_for(cfgs[m]).parent for m in METHODS}
     runs = {m: find_runs(groups[m], finished=True)[:seeds] for m in METHODS}
     report = out / "report"
@@ -189,7 +189,7 @@ def reproduce(
     fig_lessons(runs, len(cur.lessons), report)
 
     # flexibility (thesis Fig. 3.10), then robustness: each method's best seed
-    episodes = PRESETS[preset]["flex_episodes"]
+    episodes, workers = PRESETS[preset]["flex_episodes"], req.workers
     max_steps = cfgs["none"].env.params.get("max_steps", 5000)
     chosen = {m: best_run(runs[m]) for m in METHODS}
     flex_conditions = [(f"{h:g} m", {"wall_height": h, "max_steps": max_steps})
@@ -210,9 +210,12 @@ def reproduce(
     robust = evaluate_methods(chosen, robust_conditions, episodes, workers)
     write_csv(report / "robustness.csv", robust, _union_fields(robust))
     fig_robustness(robust, flex, target_wall["wall_height"], report)
-    write_text(report / "chapter3.md",
-               summary_markdown(runs, target, flex, robust, preset, seeds, cfgs))  # fmt: skip
-    return report
+    md, rows = summary_markdown(runs, target, flex, robust, preset, seeds, cfgs)
+    write_text(report / "chapter3.md", md)
+    figures = [report / f for f in ("curves.png", "lessons.png", "flexibility.png",
+                                    "robustness.png")]  # fmt: skip
+    return Outcome(report, report / "chapter3.md", rows, figures,
+                   describe_budget(cfgs["stacl"], seeds, f"{len(METHODS)} methods"))  # fmt: skip
 
 
 def _union_fields(rows: list[dict[str, Any]]) -> list[str]:
@@ -313,7 +316,35 @@ def final_on_target(runs: list[Path], target: int, needed: int, frac: float = 0.
 SOLVED = 0.9
 
 
-def summary_markdown(runs, target, flex_rows, robust_rows, preset, seeds, cfgs) -> str:
+def thesis_rows(fin: dict[str, dict[str, list[float]]], flex_rows: list[dict[str, Any]]
+                ) -> list[Row]:  # fmt: skip
+    """The thesis' chapter-3 numbers and claims beside ours (final values per seed ``fin``
+    from :func:`final_on_target`, the flexibility rows)."""
+    rows = []
+    for m, (reward, length) in THESIS_VALUES.items():
+        rows.append(compare("§3.5, Fig. 3.7", f"{LABELS[m]}: final reward", reward,
+                            fin[m]["reward"], REWARD_TOL, 3, THESIS[m]["reward"]))  # fmt: skip
+        if length is not None:
+            rows.append(compare("§3.5, Fig. 3.8", f"{LABELS[m]}: episode length", length,
+                                fin[m]["length"], LENGTH_TOL * length, 0,
+                                THESIS[m]["length"]))  # fmt: skip
+    share = float(np.mean(fin["stacl"]["share"]))
+    rows.append(claim("§3.5, Fig. 3.9", "STACL: share of episodes on the target lesson",
+                      "> 70%", f"{100 * share:.0f}%", share > 0.7))  # fmt: skip
+    thesis_methods = list(THESIS_VALUES)
+    best = {h: strict_best({r["method"]: r["reward_mean"] for r in flex_rows
+                            if r["wall_height"] == h and r["method"] in thesis_methods})
+            for h in FLEX_HEIGHTS}  # fmt: skip
+    ours = ", ".join(f"{h:g} m: {LABELS[m] if m else 'tie'}" for h, m in best.items())
+    rows.append(claim("Fig. 3.10", "flexibility: best method per wall height",
+                      "STACL at every height 3-7 m", ours,
+                      all(m == "stacl" for m in best.values())))  # fmt: skip
+    return rows
+
+
+def summary_markdown(runs, target, flex_rows, robust_rows, preset, seeds, cfgs
+                     ) -> tuple[str, list[Row]]:  # fmt: skip
+    """``chapter3.md`` and the thesis rows of ``thesis.md``."""
     from swarmdrl.envs import env_class
     from swarmdrl.validation import build
 
@@ -382,4 +413,4 @@ def summary_markdown(runs, target, flex_rows, robust_rows, preset, seeds, cfgs) 
     lines += ["", "Figures: `curves.png` (reward, length, arrivals: all episodes, mean ± std "
               "and each seed faintly, as Figs. 3.7-3.8), `lessons.png` (Fig. 3.9), "
               "`flexibility.png` (Fig. 3.10), `robustness.png`."]  # fmt: skip
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n", thesis_rows(fin, flex_rows)

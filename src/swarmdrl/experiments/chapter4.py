@@ -21,9 +21,17 @@ from typing import Any
 import numpy as np
 
 from swarmdrl.experiments.config import load_config
-from swarmdrl.experiments.executors import Executor, ProcessExecutor, get_executor
+from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import final_values, find_runs, write_report
-from swarmdrl.experiments.seeds import train_trials
+from swarmdrl.experiments.thesis import (
+    Outcome,
+    Request,
+    Row,
+    claim,
+    compare,
+    describe_budget,
+    strict_best,
+)
 from swarmdrl.experiments.train import run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
 
@@ -43,11 +51,12 @@ THESIS = {
     "hard": {"agents": 8, "kinematic": (2.5, 3.0, 23.7), "ttc": (4.8, 3.0, 23.0),
              "ttc_scs": (6.3, 1.4, 27.1)},
 }  # fmt: skip
+TOLERANCE = {"arrivals": 0.5, "collisions": 0.5, "speed": 1.5}  # AVs per episode, m/s
 TASK_STEPS = {"simple": 300_000, "hard": 500_000}  # thesis section 4.3.1
 PRESETS: dict[str, dict[str, Any]] = {
-    # the whole pipeline in about 10 minutes on one core: 8 environments, a tiny budget
-    "quick": {"overrides": ["env.num_envs=8"], "steps": {"simple": 15_000, "hard": 15_000},
-              "seeds": 2, "sweep_episodes": 10, "sweep_training": False},
+    # the whole pipeline in minutes: 8 environments on the fast backend, a tiny budget
+    "quick": {"overrides": ["env.num_envs=8", 'env.params.backend="fast"'],
+              "steps": {"simple": 15_000, "hard": 15_000}, "seeds": 2, "sweep_episodes": 10, "sweep_training": False},
     # the thesis: 32 environments, 3e5 / 5e5 agent-steps, 10 seeds, a controller per threshold
     "full": {"overrides": [], "steps": TASK_STEPS, "seeds": 10, "sweep_episodes": 50,
              "sweep_training": True},
@@ -82,31 +91,16 @@ def _sweep_job(job: tuple[str, float, int]) -> dict[str, Any]:
     return {"threshold": threshold, "run": run_dir, **res["metrics"]}
 
 
-def reproduce(
-    task: str = "simple",
-    preset: str = "quick",
-    seeds: int | None = None,
-    out: str | Path = "runs/chapter4",
-    workers: int = 1,
-    extra: list[str] | None = None,
-    progress: bool = True,
-    sweep_episodes: int | None = None,
-    executor: Executor | None = None,
-) -> Path:
-    """Train the three methods (and, with the full preset, the sweep's controllers) on
-    ``executor`` (default: ``workers`` processes), run the threshold sweep (``sweep_episodes`` per threshold, default: the preset's) and
-    write the report folder; returns it."""
-    if task not in THESIS:
-        raise ValueError(f"task: got {task!r}, allowed: {', '.join(THESIS)}")
-    if preset not in PRESETS:
-        raise ValueError(f"preset: got {preset!r}, allowed: {', '.join(PRESETS)}")
-    out, pre = Path(out), PRESETS[preset]
-    seeds = seeds or pre["seeds"]
+def reproduce(part: str, req: Request) -> Outcome:
+    """Train the three methods on task ``part`` (and, with the full preset, the sweep's
+    controllers), run the threshold sweep and write ``req.out/report``."""
+    task, preset, out = part, req.preset, req.out
+    pre = PRESETS[preset]
+    seeds = req.seeds or pre["seeds"]
     sweep = [f"scs_{t:g}" for t in THRESHOLDS if t != 3.0] if pre["sweep_training"] else []
-    cfgs = {m: method_config(task, preset, m, out, extra or []) for m in (*METHODS, *sweep)}
+    cfgs = {m: method_config(task, preset, m, out, list(req.extra)) for m in (*METHODS, *sweep)}
     jobs = [(cfgs[m], s) for s in range(seeds) for m in METHODS]
-    jobs += [(cfgs[m], 0) for m in sweep]  # one controller per threshold (thesis)
-    train_trials(jobs, executor or ProcessExecutor(workers), progress)
+    req.train(jobs + [(cfgs[m], 0) for m in sweep])  # one controller per threshold (thesis)
     groups = {m: run_dir_for(cfgs[m]).parent for m in METHODS}
     report = out / "report"
     write_report(list(groups.values()), report, metrics=METRICS,
@@ -117,17 +111,36 @@ def reproduce(
         name = "ttc_scs" if t == 3.0 or not sweep else f"scs_{t:g}"
         return run_dir_for(cfgs[name])
 
-    episodes = sweep_episodes or pre["sweep_episodes"]
+    episodes = pre["sweep_episodes"]
     sweep_jobs = [(str(controller(t)), t, episodes) for t in THRESHOLDS]
-    results = get_executor("process", workers).map(_sweep_job, sweep_jobs)
+    results = get_executor("process", req.workers).map(_sweep_job, sweep_jobs)
     rows = [{"threshold": r["threshold"], "run": r["run"], "episodes": episodes,
              **{f"{m}_{s}": r[m][s] for m in (*METRICS, "replaced") for s in ("mean", "std")}}
             for r in results]  # fmt: skip
     write_csv(report / "sweep.csv", rows, list(rows[0]))
     fig_sweep(rows, report)
-    write_text(report / "chapter4.md",
-               summary_markdown(task, preset, seeds, groups, rows, cfgs, bool(sweep)))  # fmt: skip
-    return report
+    finals = {m: [final_values(r) for r in find_runs(groups[m])] for m in METHODS}
+    md = summary_markdown(task, preset, seeds, finals, rows, cfgs, bool(sweep))
+    write_text(report / "chapter4.md", md)
+    return Outcome(report, report / "chapter4.md", thesis_rows(task, finals, rows),
+                   [report / "curves.png", report / "sweep.png"],
+                   describe_budget(cfgs["ttc_scs"], seeds, f"{len(METHODS)} methods, "
+                                   f"backend {cfgs['ttc_scs'].env.params.get('backend', 'highway')}"))  # fmt: skip
+
+
+def thesis_rows(task: str, finals: dict[str, list[dict[str, float]]],
+                sweep_rows: list[dict[str, Any]]) -> list[Row]:  # fmt: skip
+    """The thesis' section-4.4 numbers and Fig. 4.8's claim beside ours."""
+    rows = []
+    for m in METHODS:
+        for k, metric in enumerate(METRICS):
+            rows.append(compare(f"§4.4, Fig. {4.5 if task == 'simple' else 4.6}",
+                                f"{LABELS[m]}: {metric}", THESIS[task][m][k],
+                                [f[metric] for f in finals[m]], TOLERANCE[metric]))  # fmt: skip
+    fewest = strict_best({r["threshold"]: r["collisions_mean"] for r in sweep_rows}, False)
+    rows.append(claim("Fig. 4.8", "Safety Check threshold with the fewest collisions", "3 s",
+                      "tie" if fewest is None else f"{fewest:g} s", fewest == 3.0))  # fmt: skip
+    return rows
 
 
 def fig_sweep(rows: list[dict[str, Any]], report: Path) -> None:
@@ -149,7 +162,7 @@ def fig_sweep(rows: list[dict[str, Any]], report: Path) -> None:
     plt.close(fig)
 
 
-def summary_markdown(task, preset, seeds, groups, sweep_rows, cfgs, retrained) -> str:
+def summary_markdown(task, preset, seeds, finals, sweep_rows, cfgs, retrained) -> str:
     cfg, thesis = cfgs["ttc_scs"], THESIS[task]
     lines = [
         f"# Chapter 4 reproduction: {task} task ({preset} preset, {seeds} seed(s) per method)",
@@ -163,10 +176,9 @@ def summary_markdown(task, preset, seeds, groups, sweep_rows, cfgs, retrained) -
         "|---|---|---|---|---|---|---|",
     ]
     for m in METHODS:
-        finals = [final_values(r) for r in find_runs(groups[m])]
         cells = []
         for k, metric in enumerate(METRICS):
-            v = np.array([f[metric] for f in finals])
+            v = np.array([f[metric] for f in finals[m]])
             cells += [f"{v.mean():.2f} ± {v.std():.2f}", f"{thesis[m][k]:g}"]
         lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
     how = ("one controller trained per threshold" if retrained

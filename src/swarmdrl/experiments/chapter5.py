@@ -24,9 +24,17 @@ from typing import Any
 import numpy as np
 
 from swarmdrl.experiments.config import ExperimentConfig, load_config
-from swarmdrl.experiments.executors import Executor, ProcessExecutor, get_executor
+from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, write_report
-from swarmdrl.experiments.seeds import train_trials
+from swarmdrl.experiments.thesis import (
+    Outcome,
+    Request,
+    Row,
+    claim,
+    compare,
+    describe_budget,
+    strict_best,
+)
 from swarmdrl.experiments.train import BEST, FINAL, run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
 
@@ -52,6 +60,8 @@ THESIS_REWARDS = {
     "C": "fewer arrivals than A; fewest collisions",
 }
 THESIS_OCCLUSION = "upper-left and centre cut arrivals by ~70%; other places matter less"
+MAX_ARRIVALS_TOL = 0.1  # a fraction of the thesis' max arrivals
+OCCLUSION_TOL = 20.0  # percentage points of the change of the mean arrivals
 
 
 def trial_config(
@@ -86,11 +96,6 @@ def snapshot_callback(learner: Any, run_dir: Path, episodes: list[dict[str, Any]
     save_snapshot(learner.net, images, run_dir / "snapshots" / f"episode_{k:03d}.png",
                   learner.env.current_frame,
                   f"lambda = {learner.cfg.recon_lambda:g}, after episode {k}")  # fmt: skip
-
-
-def _train(cfgs: list[ExperimentConfig], seeds: int, executor: Executor, progress: bool) -> None:
-    trials = [(c, s) for s in range(seeds) for c in cfgs]
-    train_trials(trials, executor, progress, callback=snapshot_callback)
 
 
 def best_model(cfg: ExperimentConfig) -> Path:
@@ -136,47 +141,45 @@ def _test_job(job: tuple[str, str | None, int, int]) -> list[dict[str, Any]]:
     return evaluate(lambda obs: agent.act(obs, cfg.dqn.eval_epsilon), env, episodes, seed)
 
 
-def reproduce(
-    experiment: str,
-    preset: str = "quick",
-    seeds: int | None = None,
-    out: str | Path = "runs/chapter5",
-    workers: int = 2,
-    extra: list[str] | None = None,
-    progress: bool = True,
-    executor: Executor | None = None,
-) -> Path:
-    """Run one chapter 5 experiment end to end, its trials on ``executor`` (default:
-    ``workers`` processes, which also run the tests); returns its report folder."""
-    if experiment not in EXPERIMENTS:
-        raise ValueError(f"experiment: got {experiment!r}, allowed: {', '.join(EXPERIMENTS)}")
-    if preset not in PRESETS:
-        raise ValueError(f"preset: got {preset!r}, allowed: {', '.join(PRESETS)}")
-    out, extra = Path(out), extra or []
-    executor = executor or ProcessExecutor(workers)
-    report = out / f"report-{experiment}"
-    if experiment == "lambda":
-        seeds = seeds or PRESETS[preset]["seeds"]
+def reproduce(part: str, req: Request) -> Outcome:
+    """Run one chapter 5 experiment (``part``) end to end, its tests on ``req.workers``
+    local processes; its report goes to ``req.out/report-<part>``."""
+    preset, out, extra = req.preset, req.out, list(req.extra)
+    report = out / f"report-{part}"
+    if part == "lambda":
+        seeds = req.seeds or PRESETS[preset]["seeds"]
         cfgs = {lam: trial_config(preset, lam, "A", out, extra) for lam in LAMBDAS}
-        _train(list(cfgs.values()), seeds, executor, progress)
-        _lambda_report(cfgs, report, preset)
-    elif experiment == "rewards":
+        rows, figures = _lambda_report(_train(req, cfgs, seeds), report, preset)
+    elif part == "rewards":
+        seeds = req.seeds or 1
         cfgs = {s: trial_config(preset, 0.5, s, out, extra) for s in SETTINGS}
-        _train(list(cfgs.values()), seeds or 1, executor, progress)
-        _rewards_report(cfgs, report, preset, workers)
+        rows, figures = _rewards_report(_train(req, cfgs, seeds), report, preset, req.workers)
     else:
-        cfg = trial_config(preset, 0.5, "A", out, extra)
-        _train([cfg], seeds or 1, executor, progress)
-        _occlusion_report(cfg, report, preset, workers)
-    return report
+        seeds = req.seeds or 1
+        cfgs = {"A": trial_config(preset, 0.5, "A", out, extra)}
+        rows, figures = _occlusion_report(_train(req, cfgs, seeds)["A"], report, preset,
+                                          req.workers)  # fmt: skip
+    cfg = next(iter(cfgs.values()))
+    p = PRESETS[preset]
+    budget = describe_budget(cfg, seeds, f"episodes of {p['max_steps']} steps at "
+                             f"{p['image_size']} px")  # fmt: skip
+    return Outcome(report, report / f"chapter5_{part}.md", rows, figures, budget)
+
+
+def _train(req: Request, cfgs: dict[Any, ExperimentConfig], seeds: int
+           ) -> dict[Any, ExperimentConfig]:  # fmt: skip
+    req.train([(c, s) for s in range(seeds) for c in cfgs.values()], callback=snapshot_callback)
+    return cfgs
 
 
 # -- reports ---------------------------------------------------------------------------------
-def _lambda_report(cfgs: dict[float, ExperimentConfig], report: Path, preset: str) -> None:
+def _lambda_report(cfgs: dict[float, ExperimentConfig], report: Path, preset: str
+                   ) -> tuple[list[Row], list[Path]]:  # fmt: skip
     groups = {lam: run_dir_for(c).parent for lam, c in cfgs.items()}
     p = PRESETS[preset]
     write_report(list(groups.values()), report, points=p["episodes"],
-                 metrics=("arrivals", "collisions", "reward"))  # fmt: skip
+                 metrics=("arrivals", "collisions", "reward"),
+                 labels={g.name: f"lambda {lam:g}" for lam, g in groups.items()})  # fmt: skip
     lines = [f"# Chapter 5, lambda experiment ({preset} preset)", "",
              f"{p['episodes']} episodes of {p['max_steps']} steps, {p['image_size']} px "
              f"cameras, reward A, an update every {p['train_every']} steps (thesis: 100 "
@@ -203,11 +206,26 @@ def _lambda_report(cfgs: dict[float, ExperimentConfig], report: Path, preset: st
               "std over seeds: Fig. 5.6), `reconstruction_lambda*_episode_*.png` (input above "
               "reconstruction, early and late in training: Figs. 5.7-5.10)."]  # fmt: skip
     write_text(report / "chapter5_lambda.md", "\n".join(lines) + "\n")
+    thesis = [
+        compare(
+            "Fig. 5.6",
+            f"lambda {r['lambda']:g}: max arrivals per episode",
+            THESIS_MAX_ARRIVALS[r["lambda"]],
+            r["max_arrivals"],
+            MAX_ARRIVALS_TOL * THESIS_MAX_ARRIVALS[r["lambda"]],
+            1,
+        )
+        for r in rows
+    ]
+    best = strict_best({r["lambda"]: r["max_arrivals"] for r in rows})
+    thesis.append(claim("Fig. 5.6", "lambda with the most arrivals", "0.5",
+                        "tie" if best is None else f"{best:g}", best == 0.5))  # fmt: skip
+    return thesis, [report / "curves.png"]
 
 
 def _rewards_report(
     cfgs: dict[str, ExperimentConfig], report: Path, preset: str, workers: int
-) -> None:
+) -> tuple[list[Row], list[Path]]:
     p = PRESETS[preset]
     best = {s: best_model(c) for s, c in cfgs.items()}
     jobs = [(str(best[s]), None, p["test_episodes"], 10_000) for s in SETTINGS]
@@ -235,6 +253,20 @@ def _rewards_report(
               "(Fig. 5.12), `gradcam_<setting>.png` (Figs. 5.13-5.15), `swarm_<setting>.png` "
               "(Figs. 5.16-5.18)."]  # fmt: skip
     write_text(report / "chapter5_rewards.md", "\n".join(lines) + "\n")
+    mean = {k: {s: np.mean([r[k] for r in tests[s]]) for s in SETTINGS}
+            for k in ("arrivals", "collisions")}  # fmt: skip
+    ours = {k: ", ".join(f"{s} {v[s]:.1f}" for s in SETTINGS) for k, v in mean.items()}
+    a, c = mean["arrivals"], mean["collisions"]
+    thesis = [
+        claim("Fig. 5.12", "setting with the most arrivals", "A", ours["arrivals"],
+              strict_best(a) == "A"),
+        claim("Fig. 5.12", "setting with the fewest arrivals and most collisions", "B",
+              f"{ours['arrivals']}; collisions {ours['collisions']}",
+              strict_best(a, highest=False) == "B" and strict_best(c) == "B"),
+        claim("Fig. 5.12", "setting with the fewest collisions", "C", ours["collisions"],
+              strict_best(c, highest=False) == "C"),
+    ]  # fmt: skip
+    return thesis, [report / "tests.png", report / "gradcam_A.png", report / "swarm_A.png"]
 
 
 def _explain_model(run: Path, setting: str, report: Path, steps: int = 120) -> None:
@@ -285,7 +317,8 @@ def _fig_tests(tests: dict[str, list[dict[str, Any]]], path: Path) -> None:
     plt.close(fig)
 
 
-def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers: int) -> None:
+def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers: int
+                      ) -> tuple[list[Row], list[Path]]:  # fmt: skip
     import torch
 
     from swarmdrl.algos.dqn import vector_of
@@ -340,6 +373,13 @@ def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers:
     lines += ["", "Figure: `occlusion_map.png`, one frame and the drop of its chosen action's "
               "Q-value when a grey patch covers each place."]  # fmt: skip
     write_text(report / "chapter5_occlusion.md", "\n".join(lines) + "\n")
+    # no arrivals without occlusion: no change to measure
+    change = {r["occlusion"]: 100 * (r["mean"] - base) / base if base else np.nan
+              for r in rows[1:]}  # fmt: skip
+    thesis = [compare("Table 5.9", f"occluded {place.replace('_', '-')}: change of the mean "
+                      "arrivals, %", -70.0, change[place], OCCLUSION_TOL, 0, "~-70%")
+              for place in ("upper_left", "centre")]  # fmt: skip
+    return thesis, [report / "occlusion_map.png"]
 
 
 def _fig_occlusion_map(frame: np.ndarray, drop: np.ndarray, path: Path) -> None:

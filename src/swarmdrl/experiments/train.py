@@ -9,6 +9,8 @@ Run folder layout (``out_dir/name/seed_K``)::
     checkpoints/latest.pt, final.pt, best.pt (best mean reward of the last 50 episodes
                          on the target lesson, judged at each checkpoint)
     summary.json         final numbers, written when the run completes
+    progress.json        agent-steps so far and the budget, after every iteration (what
+                         a group of trials' progress view reads)
 """
 
 from __future__ import annotations
@@ -41,7 +43,9 @@ LATEST = "checkpoints/latest.pt"
 FINAL = "checkpoints/final.pt"
 BEST = "checkpoints/best.pt"
 #: What a run writes into its folder; ``--overwrite`` removes these and nothing else.
-RUN_FILES = ("config.toml", "episodes.csv", "updates.csv", "summary.json", "checkpoints", "tb")
+RUN_FILES = ("config.toml", "episodes.csv", "updates.csv", "summary.json", "progress.json",
+             "checkpoints", "tb")  # fmt: skip
+PROGRESS, PROGRESS_EVERY_S = "progress.json", 1.0
 #: Learner state that only a resume needs: left out of best.pt and final.pt (a DQN's
 #: replay of camera images is most of a checkpoint: 53 MB at 32 px).
 RESUME_ONLY = ("replay", "optimizer", "env_state", "obs")
@@ -339,6 +343,7 @@ def _loop(cfg, learner: Learner, run: RunState, rec: Recorder, run_dir: Path, pr
         dynamic_ncols=True, leave=True,
     )  # fmt: skip
     start_steps, t_start = learner.agent_steps, time.perf_counter()
+    shown = -np.inf
 
     def checkpoint(path: str) -> None:
         state = run.state_dict(learner, rec)
@@ -355,6 +360,9 @@ def _loop(cfg, learner: Learner, run: RunState, rec: Recorder, run_dir: Path, pr
             if callback is not None:
                 callback(learner, run_dir, episodes)
             run.add(episodes)
+            if time.perf_counter() - shown >= PROGRESS_EVERY_S:  # throttled: it is fsync'ed
+                write_json(run_dir / PROGRESS, {"agent_steps": learner.agent_steps, "total": total})
+                shown = time.perf_counter()
             bar.update(min(learner.agent_steps, total) - bar.n)
             if run.recent:
                 bar.set_postfix(

@@ -1,0 +1,296 @@
+"""The thesis reproduced with one command: every chapter's experiments behind one registry,
+and one report that sets each thesis number beside ours with a verdict.
+
+``swarmdrl reproduce walljump|merge|roundtrip [--part P]`` runs one part of one chapter;
+``swarmdrl reproduce all`` runs every part of every chapter and writes ``OUT/thesis.md``
+and ``OUT/thesis.html`` (the figures inline). Each chapter module defines
+``reproduce(part, request) -> Outcome``; a new chapter is one :data:`CHAPTERS` entry.
+"""
+
+from __future__ import annotations
+
+import base64
+import importlib
+import os
+import platform
+import re
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarmdrl.experiments.config import ExperimentConfig
+from swarmdrl.experiments.executors import Executor, ProcessExecutor
+from swarmdrl.io import write_text
+from swarmdrl.validation import ConfigError
+
+
+@dataclass(frozen=True)
+class Request:
+    """What every chapter's ``reproduce`` takes.
+
+    preset: the budget (``quick``: minutes on 2 cores; ``full``: the thesis' budget, or
+        what one machine affords where the chapter says so). seeds: per method (None: the
+        preset's). out: the folder of the runs and reports. workers: local processes for
+        trials (without ``executor``) and for evaluations. extra: ``key=value`` config
+        overrides for every trial. report_only: train nothing, report the finished runs.
+    """
+
+    preset: str = "quick"
+    out: Path = Path("runs")
+    seeds: int | None = None
+    workers: int = 2
+    extra: tuple[str, ...] = ()
+    progress: bool = True
+    report_only: bool = False
+    executor: Executor | None = None
+
+    def train(
+        self,
+        trials: list[tuple[ExperimentConfig, int]],
+        callback: Callable[..., None] | None = None,
+    ) -> None:
+        """Train ``(config, seed offset)`` trials on the executor, resuming unfinished and
+        reusing finished runs; nothing with ``report_only``."""
+        from swarmdrl.experiments.seeds import train_trials
+
+        if not self.report_only:
+            executor = self.executor or ProcessExecutor(self.workers)
+            train_trials(trials, executor, self.progress, callback)
+
+
+@dataclass(frozen=True)
+class Row:
+    """One thesis number or claim beside ours: where (``table``), what, both values as
+    text, and the verdict (``matches`` / ``differs``, and by how much)."""
+
+    table: str
+    quantity: str
+    thesis: str
+    ours: str
+    verdict: str
+
+
+def compare(table: str, quantity: str, thesis: float, ours: Sequence[float] | float,
+            tol: float, digits: int = 2, thesis_text: str | None = None) -> Row:  # fmt: skip
+    """A numeric row: ``ours`` (one value per seed; NaN = no result) matches ``thesis``
+    when its mean is within ``tol`` (in the quantity's units) of it."""
+    v = np.atleast_1d(np.asarray(ours, float))
+    v = v[~np.isnan(v)]
+    text = thesis_text or f"{thesis:g}"
+    if not v.size:
+        return Row(table, quantity, text, "n/a", "no result")
+    mean, diff = float(v.mean()), float(v.mean() - thesis)
+    ours_text = f"{mean:.{digits}f}" + (f" ± {v.std():.{digits}f}" if v.size > 1 else "")
+    if abs(diff) <= tol:
+        verdict = f"matches ({diff:+.{digits}f}, within ±{tol:g})"
+    else:
+        rel = f", {100 * diff / abs(thesis):+.0f}%" if thesis else ""
+        verdict = f"differs by {diff:+.{digits}f}{rel}"
+    return Row(table, quantity, text, ours_text, verdict)
+
+
+def claim(table: str, quantity: str, thesis: str, ours: str, holds: bool) -> Row:
+    """A qualitative row: the thesis' claim holds for ours or not."""
+    return Row(table, quantity, thesis, ours, "matches" if holds else "differs")
+
+
+def strict_best(values: dict[Any, float], highest: bool = True) -> Any:
+    """The key of the single highest (lowest) value; None on a tie: a claim that one
+    method is best does not hold when several share the best value."""
+    sign = 1 if highest else -1
+    best = max(sign * v for v in values.values())
+    keys = [k for k, v in values.items() if sign * v == best]
+    return keys[0] if len(keys) == 1 else None
+
+
+def plural(n: int, word: str) -> str:
+    return f"{n} {word}{'s' * (n != 1)}"
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What one part of a chapter produced: its report folder and Markdown, the thesis
+    comparison rows, its main figures and a one-line budget (per trial, seeds)."""
+
+    report: Path
+    markdown: Path
+    rows: list[Row]
+    figures: list[Path]
+    budget: str
+    wall_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Chapter:
+    """A chapter of the thesis: its parts (run in order), presets, the module holding its
+    ``reproduce(part, request)``, and its folder under ``reproduce all``'s OUT
+    (``{part}`` is replaced by the part)."""
+
+    number: int
+    title: str
+    parts: tuple[str, ...]
+    presets: tuple[str, ...]
+    module: str
+    folder: str
+    part_titles: dict[str, str] = field(default_factory=dict)
+
+    def folder_for(self, part: str) -> str:
+        return self.folder.format(part=part)
+
+
+CHAPTERS: dict[str, Chapter] = {
+    "walljump": Chapter(
+        3, "STACL: a self-teaching curriculum for collective wall jumping", ("curricula",),
+        ("quick", "full"), "swarmdrl.experiments.chapter3", "chapter3",
+        {"curricula": "none, manual, random and STACL curricula"},
+    ),
+    "merge": Chapter(
+        4, "Time-to-collision features and the Safety Check on the highway merge",
+        ("simple", "hard"), ("quick", "full"), "swarmdrl.experiments.chapter4",
+        "chapter4-{part}", {"simple": "simple task (4 AVs)", "hard": "hard task (8 AVs)"},
+    ),
+    "roundtrip": Chapter(
+        5, "Explainable DQN for a camera-driven swarm on the round trip",
+        ("lambda", "rewards", "occlusion"), ("quick", "full", "thesis"),
+        "swarmdrl.experiments.chapter5", "chapter5",
+        {"lambda": "the deconvnet loss weight", "rewards": "reward settings A, B, C",
+         "occlusion": "occlusion test"},
+    ),
+}  # fmt: skip
+ALL_PRESETS = ("quick", "full")  # the presets every chapter has
+
+
+def check_choice(name: str, value: str, allowed: Sequence[str]) -> None:
+    if value not in allowed:
+        raise ConfigError(f"{name}: got {value!r}, allowed: {', '.join(allowed)}")
+
+
+def reproduce(key: str, part: str | None, request: Request) -> Outcome:
+    """Run one part (default: the first) of chapter ``key`` as ``request`` says."""
+    check_choice("experiment", key, list(CHAPTERS))
+    chapter = CHAPTERS[key]
+    part = part or chapter.parts[0]
+    check_choice(f"part of {key}", part, chapter.parts)
+    check_choice(f"preset for {key}", request.preset, chapter.presets)
+    module = importlib.import_module(chapter.module)
+    t0 = time.perf_counter()
+    outcome: Outcome = module.reproduce(part, replace(request, out=Path(request.out)))
+    return replace(outcome, wall_s=time.perf_counter() - t0)
+
+
+def reproduce_all(request: Request) -> Path:
+    """Every part of every chapter, each in ``OUT/<its folder>``, then ``OUT/thesis.md``
+    and ``OUT/thesis.html``; returns the Markdown's path."""
+    check_choice("preset for all", request.preset, ALL_PRESETS)
+    out = Path(request.out)
+    t0 = time.perf_counter()
+    outcomes: dict[tuple[str, str], Outcome] = {}
+    for key, chapter in CHAPTERS.items():
+        for part in chapter.parts:
+            if request.progress:
+                print(f"\n== chapter {chapter.number}, {chapter.part_titles[part]} ==", flush=True)
+            sub = replace(request, out=out / chapter.folder_for(part))
+            outcomes[key, part] = reproduce(key, part, sub)
+    md = thesis_markdown(outcomes, request, time.perf_counter() - t0)
+    write_text(out / "thesis.md", md)
+    write_text(out / "thesis.html", to_html(md, out))
+    return out / "thesis.md"
+
+
+def machine() -> str:
+    """One line: CPU, cores, memory, Python and torch."""
+    import torch
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+        mem = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / 2**30
+        memory = f", {mem:.0f} GiB"
+    except (OSError, ValueError):
+        memory = ""
+    return (f"{cpu}, {os.cpu_count()} cores{memory}; Python {platform.python_version()}, "
+            f"torch {torch.__version__}")  # fmt: skip
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds / 60:.1f} min"
+
+
+def thesis_markdown(outcomes: dict[tuple[str, str], Outcome], request: Request,
+                    wall_s: float) -> str:  # fmt: skip
+    """The whole-thesis report: a header (preset, seeds, machine, wall time), a verdict
+    count, then per chapter part its budget, the thesis-beside-ours table and figures."""
+    out = Path(request.out)
+    rows = [r for o in outcomes.values() for r in o.rows]
+    matches = sum(r.verdict.startswith("matches") for r in rows)
+    seeds = request.seeds or "each preset's"
+    executor = type(request.executor or ProcessExecutor(1)).__name__
+    lines = [
+        f"# The thesis reproduced ({request.preset} preset)", "",
+        f"- Seeds per method: {seeds}; executor: "
+        f"{executor.removesuffix('Executor').lower()}, {plural(request.workers, 'worker')}.",
+        f"- Machine: {machine()}.",
+        f"- Wall time: {_minutes(wall_s)} in all"
+        + ("" if not request.report_only else " (reporting only: the runs were trained before)")
+        + ".",
+        f"- Verdicts: {matches} of {len(rows)} thesis numbers and claims match ours "
+        "(a number matches within the tolerance its row states)."
+        + (" The quick budgets are a few percent of the thesis': they check the pipeline; "
+           "its verdicts say nothing about the thesis." if request.preset == "quick" else ""),
+        "",
+    ]  # fmt: skip
+    for (key, part), o in outcomes.items():
+        chapter = CHAPTERS[key]
+        rel = o.markdown.relative_to(out) if o.markdown.is_relative_to(out) else o.markdown
+        lines += [f"## Chapter {chapter.number}: {chapter.title} ({chapter.part_titles[part]})",
+                  "", f"{o.budget}. Wall time {_minutes(o.wall_s)}. Details: [{rel}]({rel}).",
+                  "", "| thesis | quantity | thesis value | ours | verdict |",
+                  "|---|---|---|---|---|"]  # fmt: skip
+        lines += [f"| {r.table} | {r.quantity} | {r.thesis} | {r.ours} | {r.verdict} |"
+                  for r in o.rows]  # fmt: skip
+        lines.append("")
+        for fig in o.figures:
+            if fig.exists():
+                rel_fig = fig.relative_to(out) if fig.is_relative_to(out) else fig
+                lines += [f"![{fig.stem}]({rel_fig})", ""]
+    return "\n".join(lines)
+
+
+_IMG = re.compile(r'<img alt="([^"]*)" src="([^"]+\.png)" />')
+
+
+def to_html(markdown_text: str, folder: Path) -> str:
+    """A self-contained page: the Markdown rendered, its PNG figures (paths relative to
+    ``folder``) embedded as data URIs."""
+    import markdown
+
+    body = markdown.markdown(markdown_text, extensions=["tables"])
+
+    def embed(m: re.Match[str]) -> str:
+        path = folder / m.group(2)
+        if not path.is_file():
+            return m.group(0)
+        data = base64.b64encode(path.read_bytes()).decode()
+        return f'<img alt="{m.group(1)}" src="data:image/png;base64,{data}" />'
+
+    body = _IMG.sub(embed, body)
+    style = ("body{font-family:sans-serif;max-width:70em;margin:2em auto;padding:0 1em}"
+             "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:.2em .5em}"
+             "img{max-width:100%}")  # fmt: skip
+    return (f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>swarmdrl: the "
+            f"thesis reproduced</title><style>{style}</style></head><body>\n{body}\n"
+            "</body></html>\n")  # fmt: skip
+
+
+def describe_budget(cfg: ExperimentConfig, seeds: int, extra: str = "") -> str:
+    """``"480,000 agent-steps per trial, 8 environments, 1 seed per method"``."""
+    text = (f"{cfg.run.total_agent_steps:,} agent-steps per trial, "
+            f"{plural(cfg.env.num_envs, 'environment')}, {plural(seeds, 'seed')} per method")  # fmt: skip
+    return text + (f", {extra}" if extra else "")
