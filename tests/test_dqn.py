@@ -48,7 +48,7 @@ def test_lambda_one_is_exactly_dqn_and_lambda_zero_exactly_reconstruction():
     dqn_loss = ((target - q) ** 2).mean()
     rec_loss = 0.5 * ((recon - image.float() / 255) ** 2).mean()
     assert torch.equal(combined_loss(q, target, recon, image, 1.0)[0], dqn_loss)
-    assert torch.equal(combined_loss(q, target, recon, image, 0.0)[0], rec_loss)
+    assert torch.allclose(combined_loss(q, target, recon, image, 0.0)[0], rec_loss, rtol=1e-6)
     mixed = combined_loss(q, target, recon, image, 0.5)[0]
     assert mixed == pytest.approx(0.5 * float(dqn_loss) + 0.5 * float(rec_loss))
 
@@ -74,12 +74,30 @@ def test_acting_never_runs_the_decoder():
 
 def test_one_update_of_each_variant_on_camera_observations():
     env = make("roundtrip", num_envs=1, seed=0, image_size=32, num_agents=4)
-    for kw in ({}, {"double": True}, {"dueling": True}, {"prioritized": True}):
+    variants = ({}, {"double": True}, {"dueling": True}, {"prioritized": True},
+                {"precision": "bfloat16", "channels_last": True})  # fmt: skip
+    for kw in variants:
         cfg = DQNConfig(learning_starts=2, iteration_steps=4, batch_size=8, recon_lambda=0.5, **kw)
         agent = DQN(env, cfg)
         _, stats = agent.train_iteration()
         assert stats["optimizer_steps"] == 3 and np.isfinite(stats["loss"])
         assert "reconstruction" in stats
+        assert all(p.dtype == torch.float32 for p in agent.net.parameters())  # master weights
+
+
+def test_bfloat16_forward_passes_stay_close_to_float32():
+    env = make("roundtrip", num_envs=1, seed=0, image_size=32, num_agents=4)
+    agent = DQN(env, DQNConfig(recon_lambda=0.5))
+    batch = agent._batch(agent.obs)
+    from swarmdrl.algos.dqn import q_values
+
+    with torch.no_grad():
+        q32 = q_values(agent.net, batch)
+        agent.cfg.precision = "bfloat16"
+        with agent.autocast():
+            q16 = q_values(agent.net, batch)
+    assert q16.dtype == torch.bfloat16
+    assert torch.allclose(q16.float(), q32, rtol=0.05, atol=0.02 * q32.abs().max().item())
 
 
 def test_prioritized_replay_samples_large_errors_more_often():
@@ -114,7 +132,8 @@ def test_resume_from_a_state_dict_continues_exactly():
         assert torch.equal(pa, pb)
 
 
-def test_dqn_learns_the_reach_task_in_seconds(tmp_path):
+@pytest.mark.parametrize("precision", ["float32", "bfloat16"])
+def test_dqn_learns_the_reach_task_in_seconds(tmp_path, precision):
     torch.set_num_threads(1)
     cfg = config_from_dict({
         "run": {"name": "dqn-reach", "out_dir": str(tmp_path), "total_agent_steps": 60_000,
@@ -123,7 +142,7 @@ def test_dqn_learns_the_reach_task_in_seconds(tmp_path):
         "dqn": {"lr": 1e-3, "gamma": 0.9, "buffer_size": 20_000, "batch_size": 128,
                 "learning_starts": 100, "target_update": 100, "episode_steps": 50,
                 "explore_episodes": 0, "decay_episodes": 20, "eps_end": 0.05,
-                "iteration_steps": 50, "hidden": [64, 64]},
+                "iteration_steps": 50, "hidden": [64, 64], "precision": precision},
     })  # fmt: skip
     summary = train(cfg, progress=False)
     assert summary["final"]["arrivals"] >= 3.5  # of 4; random actions reach about 1

@@ -1,102 +1,133 @@
-"""Costs of the chapter 5 DQN on this CPU: acting for 36 robots and one update of batch 32,
-at 64 and 128 px, before and after each optimisation (no decoder when acting, channels-
-last memory, more threads), and what a whole trial costs.
+"""What an environment step of chapter-5 learning costs on this CPU (64 px and 128 px):
+the whole loop (env step, epsilon-greedy acting for 36 robots, replay, one update of
+batch 32 every 4 env steps with the deconvnet decoder, lambda = 0.5), before and after
+each optimisation, measured in the same run; and what a whole trial costs.
 
-    taskset -c 0 python benchmarks/dqn/run.py      # one core; writes results.json/.md
-    python benchmarks/dqn/run.py --threads 2       # both cores, adds 2-thread rows: results_threads2
+    taskset -c 0 python benchmarks/dqn/run.py          # one core; writes results.json/.md
+    python benchmarks/dqn/run.py --report-only         # results.md again from results.json
+
+Variants (the algorithm stays the thesis': shared Q, replay, target net, epsilon by
+episode, one update of batch 32 per 4 env steps = 144 transitions):
+
+* ``before``: as ``roundtrip_dqn`` runs today (float32, channels-last, one environment);
+* ``bf16``: the forward passes in bfloat16 autocast (``dqn.precision``; weights, Adam and
+  the losses stay float32): this CPU has AMX, which oneDNN uses for bfloat16 convolutions;
+* ``4 envs``: four environments per learner (144 robots act in one forward pass), one
+  update per vector step (``train_every = 1``): the same updates per env step;
+* ``4 envs + bf16``: both.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
 import torch
 
-from swarmdrl.algos.dqn import DQN, DQNConfig, vector_of
+from swarmdrl.algos.dqn import DQN, DQNConfig
 from swarmdrl.envs import make
-from swarmdrl.experiments.bench import bench_env
 from swarmdrl.io import write_json, write_text
 
 HERE = Path(__file__).parent
+VARIANTS = {
+    "before": {"envs": 1, "precision": "float32"},
+    "bf16": {"envs": 1, "precision": "bfloat16"},
+    "4 envs": {"envs": 4, "precision": "float32"},
+    "4 envs + bf16": {"envs": 4, "precision": "bfloat16"},
+}
+EVERY = 4  # env steps per update, as the presets (the thesis: 1)
 
 
-def timed(fn, n: int) -> float:
-    fn()
+def learner(size: int, envs: int, precision: str, steps: int) -> DQN:
+    env = make("roundtrip", num_envs=envs, seed=0, image_size=size, threads=1)
+    cfg = DQNConfig(recon_lambda=0.5, channels_last=True, precision=precision,
+                    learning_starts=32, train_every=max(EVERY // envs, 1),
+                    iteration_steps=steps)  # fmt: skip
+    return DQN(env, cfg)
+
+
+def ms_per_env_step(size: int, envs: int, precision: str, iterations: int) -> dict:
+    steps = 48 // envs  # 48 env steps (12 updates) per timed iteration
+    agent = learner(size, envs, precision, steps)
+    agent.train_iteration()  # warm up: replay, oneDNN kernels
+    agent.train_iteration()
     t0 = time.perf_counter()
-    for _ in range(n):
-        fn()
-    return (time.perf_counter() - t0) / n
+    for _ in range(iterations):
+        agent.train_iteration()
+    per_step = (time.perf_counter() - t0) / (iterations * steps * envs)
+    # the parts: acting (one forward pass for every robot) and one update
+    obs = agent.obs
+    t0 = time.perf_counter()
+    for _ in range(10):
+        agent.greedy(obs)
+    act = (time.perf_counter() - t0) / 10 / envs
+    t0 = time.perf_counter()
+    for _ in range(6):
+        agent.gradient_step()
+    update = (time.perf_counter() - t0) / 6
+    return {"image": size, "envs": envs, "precision": precision, "ms_per_env_step": 1e3 * per_step,
+            "act_ms_per_env": 1e3 * act, "update_ms": 1e3 * update}  # fmt: skip
 
 
-def measure(size: int, channels_last: bool, threads: int) -> dict:
-    torch.set_num_threads(threads)
-    env = make("roundtrip", num_envs=1, seed=0, image_size=size, threads=1)
-    agent = DQN(env, DQNConfig(recon_lambda=0.5, channels_last=channels_last, learning_starts=10**9,
-                               iteration_steps=100))  # fmt: skip
-    agent.train_iteration()  # fill the replay
-    batch = agent._batch(agent.obs)
-    n = 20 if size <= 64 else 8
+def markdown(rows: list[dict]) -> str:
+    lines = ["| image | variant | ms per env step | speed-up | acting ms per env (36 robots) "
+             "| one update (ms) |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        base = next(b for b in rows if b["image"] == r["image"] and b["variant"] == "before")
+        lines.append(f"| {r['image']} | {r['variant']} | {r['ms_per_env_step']:.1f} | "
+                     f"{base['ms_per_env_step'] / r['ms_per_env_step']:.2f}x | "
+                     f"{r['act_ms_per_env']:.1f} | {r['update_ms']:.1f} |")  # fmt: skip
 
-    def act_with_decoder():
-        with torch.inference_mode():
-            feat = agent.net.encode(batch["image"])
-            agent.net.q_from_features(feat, vector_of(batch))
-            agent.net.decode(feat)
+    def minutes(r: dict, steps: int, every: int) -> float:
+        # the measured loop has an update every EVERY steps; rescale the update share
+        rest = r["ms_per_env_step"] - r["update_ms"] / EVERY
+        return steps * (rest + r["update_ms"] / every) / 60e3
 
-    row = {"image": size, "channels_last": channels_last, "threads": threads,
-           "act_ms": 1e3 * timed(lambda: agent.greedy(agent.obs), n),
-           "act_with_decoder_ms": 1e3 * timed(act_with_decoder, n)}  # fmt: skip
-    row["update_decoder_ms"] = 1e3 * timed(agent.update, n // 2)
-    agent.cfg.recon_lambda = 1.0
-    row["update_no_decoder_ms"] = 1e3 * timed(agent.update, n // 2)
-    return row
-
-
-def trial_minutes(row: dict, env_ms: float, steps: int, every: int, decoder: bool) -> float:
-    upd = row["update_decoder_ms"] if decoder else row["update_no_decoder_ms"]
-    return steps * (env_ms + row["act_ms"] + upd / every) / 60e3
+    cost = ["", "One trial (300,000 env steps = 100 episodes of 3000) from these costs, one core:",
+            "", "| image | update every | before (min) | fastest variant | its minutes |",
+            "|---|---|---|---|---|"]  # fmt: skip
+    for size, every in ((128, 1), (64, 4), (64, 1)):
+        at = [r for r in rows if r["image"] == size]
+        if not at:
+            continue
+        base = next(r for r in at if r["variant"] == "before")
+        fast = min(at, key=lambda r: r["ms_per_env_step"])
+        cost.append(f"| {size} | {every} | {minutes(base, 300_000, every):,.0f} | "
+                    f"{fast['variant']} | {minutes(fast, 300_000, every):,.0f} |")  # fmt: skip
+    return (f"One core (pinned with `taskset`, nothing else on it), torch {torch.__version__}, "
+            f"the whole learning loop with an update of batch 32 every {EVERY} env steps "
+            "(lambda 0.5, decoder on); an env step is one environment's step (36 robots); "
+            "each variant's fastest of the interleaved repeats.\n\n"
+            + "\n".join(lines + cost) + "\n")  # fmt: skip
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--iterations", type=int, default=4)
+    ap.add_argument("--repeats", type=int, default=2, help="interleaved; the fastest counts")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[64, 128], help="image sizes, px")
+    ap.add_argument("--report-only", action="store_true", help="results.md from results.json")
     args = ap.parse_args()
-    rows = []
-    for size in (64, 128):
-        for cl in (False, True):
-            for th in sorted({1, args.threads}):
-                rows.append(measure(size, cl, th))
-                print(rows[-1], flush=True)
-    env_ms = {s: 1e3 / (bench_env("roundtrip", 1, 300, image_size=s, threads=1)["env_steps_per_s"])
-              for s in (64, 128)}  # fmt: skip
-    name = "results" if args.threads == 1 else f"results_threads{args.threads}"
-    write_json(HERE / f"{name}.json", {"rows": rows, "env_step_ms": env_ms})
-    head = (
-        "| image | channels-last | threads | act, 36 robots (ms) | act with decoder (ms) | "
-        "update, decoder (ms) | update, lambda = 1 (ms) | acting steps/s | learning steps/s |"
-    )
-    lines = [head, "|---" * 9 + "|"]
-    for r in rows:
-        lines.append(f"| {r['image']} | {r['channels_last']} | {r['threads']} | {r['act_ms']:.1f} | "
-                     f"{r['act_with_decoder_ms']:.1f} | {r['update_decoder_ms']:.1f} | "
-                     f"{r['update_no_decoder_ms']:.1f} | {1e3 / (r['act_ms'] + env_ms[r['image']]):.0f} | "
-                     f"{1e3 / r['update_decoder_ms']:.1f} |")  # fmt: skip
-    best = {s: min((r for r in rows if r["image"] == s and r["threads"] == 1),
-                   key=lambda r: r["act_ms"]) for s in (64, 128)}  # fmt: skip
-    cost = [
-        "", "One trial, from these costs (env step + acting + update / k, one core):", "",
-        "| schedule | env steps | image | update every | minutes |", "|---|---|---|---|---|",
-        f"| thesis (100 x 3000) | 300,000 | 128 | 1 | {trial_minutes(best[128], env_ms[128], 300_000, 1, True):,.0f} |",
-        f"| thesis (100 x 3000) | 300,000 | 64 | 4 | {trial_minutes(best[64], env_ms[64], 300_000, 4, True):,.0f} |",
-        f"| `full` preset (20 x 1000) | 20,000 | 64 | 4 | {trial_minutes(best[64], env_ms[64], 20_000, 4, True):,.1f} |",
-    ]  # fmt: skip
-    text = ("Acting: greedy Q for the 36 robots of one environment (steps/s include the "
-            f"env step: {env_ms[64]:.2f} ms at 64 px, {env_ms[128]:.2f} ms at 128 px). Learning: "
-            "one update of batch 32 (steps/s = updates/s). torch "
-            f"{torch.__version__}.\n\n" + "\n".join(lines + cost) + "\n")  # fmt: skip
-    write_text(HERE / f"{name}.md", text)
+    if args.report_only:
+        rows = json.loads((HERE / "results.json").read_text())["rows"]
+    else:
+        torch.set_num_threads(1)
+        rows = []
+        for size in args.sizes:
+            best: dict[str, dict] = {}
+            for _ in range(args.repeats):  # interleaved: a noisy neighbour hits every variant
+                for name, v in VARIANTS.items():
+                    r = ms_per_env_step(size, v["envs"], v["precision"], args.iterations)
+                    print(name, r, flush=True)
+                    if name not in best or r["ms_per_env_step"] < best[name]["ms_per_env_step"]:
+                        best[name] = {"variant": name, **r}
+            rows += best.values()
+        write_json(HERE / "results.json", {"rows": rows, "torch": torch.__version__,
+                                           "update_every": EVERY})  # fmt: skip
+    text = markdown(rows)
+    write_text(HERE / "results.md", text)
     print(text)
 
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -66,6 +66,11 @@ class DQNConfig:
     conv_channels: int = param(32, ge=1, doc="filters of each conv layer (Fig. 5.5)")
     max_grad_norm: float = param(10.0, gt=0, doc="gradient clipping")
     channels_last: bool = param(False, doc="channels-last memory format for the convs")
+    precision: Literal["float32", "bfloat16"] = param(
+        "float32",
+        doc="the networks' forward passes: float32, or bfloat16 autocast (weights, "
+        "optimiser and losses stay float32; fast on CPUs with AMX or AVX512-BF16)",
+    )
 
 
 # -- networks ------------------------------------------------------------------------------
@@ -142,7 +147,7 @@ class CameraQNet(nn.Module):
 
     def encode(self, image: torch.Tensor) -> torch.Tensor:
         """uint8 or [0, 1] float ``[B, 6, S, S]`` -> feature maps ``[B, k, s, s]``."""
-        x = image.float() / 255.0 if image.dtype == torch.uint8 else image
+        x = image.float().mul_(1 / 255.0) if image.dtype == torch.uint8 else image
         for conv in self.convs:
             x = F.relu(conv(x))
         return x
@@ -216,8 +221,8 @@ def combined_loss(
     stats = {"bellman": float(bellman.detach())}
     if lam >= 1.0 or recon is None:
         return bellman, stats
-    ref = image.float() / 255.0 if image.dtype == torch.uint8 else image
-    rec = 0.5 * ((recon - ref) ** 2).mean()
+    ref = image.float().mul_(1 / 255.0) if image.dtype == torch.uint8 else image
+    rec = 0.5 * F.mse_loss(recon, ref)  # one fused pass over [B, 6, S, S]
     stats["reconstruction"] = float(rec.detach())
     if lam <= 0.0:
         return rec, stats
@@ -335,11 +340,17 @@ class DQN:
         self.replaced = 0
         self.obs, _ = env.reset(seed=seed)
 
+    def autocast(self) -> torch.autocast:
+        """The forward passes' precision (:attr:`DQNConfig.precision`)."""
+        bf16 = self.cfg.precision == "bfloat16"
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=bf16)
+
     # acting -------------------------------------------------------------------------------
     @torch.inference_mode()
     def greedy(self, obs: Any) -> np.ndarray:
         """Greedy flat actions ``[E * N]`` (no decoder runs)."""
-        return q_values(self.net, self._batch(obs)).argmax(-1).cpu().numpy()
+        with self.autocast():
+            return q_values(self.net, self._batch(obs)).argmax(-1).cpu().numpy()
 
     def _batch(self, obs: Any) -> Any:
         E, N = self.env.num_envs, self.env.num_agents
@@ -426,21 +437,22 @@ class DQN:
         action = torch.as_tensor(rb.action[idx], device=dev)
         reward = torch.as_tensor(rb.reward[idx], device=dev)
         terminal = torch.as_tensor(rb.terminal[idx], device=dev)
-        with torch.no_grad():
-            next_q = q_values(self.target, nxt)
+        with torch.no_grad(), self.autocast():
+            next_q = q_values(self.target, nxt).float()
             if cfg.double:  # the online net chooses, the target net evaluates
                 choice = q_values(self.net, nxt).argmax(-1, keepdim=True)
                 next_q = next_q.gather(1, choice).squeeze(1)
-            target = bellman_targets(reward, next_q, terminal, cfg.gamma)
+        target = bellman_targets(reward, next_q, terminal, cfg.gamma)
         recon, image = None, None
-        if isinstance(self.net, CameraQNet):
-            feat = self.net.encode(obs["image"])
-            q = self.net.q_from_features(feat, vector_of(obs))
-            if cfg.recon_lambda < 1.0:
-                recon, image = self.net.decode(feat), obs["image"]
-        else:
-            q = q_values(self.net, obs)
-        q_taken = q.gather(1, action[:, None]).squeeze(1)
+        with self.autocast():  # the losses below in float32
+            if isinstance(self.net, CameraQNet):
+                feat = self.net.encode(obs["image"])
+                q = self.net.q_from_features(feat, vector_of(obs))
+                if cfg.recon_lambda < 1.0:
+                    recon, image = self.net.decode(feat).float(), obs["image"]
+            else:
+                q = q_values(self.net, obs)
+        q_taken = q.float().gather(1, action[:, None]).squeeze(1)
         weights = torch.as_tensor(w, device=dev) if cfg.prioritized else None
         loss, stats = combined_loss(q_taken, target, recon, image, cfg.recon_lambda, weights)
         self.optimizer.zero_grad(set_to_none=True)
