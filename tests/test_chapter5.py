@@ -43,3 +43,21 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     clip = render_clip("roundtrip", str(run), tmp_path / "dqn.gif", steps=3, every=1)
     assert clip["frames"] == 4
     assert reproduce("roundtrip", "lambda", req).report == lam  # finished runs are reused
+
+
+def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path):
+    import pytest
+
+    from swarmdrl.algos.dqn import epsilon
+    from swarmdrl.experiments.chapter5 import PRESETS, trial_config
+
+    long = trial_config("long", 0.5, "A", tmp_path, [])
+    thesis = trial_config("thesis", 0.5, "A", tmp_path, [])  # one environment, 3000 steps
+    E = long.env.num_envs
+    assert E == 4 and long.dqn.precision == "bfloat16" and long.env.params["max_steps"] == 3000
+    for v in (0, 749, 750, 2000, 6750, 7000, 20_000):  # vector steps of the 4 environments
+        assert epsilon(v, long.dqn) == pytest.approx(epsilon(E * v, thesis.dqn))
+    assert long.dqn.learning_starts * E == thesis.dqn.learning_starts
+    updates_per_env_step = long.dqn.gradient_steps / (long.dqn.train_every * E)
+    assert updates_per_env_step == 1 / PRESETS["long"]["train_every"]
+    assert long.run.total_agent_steps == PRESETS["long"]["episodes"] * 3000 * 36

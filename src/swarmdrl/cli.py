@@ -314,8 +314,9 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument(
         "--preset",
         default="quick",
-        choices=["quick", "full", "thesis"],
-        help="roundtrip also has 'thesis' (the thesis' schedule at 128 px)",
+        choices=["quick", "full", "long", "thesis"],
+        help="roundtrip also has 'long' (3000-step episodes at 64 px) and 'thesis' (the "
+        "thesis' schedule at 128 px)",
     )
     x.add_argument("--seeds", type=positive_int, help="seeds per method (default: the preset's)")
     x.add_argument("--out", help="folder of the runs and the report")

@@ -49,6 +49,11 @@ PRESETS: dict[str, dict[str, Any]] = {
     # 1000 steps, an update every 4 steps
     "full": {"image_size": 64, "max_steps": 1000, "episodes": 20, "train_every": 4,
              "seeds": 3, "test_episodes": 20, "occlusion_episodes": 10},
+    # the thesis' episode length at 64 px in ~2.5 h on 2 cores (issue 12): 60 episodes of
+    # 3000 steps, four environments per learner and bfloat16 (benchmarks/dqn: 1.8x)
+    "long": {"image_size": 64, "max_steps": 3000, "episodes": 60, "train_every": 4,
+             "envs": 4, "precision": "bfloat16", "seeds": 2, "test_episodes": 8,
+             "occlusion_episodes": 8},
     # the thesis schedule (100 episodes of 3000 steps at 128 px, 5 trials): a GPU's job
     "thesis": {"image_size": 128, "max_steps": 3000, "episodes": 100, "train_every": 1,
                "seeds": 5, "test_episodes": 50, "occlusion_episodes": 30},
@@ -67,20 +72,31 @@ OCCLUSION_TOL = 20.0  # percentage points of the change of the mean arrivals
 def trial_config(
     preset: str, lam: float, reward: str, out: Path, extra: list[str]
 ) -> ExperimentConfig:
-    """The ``roundtrip_dqn`` config of one trial under ``preset``."""
+    """The ``roundtrip_dqn`` config of one trial under ``preset``.
+
+    ``episodes`` and ``train_every`` count single environments' episodes and steps, as the
+    thesis (one environment). With ``envs`` > 1 environments per learner, the epsilon
+    schedule and the start of learning are scaled so that they happen after the same
+    number of environment steps (transitions) as the thesis', and the updates per
+    environment step stay the same."""
     from swarmdrl.envs import env_class
 
     p = PRESETS[preset]
-    T = p["max_steps"]
+    T, E, k = p["max_steps"], p.get("envs", 1), p["train_every"]
     robots = env_class("roundtrip").default_num_agents
+    parallel = [] if E == 1 else [
+        f"env.num_envs={E}", f"dqn.train_every={max(k // E, 1)}",
+        f"dqn.gradient_steps={max(E // k, 1)}", f"dqn.explore_episodes={1 / E}",
+        f"dqn.decay_episodes={8 / E}", f'dqn.precision="{p.get("precision", "float32")}"',
+    ]  # fmt: skip
     return load_config(
         "roundtrip_dqn",
         [f'run.name="ch5-{preset}-lambda{lam:g}-{reward}"', f'run.out_dir="{out}"',
          f"run.total_agent_steps={p['episodes'] * T * robots}",
          f"env.params.image_size={p['image_size']}", f"env.params.max_steps={T}",
          f'env.params.reward="{reward}"', f"dqn.recon_lambda={lam}", f"dqn.episode_steps={T}",
-         f"dqn.learning_starts={T}", f"dqn.train_every={p['train_every']}",
-         f"dqn.iteration_steps={max(T // 10, 1)}", *extra],
+         f"dqn.learning_starts={T // E}", f"dqn.train_every={k}",
+         f"dqn.iteration_steps={max(T // 10 // E, 1)}", *parallel, *extra],
     )  # fmt: skip
 
 
