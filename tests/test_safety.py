@@ -33,7 +33,10 @@ def options(lanes_of_avs, speed_sets, ok=None):
         ((30, 40), (-3, -4), 0.0, 10.0),  # head-on along the diagonal: 50 m at 5 m/s
         ((30, 40), (-6, 0), 0.0, 50 / 3.6),  # closing speed |V| cos = 6 * 0.6
         ((50, 0), (0, 10), 0.0, np.inf),  # crossing at right angles: not closing
-        ((3, 0), (-1, 0), 5.0, 0.0),  # already touching
+        ((3, 0), (-1, 0), 5.0, 0.0),  # overlapping
+        ((5, 0), (-1, 0), 5.0, 0.0),  # touching (gap 0), closing
+        ((5, 0), (0, 0), 5.0, 0.0),  # touching, equal speeds: a collision now all the same
+        ((5, 0), (1, 0), 5.0, 0.0),  # touching, opening: likewise
     ],
 )
 def test_ttc_of_two_vehicles_matches_eq_4_1(rel_pos, rel_vel, radius, expected):
@@ -72,6 +75,34 @@ def test_option_ttc_counts_the_current_lane_during_a_lane_change_only():
     assert option_ttc(near, *opts, model=MODEL)[0, 0, 1, 0] == pytest.approx(0.35)
     assert option_ttc(far, *opts, model=MODEL)[0, 0, 1, 0] == np.inf
     assert option_ttc(far, *opts, model=MODEL)[0, 0, 1, 1] == pytest.approx(1.75)
+
+
+@pytest.mark.parametrize("dt", [0.05, 0.1, 0.2, 0.25, 0.3])
+def test_option_ttc_counts_the_current_lane_for_exactly_the_change_time_whatever_dt(dt):
+    model = MotionModel(dt=dt)  # change time 1 s
+    opts = options([1], [[20, 20, 20]])
+    for hit_s, counts in ((0.5, True), (0.95, True), (0.99, True), (1.01, False), (1.5, False)):
+        # a stopped car in the current lane, 20 m/s * hit_s ahead (lengths 5)
+        scene = traffic([(0, 20, 1, 5), (5 + 20 * hit_s, 0, 1, 5)])
+        left = option_ttc(scene, *opts, model=model)[0, 0, 1, 0]
+        assert left == (pytest.approx(hit_s) if counts else np.inf), (dt, hit_s)
+
+
+def test_option_ttc_touching_or_overlapping_is_a_collision_now_whatever_the_speeds():
+    # touching (bumper to bumper) ahead and behind, and overlapping, in the current lane;
+    # the ego's options go slower (opening), keep the speed, faster (closing)
+    for other in ((5, 20, 1, 5), (-5, 20, 1, 5), (3, 20, 1, 5), (5, 30, 1, 5), (5, 10, 1, 5)):
+        grid = option_ttc(traffic([(0, 20, 1, 5), other]), *options([1], [[15, 20, 25]]),
+                          model=MODEL)[0, 0]  # fmt: skip
+        assert (grid[:, 1] == 0).all(), other  # current lane
+        assert (grid[:, 0] == 0).all() and (grid[:, 2] == 0).all()  # during a lane change
+    # equal speeds anywhere: touching is 0 or inf (as x0 + 5 rounds), never float noise
+    rng = np.random.default_rng(0)
+    for x0, v in zip(rng.uniform(0, 700, 200), rng.uniform(0, 30, 200), strict=True):
+        for gap in (0.0, 1e-9, 0.5):
+            scene = traffic([(x0, v, 1, 5), (x0 + 5 + gap, v, 1, 5)])
+            t = option_ttc(scene, *options([1], [[v, v, v]]), model=MODEL)[0, 0, 1, 1]
+            assert t in ((0.0, np.inf) if gap == 0 else (np.inf,)), (x0, v, gap, t)
 
 
 def test_ttc_one_hot_bins():

@@ -34,7 +34,9 @@ def ttc(rel_pos: np.ndarray, rel_vel: np.ndarray, radius: float | np.ndarray = 0
             0 gives Eq. 4.1 as printed (centre to centre).
 
     Returns:
-        seconds ``[...]``: 0 where already within ``radius``, inf where not closing.
+        seconds ``[...]``: 0 where touching or closer (``|R| <= radius``), whatever the
+        relative velocity (the convention of :func:`option_ttc`); else inf where not
+        closing.
     """
     rel_pos, rel_vel = np.asarray(rel_pos, float), np.asarray(rel_vel, float)
     dist = np.linalg.norm(rel_pos, axis=-1)
@@ -51,9 +53,10 @@ class MotionModel:
 
     The AV goes from its speed to the option's target speed at constant ``accel`` or
     ``decel`` (uniform speed when they are equal) and keeps it; everyone else keeps their
-    speed and lane. During a lane change, vehicles in the AV's current lane still count
-    for ``change_time``. Collisions are looked for every ``dt`` up to ``horizon`` and
-    timed by linear interpolation between samples (exact for uniform motion).
+    speed and lane. Collisions are looked for every ``dt`` up to ``horizon`` and timed by
+    linear interpolation between samples (exact for uniform motion). During a lane change,
+    vehicles in the AV's current lane still count for collisions timed within
+    ``change_time`` (``<=``, whatever ``dt``: the window applies to the interpolated time).
     """
 
     horizon: float = 10.0
@@ -85,6 +88,19 @@ def option_ttc(
 ) -> np.ndarray:
     """TTC of AVs for every combination of a target speed and a target lane.
 
+    Vehicles are intervals along the road (their lengths); a collision is the first
+    time two intervals touch. Touching or overlapping already (gap <= 0) is TTC 0, a
+    collision now, whatever the relative speed: a safety system treats contact as a
+    collision, the value then cannot flip between 0, noise and inf with float rounding
+    of equal speeds, and it matches :func:`ttc`.
+
+    What the options mean is the caller's: ``merge-v0`` gives each AV the target speeds
+    its slower / idle / faster actions would set (``MDPVehicle``: one speed index below
+    or above the index of its present speed, or its target speed kept), so the "current
+    speed" option is the AV's *target* speed, not its present one as the thesis words it
+    (section 4.3.2): it is where the idle action drives, and they only differ while the
+    AV is still reaching a target it was given.
+
     Args:
         traffic: the scenes.
         lanes: int ``[B, n, L]`` lane slots the ego AVs may drive to.
@@ -104,37 +120,38 @@ def option_ttc(
     xe, ve, le, lane_e = (np.take_along_axis(a, egos, 1)
                           for a in (traffic.x, traffic.v, traffic.length, traffic.lane))  # fmt: skip
     t = np.arange(0.0, model.horizon + model.dt / 2, model.dt)  # [T]
-    # the ego's displacement under each speed option, [B, n, S, T]
+    # the ego's displacement beyond keeping its speed, under each speed option, [B, n, S, T]
     dv = speeds - ve[..., None]
     acc = np.where(dv >= 0, model.accel, -model.decel)
     ramp = np.minimum(t, (dv / acc)[..., None])
-    xe_t = ve[..., None, None] * t + acc[..., None] * ramp * (t - ramp / 2)
-    # others relative to the ego, [B, n, K] and [B, n, K, T]
+    extra = acc[..., None] * ramp * (t - ramp / 2)
+    # others relative to the ego, [B, n, K] and [B, n, K, T]: from relative speeds, so that
+    # at equal speeds a gap stays exactly constant (no float noise at touching distance)
     d0 = traffic.x[:, None, :] - xe[..., None]
     reach = (traffic.length[:, None, :] + le[..., None]) / 2
     seen = traffic.present[:, None, :] & (np.arange(K) != egos[..., None])
     if visible is not None:
         seen &= visible
-    d_other = d0[..., None] + traffic.v[:, None, :, None] * t
-    # which others matter for each lane option, and until when: [B, n, L, K]
+    d_rel = d0[..., None] + (traffic.v[:, None, :] - ve[..., None])[..., None] * t
+    # distances [B, n, S, K, T]; touching (gap 0) counts as a collision
+    dist = np.abs(d_rel[:, :, None] - extra[:, :, :, None, :])
+    hit = (dist <= reach[:, :, None, :, None]) & seen[:, :, None, :, None]
+    first = hit.argmax(-1)  # [B, n, S, K]
+    k = np.maximum(first, 1)
+    d_prev = np.take_along_axis(dist, (k - 1)[..., None], -1)[..., 0]
+    d_hit = np.take_along_axis(dist, k[..., None], -1)[..., 0]
+    r = reach[:, :, None, :]
+    frac = np.clip((d_prev - r) / np.maximum(d_prev - d_hit, 1e-9), 0.0, 1.0)
+    when = np.where(first == 0, 0.0, t[k - 1] + frac * model.dt)
+    when = np.where(hit.any(-1), when, np.inf)  # first contact, whatever the lane option
+    # which others matter for each lane option, and until when: [B, n, L, K]; the window
+    # is applied to the interpolated contact time, so that it does not move with dt
     lane_o = traffic.lane[:, None, None, :]
     in_target = lane_o == lanes[..., None]
     in_current = (lane_o == lane_e[..., None, None]) & (lanes != lane_e[..., None])[..., None]
     until = np.where(in_target, np.inf, np.where(in_current, model.change_time, -1.0))
-    until = np.where(seen[:, :, None, :], until, -1.0)
-    # distances [B, n, S, K, T], then overlap with the time windows [B, n, S, L, K, T]
-    dist = np.abs(d_other[:, :, None] - xe_t[:, :, :, None, :])
-    near = dist < reach[:, :, None, :, None]
-    hit = near[:, :, :, None] & (t < until[:, :, None, :, :, None])
-    first = hit.argmax(-1)  # [B, n, S, L, K]
-    k = np.maximum(first, 1)
-    dist_l = dist[:, :, :, None]  # broadcast over lanes
-    d_prev = np.take_along_axis(dist_l, (k - 1)[..., None], -1)[..., 0]
-    d_hit = np.take_along_axis(dist_l, k[..., None], -1)[..., 0]
-    r = reach[:, :, None, None, :]
-    frac = np.clip((d_prev - r) / np.maximum(d_prev - d_hit, 1e-9), 0.0, 1.0)
-    when = np.where(first == 0, 0.0, t[k - 1] + frac * model.dt)
-    per_vehicle = np.where(hit.any(-1), when, np.inf)
+    when_l = when[:, :, :, None]  # [B, n, S, 1, K]
+    per_vehicle = np.where(when_l <= until[:, :, None], when_l, np.inf)
     out = per_vehicle.min(-1)  # K >= 1: the ego's own row, never seen, is inf
     return np.where(lane_ok[:, :, None, :], out, 0.0)
 
