@@ -3,7 +3,15 @@
 import numpy as np
 import pytest
 
-from swarmdrl.safety import MotionModel, Traffic, option_ttc, safety_check, ttc, ttc_one_hot
+from swarmdrl.safety import (
+    MotionModel,
+    SafetyResult,
+    Traffic,
+    option_ttc,
+    safety_check,
+    ttc,
+    ttc_one_hot,
+)
 
 LEFT, IDLE, RIGHT, FASTER, SLOWER = range(5)
 ACTIONS = np.array([[1, 0], [1, 1], [1, 2], [2, 1], [0, 1]])  # (speed, lane) option
@@ -169,3 +177,137 @@ def test_safety_check_decides_in_ttc_order_and_broadcasts_targets():
     alone = check(traffic([(-15, 25, 0, 5), (30, 0, 1, 5)]), [IDLE], [0], [[20, 25, 30]],
                   ok=[[False, True, True]])  # fmt: skip
     assert not alone.replaced.any()
+
+
+# -- the NumPy implementation the numba kernels replaced, as the reference they must equal
+def reference_option_ttc(traffic, lanes, speeds, lane_ok, visible=None, egos=None, model=MODEL):
+    """:func:`option_ttc` as whole-array NumPy over ``[B, n, S, L, K, T]``."""
+    B, K = traffic.x.shape
+    n = lanes.shape[1]
+    egos = np.broadcast_to(np.arange(n), (B, n)) if egos is None else egos
+    xe, ve, le, lane_e = (np.take_along_axis(a, egos, 1)
+                          for a in (traffic.x, traffic.v, traffic.length, traffic.lane))  # fmt: skip
+    t = np.arange(0.0, model.horizon + model.dt / 2, model.dt)  # [T]
+    # the ego's displacement beyond keeping its speed, under each speed option, [B, n, S, T]
+    dv = speeds - ve[..., None]
+    acc = np.where(dv >= 0, model.accel, -model.decel)
+    ramp = np.minimum(t, (dv / acc)[..., None])
+    extra = acc[..., None] * ramp * (t - ramp / 2)
+    # others relative to the ego, [B, n, K] and [B, n, K, T]: from relative speeds, so that
+    # at equal speeds a gap stays exactly constant (no float noise at touching distance)
+    d0 = traffic.x[:, None, :] - xe[..., None]
+    reach = (traffic.length[:, None, :] + le[..., None]) / 2
+    seen = traffic.present[:, None, :] & (np.arange(K) != egos[..., None])
+    if visible is not None:
+        seen &= visible
+    d_rel = d0[..., None] + (traffic.v[:, None, :] - ve[..., None])[..., None] * t
+    # distances [B, n, S, K, T]; touching (gap 0) counts as a collision
+    dist = np.abs(d_rel[:, :, None] - extra[:, :, :, None, :])
+    hit = (dist <= reach[:, :, None, :, None]) & seen[:, :, None, :, None]
+    first = hit.argmax(-1)  # [B, n, S, K]
+    k = np.maximum(first, 1)
+    d_prev = np.take_along_axis(dist, (k - 1)[..., None], -1)[..., 0]
+    d_hit = np.take_along_axis(dist, k[..., None], -1)[..., 0]
+    r = reach[:, :, None, :]
+    frac = np.clip((d_prev - r) / np.maximum(d_prev - d_hit, 1e-9), 0.0, 1.0)
+    when = np.where(first == 0, 0.0, t[k - 1] + frac * model.dt)
+    when = np.where(hit.any(-1), when, np.inf)  # first contact, whatever the lane option
+    # which others matter for each lane option, and until when: [B, n, L, K]; the window
+    # is applied to the interpolated contact time, so that it does not move with dt
+    lane_o = traffic.lane[:, None, None, :]
+    in_target = lane_o == lanes[..., None]
+    in_current = (lane_o == lane_e[..., None, None]) & (lanes != lane_e[..., None])[..., None]
+    until = np.where(in_target, np.inf, np.where(in_current, model.change_time, -1.0))
+    when_l = when[:, :, :, None]  # [B, n, S, 1, K]
+    per_vehicle = np.where(when_l <= until[:, :, None], when_l, np.inf)
+    out = per_vehicle.min(-1)  # K >= 1: the ego's own row, never seen, is inf
+    return np.where(lane_ok[:, :, None, :], out, 0.0)
+
+
+def reference_safety_check(traffic, actions, active, lanes, speeds, lane_ok, action_options,
+                           threshold, model=MODEL, grid=None):  # fmt: skip
+    """:func:`safety_check` with a Python loop over the ranks around NumPy."""
+    B, N = actions.shape
+    rows = np.arange(B)
+    opt_s, opt_l = action_options[:, 0], action_options[:, 1]
+    if grid is None:
+        grid = reference_option_ttc(traffic, lanes, speeds, lane_ok, model=model)
+    first = grid[..., opt_s, opt_l]
+    ttc0 = np.take_along_axis(first, actions[..., None], -1)[..., 0]
+    order = np.argsort(np.where(active, ttc0, np.inf), axis=1, kind="stable")
+    lane, v = traffic.lane.copy(), traffic.v.astype(float)
+    decided = np.zeros(traffic.present.shape, bool)
+    decided[:, N:] = True  # everything but the AVs is always seen
+    out = SafetyResult(actions.copy(), np.zeros((B, N), bool), ttc0.copy(), ttc0.copy(), order)
+    for rank in range(N):  # sequential by definition: each AV sees those before it
+        ego = order[:, rank]
+        now = Traffic(traffic.x, v, lane, traffic.length, traffic.present)
+        pick = (rows, ego)
+        grid = reference_option_ttc(now, lanes[pick][:, None], speeds[pick][:, None],
+                          lane_ok[pick][:, None], decided[:, None, :], ego[:, None],
+                          model)[:, 0]  # fmt: skip
+        per_action = np.where(lane_ok[pick][:, opt_l], grid[:, opt_s, opt_l], -np.inf)
+        chosen = actions[pick]
+        t_chosen = grid[rows, opt_s[chosen], opt_l[chosen]]
+        best = per_action.argmax(-1)
+        swap = active[pick] & (t_chosen < threshold) & (per_action[rows, best] > t_chosen)
+        new = np.where(swap, best, chosen)
+        out.actions[pick], out.replaced[pick] = new, swap
+        out.ttc_chosen[pick] = t_chosen
+        out.ttc_executed[pick] = grid[rows, opt_s[new], opt_l[new]]
+        decided[pick] = active[pick]
+        lane[pick] = np.where(active[pick], lanes[pick][rows, opt_l[new]], lane[pick])
+        v[pick] = np.where(active[pick], speeds[pick][rows, opt_s[new]], v[pick])
+    return out
+
+
+def random_scenes(rng, B=64, N=6, K=16):
+    """Random scenes with stopped vehicles, absent rows, exactly touching pairs at equal
+    speeds and AVs mid-transition between target speeds."""
+    x = np.round(rng.uniform(0, 300, (B, K)), 1)
+    v = np.where(rng.random((B, K)) < 0.2, 0.0, rng.uniform(15, 30, (B, K)))
+    length = rng.choice([4.0, 5.0, 6.0], (B, K))
+    touch = rng.random(B) < 0.3  # row 1 bumper to bumper behind AV 0, same speed
+    x[touch, 1] = x[touch, 0] - (length[touch, 0] + length[touch, 1]) / 2
+    v[touch, 1] = v[touch, 0]
+    lane = rng.integers(0, 3, (B, K))
+    lane[touch, 1] = lane[touch, 0]
+    scene = Traffic(x, v, lane, length, rng.random((B, K)) < 0.9)
+    lanes = lane[:, :N, None] + np.array([-1, 0, 1])
+    ok = (lanes >= 0) & (lanes <= 2)
+    speeds = np.stack([np.clip(v[:, :N] + d, 0, 30) for d in (-5, 0, 5)], -1)
+    speeds[:, :, 1] = rng.choice([20.0, 25.0, 30.0], (B, N))  # target speeds
+    return scene, lanes, speeds, ok
+
+
+@pytest.mark.parametrize(
+    "model", [MODEL, MotionModel(dt=0.25, horizon=5.0), MotionModel(dt=0.07, change_time=0.5)]
+)
+def test_numba_kernels_equal_the_numpy_reference_on_random_scenes(model):
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        scene, lanes, speeds, ok = random_scenes(rng)
+        B, K = scene.x.shape
+        N = lanes.shape[1]
+        grid = option_ttc(scene, lanes, speeds, ok, model=model)
+        np.testing.assert_array_equal(grid, reference_option_ttc(scene, lanes, speeds, ok,
+                                                                 model=model))  # fmt: skip
+        assert np.isfinite(grid).any() and np.isinf(grid).any() and (grid == 0).any()
+        # a subset of egos, seeing a random subset of vehicles
+        egos = np.stack([rng.permutation(N)[:3] for _ in range(B)])
+        sub = [np.take_along_axis(a, egos[..., None], 1) for a in (lanes, speeds, ok)]
+        visible = rng.random((B, 3, K)) < 0.7
+        np.testing.assert_array_equal(
+            option_ttc(scene, *sub, visible, egos, model),
+            reference_option_ttc(scene, *sub, visible, egos, model),
+        )
+        actions = rng.integers(0, 5, (B, N))
+        active = scene.present[:, :N] & (rng.random((B, N)) < 0.9)
+        for threshold in (1.0, 3.0, 9.0):
+            res = safety_check(scene, actions, active, lanes, speeds, ok, ACTIONS, threshold,
+                               model)  # fmt: skip
+            ref = reference_safety_check(scene, actions, active, lanes, speeds, ok, ACTIONS,
+                                         threshold, model)  # fmt: skip
+            for field in ("actions", "replaced", "ttc_chosen", "ttc_executed", "order"):
+                np.testing.assert_array_equal(getattr(res, field), getattr(ref, field), field)
+            assert res.replaced.any()

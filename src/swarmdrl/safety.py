@@ -3,9 +3,10 @@
 Nothing here knows a simulator: vehicles are arrays, batched over ``B`` scenes of ``K``
 vehicles (rows ``0 .. N-1`` of each scene are the autonomous vehicles, the AVs), with
 lanes as integer slots (a lane change moves one slot) and positions along the road.
-Every function is vectorised over scenes, AVs, options and vehicles with NumPy; the
-only Python loop is the one over the ``N`` ranks of Algorithm 5, which is sequential by
-definition (each AV sees the decisions of the AVs before it).
+:func:`option_ttc` and :func:`safety_check` are numba loops over scenes, AVs, options and
+vehicles, each vehicle's time scan stopping at its first contact; Algorithm 5's loop over
+the ``N`` ranks is sequential by definition (each AV sees the decisions of those before
+it).
 
 * :func:`ttc`: Eq. 4.1 for two vehicles in the plane, at constant velocities.
 * :func:`option_ttc`: the TTC of each AV if it drives to a lane at a target speed,
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 
@@ -77,6 +79,114 @@ class Traffic:
     present: np.ndarray  # bool: on the road (absent rows are ignored)
 
 
+@nb.njit(cache=True)
+def _contact(d0: float, dv: float, reach: float, extra: np.ndarray, t: np.ndarray,
+             dt: float, t_end: float) -> float:  # fmt: skip
+    """First time (s) the gap ``|d0 + dv t - extra[t]| - reach`` (m) closes to <= 0 at the
+    samples ``t``, linearly interpolated between the last sample apart and the first in
+    contact; 0 if in contact at ``t = 0``; inf if none before a sample past ``t_end``."""
+    prev = 0.0
+    for j in range(t.shape[0]):
+        if j > 0 and t[j - 1] > t_end:  # a contact found now would be timed after t_end
+            break
+        d = abs(d0 + dv * t[j] - extra[j])
+        if d <= reach:
+            if j == 0:
+                return 0.0
+            frac = min(max((prev - reach) / max(prev - d, 1e-9), 0.0), 1.0)
+            return t[j - 1] + frac * dt
+        prev = d
+    return np.inf
+
+
+@nb.njit(cache=True)
+def _may_touch(d0: float, dv: float, reach: float, acc: float, t_ramp: float,
+               t_last: float) -> bool:  # fmt: skip
+    """Whether the gap of :func:`_contact` can close at all within ``[0, t_last]`` s: the
+    range of the relative position (quadratic while the ego's speed ramps for ``t_ramp``
+    s at ``acc`` m/s^2, then linear) meets ``[-reach, reach]``. A bound taken at the
+    pieces' ends and the quadratic's extremum, with a margin for rounding, so that
+    skipping the scan where it is False changes nothing."""
+    lo = hi = d0
+    t_end = min(t_ramp, t_last)
+    t_ext = dv / acc  # where the relative speed dv - acc t vanishes
+    for t in (t_end, t_last, min(max(t_ext, 0.0), t_end)):
+        r = min(t, t_ramp)
+        f = d0 + dv * t - acc * r * (t - r / 2)
+        lo, hi = min(lo, f), max(hi, f)
+    return lo <= reach + 1e-6 and hi >= -reach - 1e-6
+
+
+@nb.njit(cache=True)
+def _ego_option_ttc(x, v, lane, length, seen, ego, lanes, speeds, lane_ok, t, dt, accel,
+                    decel, change_time, extra, out):  # fmt: skip
+    """:func:`option_ttc` of one ego in one scene: vehicles ``[K]`` (``seen``: bool, which
+    it takes into account besides itself), its options ``lanes [L]``, ``speeds [S]``,
+    ``lane_ok [L]``; writes ``out [S, L]`` (s), using ``extra [T]`` as scratch."""
+    xe, ve, lane_e = x[ego], v[ego], lane[ego]
+    for s in range(speeds.shape[0]):
+        # the ego's displacement beyond keeping its speed, m; gaps come from relative
+        # speeds so that at equal speeds a gap stays exactly constant (no float noise)
+        dv = speeds[s] - ve
+        acc = accel if dv >= 0 else -decel
+        t_ramp = dv / acc
+        for j in range(t.shape[0]):
+            ramp = min(t[j], t_ramp)
+            extra[j] = acc * ramp * (t[j] - ramp / 2)
+        out[s, :] = np.inf
+        for k in range(x.shape[0]):
+            if k == ego or not seen[k]:
+                continue
+            # the lane options this vehicle matters for: its lane as the target (always),
+            # or the ego's current lane while changing lanes (for change_time)
+            target = current = False
+            for q in range(lanes.shape[0]):
+                if lanes[q] == lane[k]:
+                    target = True
+                elif lane[k] == lane_e:
+                    current = True
+            if not (target or current):
+                continue
+            reach = (length[k] + length[ego]) / 2
+            if not _may_touch(x[k] - xe, v[k] - ve, reach, acc, t_ramp, t[-1]):
+                continue
+            when = _contact(x[k] - xe, v[k] - ve, reach, extra, t, dt,
+                            np.inf if target else change_time)  # fmt: skip
+            for q in range(lanes.shape[0]):
+                if lanes[q] == lane[k] or (lane[k] == lane_e and when <= change_time):
+                    out[s, q] = min(out[s, q], when)
+    for q in range(lanes.shape[0]):
+        if not lane_ok[q]:
+            out[:, q] = 0.0
+
+
+@nb.njit(cache=True)
+def _option_ttc_batch(x, v, lane, length, present, visible, egos, lanes, speeds, lane_ok,
+                      t, dt, accel, decel, change_time, out):  # fmt: skip
+    """:func:`_ego_option_ttc` for every scene ``b`` and ego ``i``: ``out [B, n, S, L]``."""
+    extra = np.empty(t.shape[0])
+    seen = np.empty(x.shape[1], np.bool_)
+    for b in range(x.shape[0]):
+        for i in range(egos.shape[1]):
+            for k in range(x.shape[1]):
+                seen[k] = present[b, k] and visible[b, i, k]
+            _ego_option_ttc(x[b], v[b], lane[b], length[b], seen, egos[b, i], lanes[b, i],
+                            speeds[b, i], lane_ok[b, i], t, dt, accel, decel, change_time,
+                            extra, out[b, i])  # fmt: skip
+
+
+def _samples(model: MotionModel) -> np.ndarray:
+    """The prediction's sample times ``[T]``, s: 0, dt, ... up to the horizon included."""
+    return np.arange(0.0, model.horizon + model.dt / 2, model.dt)
+
+
+def _arrays(traffic: Traffic) -> tuple[np.ndarray, ...]:
+    """The kernels' contiguous arrays of ``traffic`` (one dtype each: one compilation)."""
+    return tuple(np.ascontiguousarray(a, dtype) for a, dtype in (
+        (traffic.x, np.float64), (traffic.v, np.float64), (traffic.lane, np.int64),
+        (traffic.length, np.float64), (traffic.present, np.bool_)))  # fmt: skip
+
+
 def option_ttc(
     traffic: Traffic,
     lanes: np.ndarray,
@@ -117,43 +227,14 @@ def option_ttc(
     B, K = traffic.x.shape
     n = lanes.shape[1]
     egos = np.broadcast_to(np.arange(n), (B, n)) if egos is None else egos
-    xe, ve, le, lane_e = (np.take_along_axis(a, egos, 1)
-                          for a in (traffic.x, traffic.v, traffic.length, traffic.lane))  # fmt: skip
-    t = np.arange(0.0, model.horizon + model.dt / 2, model.dt)  # [T]
-    # the ego's displacement beyond keeping its speed, under each speed option, [B, n, S, T]
-    dv = speeds - ve[..., None]
-    acc = np.where(dv >= 0, model.accel, -model.decel)
-    ramp = np.minimum(t, (dv / acc)[..., None])
-    extra = acc[..., None] * ramp * (t - ramp / 2)
-    # others relative to the ego, [B, n, K] and [B, n, K, T]: from relative speeds, so that
-    # at equal speeds a gap stays exactly constant (no float noise at touching distance)
-    d0 = traffic.x[:, None, :] - xe[..., None]
-    reach = (traffic.length[:, None, :] + le[..., None]) / 2
-    seen = traffic.present[:, None, :] & (np.arange(K) != egos[..., None])
-    if visible is not None:
-        seen &= visible
-    d_rel = d0[..., None] + (traffic.v[:, None, :] - ve[..., None])[..., None] * t
-    # distances [B, n, S, K, T]; touching (gap 0) counts as a collision
-    dist = np.abs(d_rel[:, :, None] - extra[:, :, :, None, :])
-    hit = (dist <= reach[:, :, None, :, None]) & seen[:, :, None, :, None]
-    first = hit.argmax(-1)  # [B, n, S, K]
-    k = np.maximum(first, 1)
-    d_prev = np.take_along_axis(dist, (k - 1)[..., None], -1)[..., 0]
-    d_hit = np.take_along_axis(dist, k[..., None], -1)[..., 0]
-    r = reach[:, :, None, :]
-    frac = np.clip((d_prev - r) / np.maximum(d_prev - d_hit, 1e-9), 0.0, 1.0)
-    when = np.where(first == 0, 0.0, t[k - 1] + frac * model.dt)
-    when = np.where(hit.any(-1), when, np.inf)  # first contact, whatever the lane option
-    # which others matter for each lane option, and until when: [B, n, L, K]; the window
-    # is applied to the interpolated contact time, so that it does not move with dt
-    lane_o = traffic.lane[:, None, None, :]
-    in_target = lane_o == lanes[..., None]
-    in_current = (lane_o == lane_e[..., None, None]) & (lanes != lane_e[..., None])[..., None]
-    until = np.where(in_target, np.inf, np.where(in_current, model.change_time, -1.0))
-    when_l = when[:, :, :, None]  # [B, n, S, 1, K]
-    per_vehicle = np.where(when_l <= until[:, :, None], when_l, np.inf)
-    out = per_vehicle.min(-1)  # K >= 1: the ego's own row, never seen, is inf
-    return np.where(lane_ok[:, :, None, :], out, 0.0)
+    visible = np.ones((B, n, K), bool) if visible is None else visible
+    out = np.empty((B, n, speeds.shape[2], lanes.shape[2]))
+    _option_ttc_batch(*_arrays(traffic), np.ascontiguousarray(visible, np.bool_),
+                      np.ascontiguousarray(egos, np.int64), np.ascontiguousarray(lanes, np.int64),
+                      np.ascontiguousarray(speeds, np.float64),
+                      np.ascontiguousarray(lane_ok, np.bool_), _samples(model), model.dt,
+                      model.accel, model.decel, model.change_time, out)  # fmt: skip
+    return out
 
 
 def ttc_one_hot(ttc_s: np.ndarray, bins: int = 10, bin_s: float = 1.0) -> np.ndarray:
@@ -173,6 +254,45 @@ class SafetyResult:
     ttc_chosen: np.ndarray  # s: TTC of the policy's action when the AV's turn came
     ttc_executed: np.ndarray  # s: TTC of the executed action, same scene (>= ttc_chosen)
     order: np.ndarray  # int: AV rows in the order they decided (lowest first TTC first)
+
+
+@nb.njit(cache=True)
+def _safety_batch(x, v, lane, length, present, actions, active, lanes, speeds, lane_ok,
+                  opt_s, opt_l, threshold, order, t, dt, accel, decel, change_time,
+                  out_actions, replaced, ttc_chosen, ttc_executed):  # fmt: skip
+    """Step 2 of :func:`safety_check` for every scene ``b``, writing its ``[B, N]``
+    outputs; ``order [B, N]`` is step 1's. Sequential over the ranks by definition: each
+    AV sees the decisions of those before it."""
+    B, N = actions.shape
+    extra = np.empty(t.shape[0])
+    grid = np.empty((speeds.shape[2], lanes.shape[2]))
+    for b in range(B):
+        lane_b, v_b = lane[b].copy(), v[b].copy()  # AVs' broadcast target lanes and speeds
+        decided = np.zeros(x.shape[1], np.bool_)
+        decided[N:] = True  # everything but the AVs is always seen
+        for k in range(x.shape[1]):
+            decided[k] &= present[b, k]
+        for rank in range(N):
+            ego = order[b, rank]
+            _ego_option_ttc(x[b], v_b, lane_b, length[b], decided, ego, lanes[b, ego],
+                            speeds[b, ego], lane_ok[b, ego], t, dt, accel, decel,
+                            change_time, extra, grid)  # fmt: skip
+            chosen = actions[b, ego]
+            t_chosen = grid[opt_s[chosen], opt_l[chosen]]
+            best, t_best = 0, -np.inf  # the first action of the highest TTC
+            for a in range(opt_s.shape[0]):
+                t_a = grid[opt_s[a], opt_l[a]] if lane_ok[b, ego, opt_l[a]] else -np.inf
+                if t_a > t_best:
+                    best, t_best = a, t_a
+            swap = active[b, ego] and t_chosen < threshold and t_best > t_chosen
+            new = best if swap else chosen
+            out_actions[b, ego], replaced[b, ego] = new, swap
+            ttc_chosen[b, ego] = t_chosen
+            ttc_executed[b, ego] = grid[opt_s[new], opt_l[new]]
+            if active[b, ego]:
+                decided[ego] = present[b, ego]
+                lane_b[ego] = lanes[b, ego, opt_l[new]]
+                v_b[ego] = speeds[b, ego, opt_s[new]]
 
 
 def safety_check(
@@ -209,35 +329,18 @@ def safety_check(
         grid: :func:`option_ttc` of this scene and these options, ``[B, N, S, L]``, if
             already computed (a TTC observation): saves step 1's computation.
     """
-    B, N = actions.shape
-    rows = np.arange(B)
-    opt_s, opt_l = action_options[:, 0], action_options[:, 1]
     if grid is None:
         grid = option_ttc(traffic, lanes, speeds, lane_ok, model=model)
-    first = grid[..., opt_s, opt_l]
-    ttc0 = np.take_along_axis(first, actions[..., None], -1)[..., 0]
+    opt_s, opt_l = action_options[:, 0], action_options[:, 1]
+    ttc0 = np.take_along_axis(grid[..., opt_s, opt_l], actions[..., None], -1)[..., 0]
     order = np.argsort(np.where(active, ttc0, np.inf), axis=1, kind="stable")
-    lane, v = traffic.lane.copy(), traffic.v.astype(float)
-    decided = np.zeros(traffic.present.shape, bool)
-    decided[:, N:] = True  # everything but the AVs is always seen
-    out = SafetyResult(actions.copy(), np.zeros((B, N), bool), ttc0.copy(), ttc0.copy(), order)
-    for rank in range(N):  # sequential by definition: each AV sees those before it
-        ego = order[:, rank]
-        now = Traffic(traffic.x, v, lane, traffic.length, traffic.present)
-        pick = (rows, ego)
-        grid = option_ttc(now, lanes[pick][:, None], speeds[pick][:, None],
-                          lane_ok[pick][:, None], decided[:, None, :], ego[:, None],
-                          model)[:, 0]  # fmt: skip
-        per_action = np.where(lane_ok[pick][:, opt_l], grid[:, opt_s, opt_l], -np.inf)
-        chosen = actions[pick]
-        t_chosen = grid[rows, opt_s[chosen], opt_l[chosen]]
-        best = per_action.argmax(-1)
-        swap = active[pick] & (t_chosen < threshold) & (per_action[rows, best] > t_chosen)
-        new = np.where(swap, best, chosen)
-        out.actions[pick], out.replaced[pick] = new, swap
-        out.ttc_chosen[pick] = t_chosen
-        out.ttc_executed[pick] = grid[rows, opt_s[new], opt_l[new]]
-        decided[pick] = active[pick]
-        lane[pick] = np.where(active[pick], lanes[pick][rows, opt_l[new]], lane[pick])
-        v[pick] = np.where(active[pick], speeds[pick][rows, opt_s[new]], v[pick])
+    out = SafetyResult(np.array(actions, np.int64), np.zeros(actions.shape, bool), ttc0.copy(),
+                       ttc0.copy(), order)  # fmt: skip
+    _safety_batch(*_arrays(traffic), np.ascontiguousarray(actions, np.int64),
+                  np.ascontiguousarray(active, np.bool_), np.ascontiguousarray(lanes, np.int64),
+                  np.ascontiguousarray(speeds, np.float64), np.ascontiguousarray(lane_ok, np.bool_),
+                  np.ascontiguousarray(opt_s, np.int64), np.ascontiguousarray(opt_l, np.int64),
+                  float(threshold), order, _samples(model), model.dt, model.accel, model.decel,
+                  model.change_time, out.actions, out.replaced, out.ttc_chosen,
+                  out.ttc_executed)  # fmt: skip
     return out
