@@ -17,6 +17,8 @@ def bench_env(
 
     Actions are drawn before timing (a pool of 64 batches, cycled) so only the
     environment is measured: physics, sensors, observations, rewards, auto-resets.
+    ``seconds`` is wall time; ``cpu_seconds`` this process's CPU time, the fairer
+    measure on a core shared with other jobs (``*_per_s`` rates are per wall second).
     """
     if steps < 1:
         raise ValueError(f"steps: got {steps}, allowed: an integer >= 1")
@@ -27,11 +29,11 @@ def bench_env(
     for i in range(warmup):
         env.step(pool[i % 64])
     active = 0
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     for i in range(steps):
         active += int(env.active.sum())
         env.step(pool[i % 64])
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     env.close()
     return {
         "env": env.env_id,
@@ -39,6 +41,7 @@ def bench_env(
         "num_agents": env.num_agents,
         "steps": steps,
         "seconds": dt,
+        "cpu_seconds": cpu,
         "env_steps_per_s": num_envs * steps / dt,
         "agent_steps_per_s": num_envs * env.num_agents * steps / dt,
         "active_agent_steps_per_s": active / dt,
