@@ -23,13 +23,20 @@ EPISODES = 20
 METRICS = ("arrivals", "collisions", "missed", "speed", "replaced")
 
 
+def rule(obs: np.ndarray) -> np.ndarray:
+    """Actions ``[E, N, 1]`` from TTC observations ``[E, N, 3, 3, 10]``: lane right (2)
+    where that lane exists and no collision is predicted there at the current speed,
+    else idle (1)."""
+    right_free = obs[:, :, 1, 2].sum(-1) == 0  # current speed, right lane: no bin set
+    return np.where(right_free, 2, 1)[..., None]
+
+
 def run(task: str, safety: float | None) -> dict[str, float]:
     env = make("merge", num_envs=4, seed=1, task=task, obs="ttc", safety=safety)
     obs, _ = env.reset(seed=1)
     rows: list[dict[str, float]] = []
     while len(rows) < EPISODES:
-        right_free = obs[:, :, 1, 2].sum(-1) == 0  # current speed, right lane: no bin set
-        obs, _, _, _, info = env.step(np.where(right_free, 2, 1)[..., None])
+        obs, _, _, _, info = env.step(rule(obs))
         if "_episode" in info:
             rows += [{k: float(info["episode_metrics"][k][e]) for k in METRICS}
                      for e in np.flatnonzero(info["_episode"])]  # fmt: skip
