@@ -31,3 +31,10 @@ def test_reproduce_merge_writes_curves_sweep_and_thesis_table(tmp_path):
     with (tmp_path / "ch4-simple-quick-ttc_scs" / "seed_0" / "updates.csv").open() as f:
         assert max(float(row["replaced_frac"]) for row in csv.DictReader(f)) > 0
     assert (report / "sweep.csv").read_text().count("\n") == len(THRESHOLDS) + 1
+    # controllers trained on the fast backend behave the same on highway-env's
+    ref = list(csv.DictReader((report / "reference.csv").open()))
+    assert {(r["method"], r["backend"]) for r in ref} == {
+        (m, b) for m in METHODS for b in ("fast", "highway")
+    }
+    assert all(r["identical"] == r["episodes"] == "2" for r in ref)
+    assert "| TTC + Safety Check | collisions |" in md and "2 / 2 | agree |" in md

@@ -15,6 +15,7 @@ the 3-s controller under each threshold (no extra training).
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 from typing import Any
 
@@ -56,10 +57,13 @@ TASK_STEPS = {"simple": 300_000, "hard": 500_000}  # thesis section 4.3.1
 PRESETS: dict[str, dict[str, Any]] = {
     # the whole pipeline in minutes: 8 environments on the fast backend, a tiny budget
     "quick": {"overrides": ["env.num_envs=8", 'env.params.backend="fast"'],
-              "steps": {"simple": 15_000, "hard": 15_000}, "seeds": 2, "sweep_episodes": 10, "sweep_training": False},
-    # the thesis: 32 environments, 3e5 / 5e5 agent-steps, 10 seeds, a controller per threshold
-    "full": {"overrides": [], "steps": TASK_STEPS, "seeds": 10, "sweep_episodes": 50,
-             "sweep_training": True},
+              "steps": {"simple": 15_000, "hard": 15_000}, "seeds": 2,
+              "sweep_episodes": 10, "sweep_training": False, "reference_episodes": 2},
+    # the thesis: 32 environments, 3e5 / 5e5 agent-steps, 10 seeds, a controller per
+    # threshold; trained on the fast backend, every final controller also evaluated on the
+    # highway-env one (the reference)
+    "full": {"overrides": ['env.params.backend="fast"'], "steps": TASK_STEPS, "seeds": 10,
+             "sweep_episodes": 50, "sweep_training": True, "reference_episodes": 20},
 }  # fmt: skip
 
 
@@ -121,11 +125,79 @@ def reproduce(part: str, req: Request) -> Outcome:
     fig_sweep(rows, report)
     finals = {m: [final_values(r) for r in find_runs(groups[m])] for m in METHODS}
     md = summary_markdown(task, preset, seeds, finals, rows, cfgs, bool(sweep))
+    if cfgs["ttc_scs"].env.params.get("backend", "highway") != "highway":
+        reference = reference_check({m: find_runs(groups[m]) for m in METHODS},
+                                    pre["reference_episodes"], req.workers)  # fmt: skip
+        write_csv(report / "reference.csv", reference, list(reference[0]))
+        md += reference_markdown(reference)
     write_text(report / "chapter4.md", md)
     return Outcome(report, report / "chapter4.md", thesis_rows(task, finals, rows),
                    [report / "curves.png", report / "sweep.png"],
                    describe_budget(cfgs["ttc_scs"], seeds, f"{len(METHODS)} methods, "
                                    f"backend {cfgs['ttc_scs'].env.params.get('backend', 'highway')}"))  # fmt: skip
+
+
+def _reference_job(job: tuple[str, str, int]) -> list[dict[str, float]]:
+    """A run's final controller, greedy, ``episodes`` episodes on ``backend``: the
+    per-episode metrics."""
+    import torch
+
+    from swarmdrl.experiments.evaluate import evaluate_run
+
+    torch.set_num_threads(1)
+    run_dir, backend, episodes = job
+    evaluate_run(Path(run_dir), episodes, "final", num_envs=min(episodes, 10),
+                 env_params={"backend": backend}, tag=f"_{backend}")  # fmt: skip
+    with open(Path(run_dir) / f"eval_final_{backend}.csv") as f:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def reference_check(runs: dict[str, list[Path]], episodes: int, workers: int
+                    ) -> list[dict[str, Any]]:  # fmt: skip
+    """Every method's final controllers on the fast backend they trained on and on the
+    highway-env reference, the same seeds (so the same scenes): per method and backend,
+    each metric's mean and 95% half-width over all episodes, and how many episodes ended
+    with the same metrics on both."""
+    backends = ("fast", "highway")
+    jobs = [(str(r), b, episodes) for m in METHODS for r in runs[m] for b in backends]
+    results = iter(get_executor("process", workers).map(_reference_job, jobs))
+    rows = []
+    for m in METHODS:
+        eps: dict[str, list[dict[str, float]]] = {b: [] for b in backends}
+        for _ in runs[m]:
+            for b in backends:
+                eps[b] += next(results)
+        same = sum(a == b for a, b in zip(eps["fast"], eps["highway"], strict=True))
+        for b in backends:
+            row: dict[str, Any] = {"method": m, "backend": b, "episodes": len(eps[b]),
+                                   "identical": same}  # fmt: skip
+            for metric in METRICS:
+                v = np.array([e[metric] for e in eps[b]])
+                half = 1.96 * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
+                row[f"{metric}_mean"], row[f"{metric}_ci95"] = float(v.mean()), float(half)
+            rows.append(row)
+    return rows
+
+
+def reference_markdown(rows: list[dict[str, Any]]) -> str:
+    """The reference check's table for ``chapter4.md``."""
+    lines = ["", "Reference check: each method's final controllers (every seed, greedy, the "
+             "same seeds on both) on the fast backend they trained on and on highway-env's; "
+             "means ± 95% half-widths over all episodes; agree: the difference is within "
+             "the two half-widths combined.", "",
+             "| method | metric | fast | highway | identical episodes | verdict |",
+             "|---|---|---|---|---|---|"]  # fmt: skip
+    for m in METHODS:
+        f, h = (next(r for r in rows if r["method"] == m and r["backend"] == b)
+                for b in ("fast", "highway"))  # fmt: skip
+        for metric in METRICS:
+            a, b = f[f"{metric}_mean"], h[f"{metric}_mean"]
+            ca, cb = f[f"{metric}_ci95"], h[f"{metric}_ci95"]
+            agree = abs(a - b) <= np.hypot(ca, cb) + 1e-12
+            lines.append(f"| {LABELS[m]} | {metric} | {a:.2f} ± {ca:.2f} | {b:.2f} ± {cb:.2f} | "
+                         f"{f['identical']} / {f['episodes']} | "
+                         f"{'agree' if agree else f'differ by {a - b:+.2f}'} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
 
 
 def thesis_rows(task: str, finals: dict[str, list[dict[str, float]]],
