@@ -11,6 +11,13 @@ from stable_baselines3.common.vec_env import VecMonitor
 
 from swarmdrl.envs import make_pettingzoo
 
+
+@pytest.fixture(autouse=True)
+def sb3_logs_in_tmp_path(tmp_path, monkeypatch):
+    """SB3's logger makes a folder per model (default: the system's temp folder)."""
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path / "sb3"))
+
+
 # small and short: each run takes seconds
 ENVS = {
     "reach": ("reach", {"num_agents": 4, "max_steps": 20}),
