@@ -1,4 +1,5 @@
-"""merge-v0 on highway-env: protocol, accounting, routes, dead-locks and TTC features."""
+"""merge-v0: protocol on both backends; accounting, routes, dead-locks on highway-env's
+objects; TTC features (tests/test_merge_fast.py checks the fast backend against it)."""
 
 import json
 
@@ -18,12 +19,13 @@ def idle(env):
     return np.full((env.num_envs, env.num_agents, 1), IDLE)
 
 
+@pytest.mark.parametrize("backend", ["fast", "highway"])
 @pytest.mark.parametrize(
     "params",
     [{"obs": "kinematic"}, {"obs": "ttc", "safety": 3.0}, {"task": "hard", "obs": "ttc"}],
 )
-def test_merge_follows_the_batched_protocol(params):
-    env = make("merge", num_envs=2, seed=0, **params)
+def test_merge_follows_the_batched_protocol(params, backend):
+    env = make("merge", num_envs=2, seed=0, backend=backend, **params)
     n = 8 if params.get("task") == "hard" else 4
     assert env.num_agents == n and env.action_space.nvec.tolist() == [5]
     shape = (16, 5) if params["obs"] == "kinematic" else (3, 3, 10)
@@ -31,8 +33,10 @@ def test_merge_follows_the_batched_protocol(params):
     check_batched_env(env, steps=25)
 
 
-def test_merge_pettingzoo_form_passes_the_parallel_api_test():
-    parallel_api_test(make_pettingzoo("merge", seed=0, obs="ttc", safety=3.0), num_cycles=40)
+@pytest.mark.parametrize("backend", ["fast", "highway"])
+def test_merge_pettingzoo_form_passes_the_parallel_api_test(backend):
+    env = make_pettingzoo("merge", seed=0, obs="ttc", safety=3.0, backend=backend)
+    parallel_api_test(env, num_cycles=40)
 
 
 def test_same_seed_same_episodes():
@@ -51,7 +55,7 @@ def test_same_seed_same_episodes():
 
 
 def test_each_av_crashes_arrives_or_misses_the_exit_on_its_own():
-    env = make("merge", num_envs=1, seed=0, num_agents=3, num_evs=0)
+    env = make("merge", num_envs=1, seed=0, backend="highway", num_agents=3, num_evs=0)
     env.place(0, [Placement(("d", "e", 2), 20.0, 25.0),  # on the exit lane: arrives
                   Placement(("b", "c", 2), 40.0, 25.0),  # merge lane, 36 m from its end
                   Placement(("c", "d", 0), 100.0, 25.0)], [])  # fmt: skip
@@ -82,7 +86,7 @@ def test_each_av_crashes_arrives_or_misses_the_exit_on_its_own():
 
 
 def test_environmental_vehicles_stay_on_the_highway_or_take_the_off_ramp_as_routed():
-    env = make("merge", num_envs=1, seed=0, num_agents=1, num_evs=2)
+    env = make("merge", num_envs=1, seed=0, backend="highway", num_agents=1, num_evs=2)
     env.place(0, [Placement(("a", "b", 0), 0.0, 20.0)],
               [Placement(("c", "d", 0), 20.0, 25.0, exits=True),
                Placement(("c", "d", 1), 60.0, 25.0, exits=False)])  # fmt: skip
@@ -101,7 +105,7 @@ def test_environmental_vehicles_stay_on_the_highway_or_take_the_off_ramp_as_rout
 
 def test_a_stopped_car_gets_around_the_obstacles_where_highway_env_idm_dead_locks(monkeypatch):
     def run():
-        env = make("merge", num_envs=1, seed=0, task="hard", num_agents=1, num_evs=2)
+        env = make("merge", num_envs=1, seed=0, backend="highway", task="hard", num_agents=1, num_evs=2)
         # the AV far behind; two cars stopped at IDM's jam distance behind the hard task's
         # obstacle (x = 380, main lane 0) and the merge lane's end (x = 310)
         env.place(0, [Placement(("a", "b", 0), 0.0, 20.0)],

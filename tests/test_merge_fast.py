@@ -137,7 +137,7 @@ def test_av_crash_is_highway_envs():
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_random_hard_scenes_under_random_actions_are_highway_envs(seed):
-    env = make("merge", num_envs=1, seed=seed, task="hard")
+    env = make("merge", num_envs=1, seed=seed, task="hard", backend="highway")
     sim = env.sim.sims[0]
     run_both(sim, np.random.default_rng(seed).integers(0, 5, (12, 8)))
 

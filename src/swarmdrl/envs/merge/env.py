@@ -63,7 +63,7 @@ class MergeParams:
 
     task: Literal["simple", "hard"] = param("simple", doc="thesis task: 'simple' or 'hard'")
     backend: Literal["highway", "fast"] = param(
-        "highway", doc="simulator: highway-env (reference) or our vectorised one"
+        "fast", doc="simulator: our vectorised one, or highway-env (the reference)"
     )
     obs: Literal["kinematic", "ttc"] = param("kinematic", doc="16 x 5 kinematics or 3 x 3 x 10 TTC")
     safety: float | None = param(None, gt=0, doc="Safety Check threshold, s (None: off)")
