@@ -105,7 +105,9 @@ def test_environmental_vehicles_stay_on_the_highway_or_take_the_off_ramp_as_rout
 
 def test_a_stopped_car_gets_around_the_obstacles_where_highway_env_idm_dead_locks(monkeypatch):
     def run():
-        env = make("merge", num_envs=1, seed=0, backend="highway", task="hard", num_agents=1, num_evs=2)
+        env = make(
+            "merge", num_envs=1, seed=0, backend="highway", task="hard", num_agents=1, num_evs=2
+        )
         # the AV far behind; two cars stopped at IDM's jam distance behind the hard task's
         # obstacle (x = 380, main lane 0) and the merge lane's end (x = 310)
         env.place(0, [Placement(("a", "b", 0), 0.0, 20.0)],
