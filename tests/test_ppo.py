@@ -101,6 +101,15 @@ def test_trainer_learns_from_executed_actions_and_counts_replacements():
     assert ppo.learn()["replaced_frac"] == frac
 
 
+def test_learning_from_proposed_actions_keeps_the_policys_own_and_still_counts():
+    env = ReplaceBranch0(CounterEnv(num_envs=4, num_agents=3, nvec=(2, 3)))
+    ppo = PPO(env, PPOConfig(num_steps=16, learn_from="proposed"), seed=0)
+    ppo.collect()
+    buf = ppo.buf
+    assert 0.3 < (buf.actions[..., 0] == 1).mean() < 0.7  # sampled, not replaced by 0
+    assert 0.3 < buf.stats["replaced_frac"] < 0.7
+
+
 class VoteAndBonus(BatchedWrapper):
     """A curriculum stand-in: one extra action branch (a vote among 4 lessons) and a
     bonus of 10 on an episode's last step, kept out of the reported episode reward."""

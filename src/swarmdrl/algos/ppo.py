@@ -10,7 +10,9 @@ its own trajectory for GAE. Read top to bottom:
    head, with a shared trunk or separate actor and critic networks.
 3. :meth:`PPO.collect`: ``num_steps`` steps of all ``M`` agents; inactive agents are
    masked out; if the environment replaced actions (``info["executed_action"]``, a safety
-   layer) the executed actions are stored and learnt from; value bootstrapping on
+   layer) the executed actions are stored and learnt from (``learn_from="proposed"``: the
+   policy's own; under "executed" a policy can drift onto proposals the layer always
+   replaces, which then cost nothing); value bootstrapping on
    truncation from ``info["final_obs"]``.
 4. :meth:`PPO.learn`: GAE, then clipped-objective epochs over shuffled minibatches of
    the active samples only.
@@ -58,6 +60,11 @@ class PPOConfig:
     hidden: list[int] = param(default_factory=lambda: [64, 64], ge=1, doc="hidden layer sizes")
     activation: Literal["tanh", "relu"] = param("tanh", doc="hidden activation")
     shared_trunk: bool = param(False, doc="one trunk for actor and critic (else separate)")
+    learn_from: Literal["executed", "proposed"] = param(
+        "executed",
+        doc="with a safety layer: learn from the executed actions (thesis Algorithm 4) or "
+        "from the policy's own, the layer then being part of the environment",
+    )
 
 
 def _mlp(sizes: list[int]) -> nn.ModuleList:
@@ -203,8 +210,8 @@ class Rollout:
     """
 
     obs: np.ndarray  # float32 [T, M, obs_dim]
-    actions: np.ndarray  # int64 [T, M, B], the executed actions
-    logp: np.ndarray  # float32 [T, M], log-probability of the executed actions
+    actions: np.ndarray  # int64 [T, M, B], the executed actions (or proposed: learn_from)
+    logp: np.ndarray  # float32 [T, M], log-probability of those actions
     values: np.ndarray  # float32 [T, M]
     rewards: np.ndarray  # float32 [T, M], truncation bootstrap included
     cut: np.ndarray  # bool [T, M], this agent's episode ended after this step
@@ -291,8 +298,9 @@ class PPO:
             if "executed_action" in info:
                 executed = np.asarray(info["executed_action"], np.int64).reshape(M, B)
                 replaced += int((np.asarray(info["action_replaced"]).reshape(M) & mask).sum())
-                action_np = executed
-                action = self._tensor(executed)
+                if cfg.learn_from == "executed":
+                    action_np = executed
+                    action = self._tensor(executed)
             buf.actions[t] = action_np
             buf.logp[t] = log_prob(logits, action).cpu().numpy()
             buf.values[t] = value.cpu().numpy()
