@@ -24,6 +24,7 @@ from pathlib import Path
 
 from swarmdrl.experiments.executors import EXECUTORS, Executor, get_executor
 from swarmdrl.experiments.stop import Interrupted
+from swarmdrl.experiments.thesis import ANY_PRESETS
 from swarmdrl.validation import ConfigError
 
 
@@ -314,7 +315,7 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument(
         "--preset",
         default="quick",
-        choices=["quick", "full", "long", "thesis"],
+        choices=ANY_PRESETS,
         help="roundtrip also has 'long' (3000-step episodes at 64 px) and 'thesis' (the "
         "thesis' schedule at 128 px)",
     )

@@ -123,18 +123,19 @@ def reproduce(part: str, req: Request) -> Outcome:
             for r in results]  # fmt: skip
     write_csv(report / "sweep.csv", rows, list(rows[0]))
     fig_sweep(rows, report)
-    finals = {m: [final_values(r) for r in find_runs(groups[m])] for m in METHODS}
+    runs = {m: find_runs(groups[m]) for m in METHODS}
+    finals = {m: [final_values(r) for r in runs[m]] for m in METHODS}
     md = summary_markdown(task, preset, seeds, finals, rows, cfgs, bool(sweep))
-    if cfgs["ttc_scs"].env.params.get("backend", "highway") != "highway":
-        reference = reference_check({m: find_runs(groups[m]) for m in METHODS},
-                                    pre["reference_episodes"], req.workers)  # fmt: skip
+    backend = cfgs["ttc_scs"].env.params.get("backend", "fast")
+    if backend != "highway":
+        reference = reference_check(runs, pre["reference_episodes"], req.workers)
         write_csv(report / "reference.csv", reference, list(reference[0]))
         md += reference_markdown(reference)
     write_text(report / "chapter4.md", md)
     return Outcome(report, report / "chapter4.md", thesis_rows(task, finals, rows),
                    [report / "curves.png", report / "sweep.png"],
-                   describe_budget(cfgs["ttc_scs"], seeds, f"{len(METHODS)} methods, "
-                                   f"backend {cfgs['ttc_scs'].env.params.get('backend', 'highway')}"))  # fmt: skip
+                   describe_budget(cfgs["ttc_scs"], seeds,
+                                   f"{len(METHODS)} methods, backend {backend}"))  # fmt: skip
 
 
 def _reference_job(job: tuple[str, str, int]) -> list[dict[str, float]]:

@@ -38,7 +38,6 @@ from swarmdrl.experiments.thesis import (
 from swarmdrl.experiments.train import BEST, FINAL, run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
 
-EXPERIMENTS = ("lambda", "rewards", "occlusion")
 LAMBDAS = (1.0, 0.5, 0.1)
 SETTINGS = ("A", "B", "C")
 PRESETS: dict[str, dict[str, Any]] = {

@@ -18,14 +18,16 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from swarmdrl.experiments.config import ExperimentConfig
 from swarmdrl.experiments.executors import Executor, ProcessExecutor
 from swarmdrl.io import write_text
 from swarmdrl.validation import ConfigError
+
+if TYPE_CHECKING:  # the CLI imports this module: no torch at start-up
+    from swarmdrl.experiments.config import ExperimentConfig
 
 
 @dataclass(frozen=True)
@@ -161,7 +163,10 @@ CHAPTERS: dict[str, Chapter] = {
          "occlusion": "occlusion test"},
     ),
 }  # fmt: skip
-ALL_PRESETS = ("quick", "full")  # the presets every chapter has
+# the presets every chapter has (``reproduce all``), and those any chapter has (the CLI)
+ALL_PRESETS = tuple(p for p in CHAPTERS["walljump"].presets
+                    if all(p in c.presets for c in CHAPTERS.values()))  # fmt: skip
+ANY_PRESETS = tuple(dict.fromkeys(p for c in CHAPTERS.values() for p in c.presets))
 
 
 def check_choice(name: str, value: str, allowed: Sequence[str]) -> None:
