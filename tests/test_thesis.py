@@ -115,3 +115,10 @@ def test_a_best_method_claim_needs_a_single_best():
     assert strict_best({"A": 3.0, "B": 1.0}) == "A"
     assert strict_best({"A": 3.0, "B": 1.0}, highest=False) == "B"
     assert strict_best({"A": 0.0, "B": 0.0, "C": -1.0}) is None  # a tie is no best
+
+
+def test_the_registry_names_each_chapters_own_presets():
+    import importlib
+
+    for chapter in thesis.CHAPTERS.values():
+        assert tuple(importlib.import_module(chapter.module).PRESETS) == chapter.presets
