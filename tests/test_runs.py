@@ -116,6 +116,13 @@ def test_killed_run_resumes_to_the_same_result_as_an_uninterrupted_one(tmp_path)
     assert all(torch.equal(pa[k], pb[k]) for k in pa)
     result = evaluate_run(run_a, episodes=8)
     assert result["metrics"]["arrivals"]["mean"] > 2  # a working policy (random: ~0.5)
+    # a saved evaluation is reused only when it is the same evaluation: committed runs
+    # keep their results, not their checkpoints
+    (run_a / FINAL).unlink()
+    assert evaluate_run(run_a, episodes=8, reuse=True)["metrics"] == result["metrics"]
+    for changed in ({"episodes": 9}, {"deterministic": False}, {"env_params": {"goal": 1}}):
+        with pytest.raises(FileNotFoundError):
+            evaluate_run(run_a, **{"episodes": 8, **changed}, reuse=True)
 
 
 def test_seed_runner_runs_seeds_in_processes_and_aggregates(tmp_path):

@@ -84,15 +84,13 @@ def _eval_job(job: tuple[str, dict[str, Any], int, str]) -> dict[str, Any]:
     (``eval_<checkpoint><tag>.json``: committed runs keep no checkpoints)."""
     import torch
 
-    from swarmdrl.experiments.evaluate import evaluate_run
+    from swarmdrl.experiments.evaluate import evaluate_run, saved_evaluation
 
     run_dir, params, episodes, tag = job
     for ckpt in ("best", "final"):
-        cached = Path(run_dir) / f"eval_{ckpt}{tag}.json"
-        if cached.exists():
-            res = json.loads(cached.read_text())
-            if res["episodes"] == episodes and res["env_params"] == params:
-                return {"checkpoint": ckpt, **res["metrics"]}
+        res = saved_evaluation(Path(run_dir), ckpt, tag, episodes, False, params)
+        if res is not None:
+            return {"checkpoint": ckpt, **res["metrics"]}
     torch.set_num_threads(1)  # one process per core: contended threads slow torch a lot
     ckpt = "best" if (Path(run_dir) / BEST).exists() else "final"
     res = evaluate_run(Path(run_dir), episodes, ckpt, deterministic=False, num_envs=episodes,

@@ -36,14 +36,23 @@ from swarmdrl.experiments.thesis import (
 from swarmdrl.experiments.train import run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
 
-METHODS = ("kinematic", "ttc", "ttc_scs")
-LABELS = {"kinematic": "kinematic", "ttc": "TTC", "ttc_scs": "TTC + Safety Check"}
+METHODS = ("kinematic", "ttc", "ttc_scs")  # the thesis' ablation
+# Beyond the thesis: under Algorithm 4 PPO learns from the executed action, so a proposal
+# the check always replaces costs the policy nothing and it drifts there (the full simple
+# run proposes "lane left" 84% of the time, never the exit's "lane right"); this variant
+# learns from its own proposals, the check being part of the environment.
+VARIANTS = ("ttc_scs_proposed",)
+LABELS = {"kinematic": "kinematic", "ttc": "TTC", "ttc_scs": "TTC + Safety Check",
+          "ttc_scs_proposed": "TTC + Safety Check, learning from proposals"}  # fmt: skip
 METHOD_PARAMS = {
     "kinematic": ['env.params.obs="kinematic"'],
     "ttc": ['env.params.obs="ttc"'],
     "ttc_scs": ['env.params.obs="ttc"', "env.params.safety=3.0"],
-}
+    "ttc_scs_proposed": ['env.params.obs="ttc"', "env.params.safety=3.0",
+                         'ppo.learn_from="proposed"'],
+}  # fmt: skip
 METRICS = ("arrivals", "collisions", "speed")
+EXTRA_METRICS = ("missed", "replaced")  # ours only: missed exits, replaced actions
 THRESHOLDS = (1.0, 3.0, 5.0, 7.0, 9.0)
 # Thesis section 4.4 (10 trials): converged arrivals, collisions (AVs per episode), speed m/s.
 THESIS = {
@@ -57,19 +66,20 @@ TASK_STEPS = {"simple": 300_000, "hard": 500_000}  # thesis section 4.3.1
 PRESETS: dict[str, dict[str, Any]] = {
     # the whole pipeline in minutes: 8 environments on the fast backend, a tiny budget
     "quick": {"overrides": ["env.num_envs=8", 'env.params.backend="fast"'],
-              "steps": {"simple": 15_000, "hard": 15_000}, "seeds": 2,
+              "steps": {"simple": 15_000, "hard": 15_000}, "seeds": 2, "methods": METHODS,
               "sweep_episodes": 10, "sweep_training": False, "reference_episodes": 2},
     # the thesis: 32 environments, 3e5 / 5e5 agent-steps, 10 seeds, a controller per
     # threshold; trained on the fast backend, every final controller also evaluated on the
     # highway-env one (the reference)
     "full": {"overrides": ['env.params.backend="fast"'], "steps": TASK_STEPS, "seeds": 10,
+             "methods": METHODS + VARIANTS,
              "sweep_episodes": 50, "sweep_training": True, "reference_episodes": 20},
 }  # fmt: skip
 
 
 def method_config(task: str, preset: str, method: str, out: Path, extra: list[str]):
-    """The config of one method; ``method`` is one of :data:`METHODS` or ``scs_T`` (the
-    Safety Check at threshold ``T`` s, for the sweep)."""
+    """The config of one method; ``method`` is one of :data:`METHODS`, :data:`VARIANTS`
+    or ``scs_T`` (the Safety Check at threshold ``T`` s, for the sweep)."""
     if method.startswith("scs_"):
         params = ['env.params.obs="ttc"', f"env.params.safety={float(method[4:])}"]
     else:
@@ -91,24 +101,25 @@ def _sweep_job(job: tuple[str, float, int]) -> dict[str, Any]:
     torch.set_num_threads(1)
     run_dir, threshold, episodes = job
     res = evaluate_run(Path(run_dir), episodes, "final", num_envs=episodes,
-                       env_params={"safety": threshold}, tag=f"_scs{threshold:g}")  # fmt: skip
+                       env_params={"safety": threshold}, tag=f"_scs{threshold:g}",
+                       reuse=True)  # fmt: skip
     return {"threshold": threshold, "run": run_dir, **res["metrics"]}
 
 
 def reproduce(part: str, req: Request) -> Outcome:
-    """Train the three methods on task ``part`` (and, with the full preset, the sweep's
+    """Train the preset's methods on task ``part`` (and, with the full preset, the sweep's
     controllers), run the threshold sweep and write ``req.out/report``."""
     task, preset, out = part, req.preset, req.out
     pre = PRESETS[preset]
-    seeds = req.seeds or pre["seeds"]
+    seeds, methods = req.seeds or pre["seeds"], pre["methods"]
     sweep = [f"scs_{t:g}" for t in THRESHOLDS if t != 3.0] if pre["sweep_training"] else []
-    cfgs = {m: method_config(task, preset, m, out, list(req.extra)) for m in (*METHODS, *sweep)}
-    jobs = [(cfgs[m], s) for s in range(seeds) for m in METHODS]
+    cfgs = {m: method_config(task, preset, m, out, list(req.extra)) for m in (*methods, *sweep)}
+    jobs = [(cfgs[m], s) for s in range(seeds) for m in methods]
     req.train(jobs + [(cfgs[m], 0) for m in sweep])  # one controller per threshold (thesis)
-    groups = {m: run_dir_for(cfgs[m]).parent for m in METHODS}
+    groups = {m: run_dir_for(cfgs[m]).parent for m in methods}
     report = out / "report"
-    write_report(list(groups.values()), report, metrics=METRICS,
-                 labels={groups[m].name: LABELS[m] for m in METHODS})  # fmt: skip
+    write_report(list(groups.values()), report, metrics=METRICS + EXTRA_METRICS,
+                 labels={groups[m].name: LABELS[m] for m in methods})  # fmt: skip
 
     # threshold sweep: each threshold's controller (first seed), evaluated under it
     def controller(t: float) -> Path:
@@ -123,8 +134,8 @@ def reproduce(part: str, req: Request) -> Outcome:
             for r in results]  # fmt: skip
     write_csv(report / "sweep.csv", rows, list(rows[0]))
     fig_sweep(rows, report)
-    runs = {m: find_runs(groups[m]) for m in METHODS}
-    finals = {m: [final_values(r) for r in runs[m]] for m in METHODS}
+    runs = {m: find_runs(groups[m]) for m in methods}
+    finals = {m: [final_values(r) for r in runs[m]] for m in methods}
     md = summary_markdown(task, preset, seeds, finals, rows, cfgs, bool(sweep))
     backend = cfgs["ttc_scs"].env.params.get("backend", "fast")
     if backend != "highway":
@@ -135,7 +146,7 @@ def reproduce(part: str, req: Request) -> Outcome:
     return Outcome(report, report / "chapter4.md", thesis_rows(task, finals, rows),
                    [report / "curves.png", report / "sweep.png"],
                    describe_budget(cfgs["ttc_scs"], seeds,
-                                   f"{len(METHODS)} methods, backend {backend}"))  # fmt: skip
+                                   f"{len(methods)} methods, backend {backend}"))  # fmt: skip
 
 
 def _reference_job(job: tuple[str, str, int]) -> list[dict[str, float]]:
@@ -148,7 +159,7 @@ def _reference_job(job: tuple[str, str, int]) -> list[dict[str, float]]:
     torch.set_num_threads(1)
     run_dir, backend, episodes = job
     evaluate_run(Path(run_dir), episodes, "final", num_envs=min(episodes, 10),
-                 env_params={"backend": backend}, tag=f"_{backend}")  # fmt: skip
+                 env_params={"backend": backend}, tag=f"_{backend}", reuse=True)  # fmt: skip
     with open(Path(run_dir) / f"eval_final_{backend}.csv") as f:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
@@ -160,10 +171,10 @@ def reference_check(runs: dict[str, list[Path]], episodes: int, workers: int
     each metric's mean and 95% half-width over all episodes, and how many episodes ended
     with the same metrics on both."""
     backends = ("fast", "highway")
-    jobs = [(str(r), b, episodes) for m in METHODS for r in runs[m] for b in backends]
+    jobs = [(str(r), b, episodes) for m in runs for r in runs[m] for b in backends]
     results = iter(get_executor("process", workers).map(_reference_job, jobs))
     rows = []
-    for m in METHODS:
+    for m in runs:
         eps: dict[str, list[dict[str, float]]] = {b: [] for b in backends}
         for _ in runs[m]:
             for b in backends:
@@ -188,7 +199,7 @@ def reference_markdown(rows: list[dict[str, Any]]) -> str:
              "the two half-widths combined.", "",
              "| method | metric | fast | highway | identical episodes | verdict |",
              "|---|---|---|---|---|---|"]  # fmt: skip
-    for m in METHODS:
+    for m in dict.fromkeys(r["method"] for r in rows):
         f, h = (next(r for r in rows if r["method"] == m and r["backend"] == b)
                 for b in ("fast", "highway"))  # fmt: skip
         for metric in METRICS:
@@ -245,14 +256,17 @@ def summary_markdown(task, preset, seeds, finals, sweep_rows, cfgs, retrained) -
         "episodes, mean ± std over seeds; thesis: converged values of 10 trials.",
         "",
         "| method | arrivals (ours) | arrivals (thesis) | collisions (ours) | "
-        "collisions (thesis) | speed m/s (ours) | speed m/s (thesis) |",
-        "|---|---|---|---|---|---|---|",
+        "collisions (thesis) | speed m/s (ours) | speed m/s (thesis) | missed exits | "
+        "replaced actions |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for m in METHODS:
+    for m in finals:
         cells = []
-        for k, metric in enumerate(METRICS):
+        for k, metric in enumerate(METRICS + EXTRA_METRICS):
             v = np.array([f[metric] for f in finals[m]])
-            cells += [f"{v.mean():.2f} ± {v.std():.2f}", f"{thesis[m][k]:g}"]
+            cells.append(f"{v.mean():.2f} ± {v.std():.2f}")
+            if k < len(METRICS):
+                cells.append(f"{thesis[m][k]:g}" if m in thesis else "beyond the thesis")
         lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
     how = ("one controller trained per threshold" if retrained
            else "the 3-s controller evaluated under each threshold")  # fmt: skip
@@ -265,6 +279,11 @@ def summary_markdown(task, preset, seeds, finals, sweep_rows, cfgs, retrained) -
         cells = [f"{r[f'{m}_mean']:.2f} ± {r[f'{m}_std']:.2f}"
                  for m in ("collisions", "arrivals", "speed", "replaced")]  # fmt: skip
         lines.append(f"| {r['threshold']:g} s | " + " | ".join(cells) + " |")
-    lines += ["", "Figures: `curves.png` (arrivals, collisions, speed over training: Figs. "
-              "4.5 / 4.6), `sweep.png` (Fig. 4.8)."]  # fmt: skip
+    if any(m in VARIANTS for m in finals):
+        lines += ["", "Beyond the thesis: *learning from proposals* trains TTC + Safety Check "
+                  "with `ppo.learn_from = \"proposed\"`: PPO stores the action its policy "
+                  "proposed, not the one the check executed (thesis Algorithm 4), so a "
+                  "proposal the check replaces is judged by what the replacement led to."]  # fmt: skip
+    lines += ["", "Figures: `curves.png` (arrivals, collisions, speed, missed exits and "
+              "replaced actions over training: Figs. 4.5 / 4.6), `sweep.png` (Fig. 4.8)."]  # fmt: skip
     return "\n".join(lines) + "\n"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -59,16 +60,23 @@ def evaluate_run(
     device: str | None = None,
     env_params: dict[str, Any] | None = None,
     tag: str = "",
+    reuse: bool = False,
 ) -> dict[str, Any]:
     """Evaluate a run's checkpoint; writes ``eval_<checkpoint><tag>.csv`` / ``.json``.
 
     Every episode runs with the run's environment parameters updated by ``env_params``
     (a flexibility test: ``wall_height=6.0``), by default those of the curriculum's
-    target lesson; no curriculum acts (a STACL policy's votes are ignored).
+    target lesson; no curriculum acts (a STACL policy's votes are ignored). With ``reuse``,
+    an earlier result of the same evaluation (:func:`saved_evaluation`) is returned
+    instead: committed runs keep their results but not their checkpoints.
     """
     if episodes < 1:
         raise ValueError(f"episodes: got {episodes}, allowed: an integer >= 1")
     run_dir = Path(run_dir)
+    if reuse:
+        saved = saved_evaluation(run_dir, checkpoint, tag, episodes, deterministic, env_params)
+        if saved is not None:
+            return saved
     cfg = load_run_config(run_dir)
     if num_envs is not None:
         cfg.env.num_envs = num_envs
@@ -103,6 +111,27 @@ def evaluate_run(
     write_csv(run_dir / f"eval_{checkpoint}{tag}.csv", rows, list(rows[0]))
     write_json(run_dir / f"eval_{checkpoint}{tag}.json", result)
     return result
+
+
+def saved_evaluation(
+    run_dir: Path,
+    checkpoint: str,
+    tag: str,
+    episodes: int,
+    deterministic: bool,
+    env_params: dict[str, Any] | None,
+) -> dict[str, Any] | None:
+    """The result :func:`evaluate_run` saved for this checkpoint and tag, if it was taken
+    with the same number of episodes, the same action choice and the same env parameters
+    (``None`` matches any, as the curriculum's target may be what was used)."""
+    path = Path(run_dir) / f"eval_{checkpoint}{tag}.json"
+    if not path.exists():
+        return None
+    res = json.loads(path.read_text())
+    same = res["episodes"] == episodes and res.get("deterministic") == deterministic
+    if not same or (env_params is not None and res["env_params"] != env_params):
+        return None
+    return res
 
 
 def policy_for(
