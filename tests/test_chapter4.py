@@ -38,3 +38,13 @@ def test_reproduce_merge_writes_curves_sweep_and_thesis_table(tmp_path):
     }
     assert all(r["identical"] == r["episodes"] == "2" for r in ref)
     assert "| TTC + Safety Check | collisions |" in md and "2 / 2 | agree |" in md
+    # beyond the thesis: the Safety Check controllers with undecided AVs ignored or seen;
+    # "ignore" is how they were trained, so it repeats the fast backend's reference episodes
+    und = list(csv.DictReader((report / "undecided.csv").open()))
+    assert [(r["method"], r["undecided"]) for r in und] == [
+        ("ttc_scs", "ignore"),
+        ("ttc_scs", "current"),
+    ]
+    fast = next(r for r in ref if r["method"] == "ttc_scs" and r["backend"] == "fast")
+    assert und[0]["collisions_mean"] == fast["collisions_mean"]
+    assert "| TTC + Safety Check | current |" in md

@@ -22,8 +22,9 @@ def idle(env):
 @pytest.mark.parametrize("backend", ["fast", "highway"])
 @pytest.mark.parametrize(
     "params",
-    [{"obs": "kinematic"}, {"obs": "ttc", "safety": 3.0}, {"task": "hard", "obs": "ttc"}],
-)
+    [{"obs": "kinematic"}, {"obs": "ttc", "safety": 3.0}, {"task": "hard", "obs": "ttc"},
+     {"task": "hard", "obs": "ttc", "safety": 3.0, "safety_undecided": "current"}],
+)  # fmt: skip
 def test_merge_follows_the_batched_protocol(params, backend):
     env = make("merge", num_envs=2, seed=0, backend=backend, **params)
     n = 8 if params.get("task") == "hard" else 4

@@ -179,6 +179,25 @@ def test_safety_check_decides_in_ttc_order_and_broadcasts_targets():
     assert not alone.replaced.any()
 
 
+def test_safety_check_sees_undecided_avs_only_when_asked():
+    # AV 0 (lane 1) turns right into lane 2, where AV 1 drives beside it. AV 0 is most at
+    # risk and decides first: Algorithm 5 ignores the undecided AV 1, so the lane change
+    # stands and AV 1, beside it, is left with no safe action (TTC 0: a crash); seeing
+    # AV 1 where it is, AV 0 keeps its lane and both are safe.
+    scene = traffic([(0, 20, 1, 5), (0, 20, 2, 5)])
+    args = (np.array([[RIGHT, IDLE]]), np.ones((1, 2), bool),
+            *options([1, 2], [[15, 20, 25]] * 2, [[True, True, True], [True, True, False]]),
+            ACTIONS, 3.0, MODEL)  # fmt: skip
+    thesis = safety_check(scene, *args)
+    assert thesis.order[0, 0] == 0 and thesis.actions[0].tolist() == [RIGHT, IDLE]
+    assert thesis.ttc_executed[0].tolist() == [np.inf, 0.0]
+    seen = safety_check(scene, *args, undecided="current")
+    assert seen.replaced[0, 0] and seen.actions[0, 0] != RIGHT and not seen.replaced[0, 1]
+    assert (seen.ttc_executed[0] == np.inf).all()
+    with pytest.raises(ValueError, match="undecided"):
+        safety_check(scene, *args, undecided="all")
+
+
 # -- the NumPy implementation the numba kernels replaced, as the reference they must equal
 def reference_option_ttc(traffic, lanes, speeds, lane_ok, visible=None, egos=None, model=MODEL):
     """:func:`option_ttc` as whole-array NumPy over ``[B, n, S, L, K, T]``."""

@@ -19,6 +19,7 @@ it).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numba as nb
 import numpy as np
@@ -259,7 +260,7 @@ class SafetyResult:
 @nb.njit(cache=True)
 def _safety_batch(x, v, lane, length, present, actions, active, lanes, speeds, lane_ok,
                   opt_s, opt_l, threshold, order, t, dt, accel, decel, change_time,
-                  out_actions, replaced, ttc_chosen, ttc_executed):  # fmt: skip
+                  see_undecided, out_actions, replaced, ttc_chosen, ttc_executed):  # fmt: skip
     """Step 2 of :func:`safety_check` for every scene ``b``, writing its ``[B, N]``
     outputs; ``order [B, N]`` is step 1's. Sequential over the ranks by definition: each
     AV sees the decisions of those before it."""
@@ -270,6 +271,7 @@ def _safety_batch(x, v, lane, length, present, actions, active, lanes, speeds, l
         lane_b, v_b = lane[b].copy(), v[b].copy()  # AVs' broadcast target lanes and speeds
         decided = np.zeros(x.shape[1], np.bool_)
         decided[N:] = True  # everything but the AVs is always seen
+        decided[:N] = see_undecided  # undecided AVs: at their present lane and speed
         for k in range(x.shape[1]):
             decided[k] &= present[b, k]
         for rank in range(N):
@@ -306,6 +308,7 @@ def safety_check(
     threshold: float,
     model: MotionModel = MotionModel(),
     grid: np.ndarray | None = None,
+    undecided: Literal["ignore", "current"] = "ignore",
 ) -> SafetyResult:
     """The Safety Check System (thesis Algorithm 5) for ``N`` AVs in each of ``B`` scenes.
 
@@ -328,7 +331,12 @@ def safety_check(
         model: the prediction.
         grid: :func:`option_ttc` of this scene and these options, ``[B, N, S, L]``, if
             already computed (a TTC observation): saves step 1's computation.
+        undecided: in step 2, AVs not yet decided are ignored ("ignore", Algorithm 5) or
+            seen at their present lane and speed ("current", beyond the thesis: the AV
+            most at risk, deciding first, then sees the other AVs too).
     """
+    if undecided not in ("ignore", "current"):
+        raise ValueError(f"undecided: got {undecided!r}, allowed: 'ignore', 'current'")
     if grid is None:
         grid = option_ttc(traffic, lanes, speeds, lane_ok, model=model)
     opt_s, opt_l = action_options[:, 0], action_options[:, 1]
@@ -341,6 +349,6 @@ def safety_check(
                   np.ascontiguousarray(speeds, np.float64), np.ascontiguousarray(lane_ok, np.bool_),
                   np.ascontiguousarray(opt_s, np.int64), np.ascontiguousarray(opt_l, np.int64),
                   float(threshold), order, _samples(model), model.dt, model.accel, model.decel,
-                  model.change_time, out.actions, out.replaced, out.ttc_chosen,
-                  out.ttc_executed)  # fmt: skip
+                  model.change_time, undecided == "current", out.actions, out.replaced,
+                  out.ttc_chosen, out.ttc_executed)  # fmt: skip
     return out

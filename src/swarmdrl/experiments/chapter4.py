@@ -51,6 +51,7 @@ METHOD_PARAMS = {
     "ttc_scs_proposed": ['env.params.obs="ttc"', "env.params.safety=3.0",
                          'ppo.learn_from="proposed"'],
 }  # fmt: skip
+SAFETY_METHODS = ("ttc_scs", "ttc_scs_proposed")
 METRICS = ("arrivals", "collisions", "speed")
 EXTRA_METRICS = ("missed", "replaced")  # ours only: missed exits, replaced actions
 THRESHOLDS = (1.0, 3.0, 5.0, 7.0, 9.0)
@@ -142,6 +143,9 @@ def reproduce(part: str, req: Request) -> Outcome:
         reference = reference_check(runs, pre["reference_episodes"], req.workers)
         write_csv(report / "reference.csv", reference, list(reference[0]))
         md += reference_markdown(reference)
+    undecided = undecided_check(runs, pre["reference_episodes"], req.workers)
+    write_csv(report / "undecided.csv", undecided, list(undecided[0]))
+    md += undecided_markdown(undecided, task)
     write_text(report / "chapter4.md", md)
     return Outcome(report, report / "chapter4.md", thesis_rows(task, finals, rows),
                    [report / "curves.png", report / "sweep.png"],
@@ -149,19 +153,43 @@ def reproduce(part: str, req: Request) -> Outcome:
                                    f"{len(methods)} methods, backend {backend}"))  # fmt: skip
 
 
-def _reference_job(job: tuple[str, str, int]) -> list[dict[str, float]]:
-    """A run's final controller, greedy, ``episodes`` episodes on ``backend``: the
-    per-episode metrics."""
+def _episodes_job(job: tuple[str, dict[str, Any], str, int]) -> list[dict[str, float]]:
+    """A run's final controller, greedy, ``episodes`` episodes with env ``params``: the
+    per-episode metrics (saved as ``eval_final<tag>.csv``; a saved one is reused)."""
     import torch
 
     from swarmdrl.experiments.evaluate import evaluate_run
 
     torch.set_num_threads(1)
-    run_dir, backend, episodes = job
+    run_dir, params, tag, episodes = job
     evaluate_run(Path(run_dir), episodes, "final", num_envs=min(episodes, 10),
-                 env_params={"backend": backend}, tag=f"_{backend}", reuse=True)  # fmt: skip
-    with open(Path(run_dir) / f"eval_final_{backend}.csv") as f:
+                 env_params=params, tag=tag, reuse=True)  # fmt: skip
+    with open(Path(run_dir) / f"eval_final{tag}.csv") as f:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+def _mean_ci(eps: list[dict[str, float]]) -> dict[str, float]:
+    """Each metric's mean and 95% half-width (1.96 standard errors) over episodes."""
+    row = {}
+    for metric in METRICS:
+        v = np.array([e[metric] for e in eps])
+        half = 1.96 * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
+        row[f"{metric}_mean"], row[f"{metric}_ci95"] = float(v.mean()), float(half)
+    return row
+
+
+def _evaluate_all(runs: dict[str, list[Path]], settings: dict[str, tuple[dict[str, Any], str]],
+                  episodes: int, workers: int) -> dict[str, dict[str, list[dict[str, float]]]]:  # fmt: skip
+    """Every run's final controller under each setting (name -> env params, tag): the
+    episodes of all of a method's seeds, per method and setting."""
+    jobs = [(str(r), *settings[k], episodes) for m in runs for r in runs[m] for k in settings]
+    results = iter(get_executor("process", workers).map(_episodes_job, jobs))
+    eps = {m: {k: [] for k in settings} for m in runs}
+    for m in runs:
+        for _ in runs[m]:
+            for k in settings:
+                eps[m][k] += next(results)
+    return eps
 
 
 def reference_check(runs: dict[str, list[Path]], episodes: int, workers: int
@@ -170,25 +198,45 @@ def reference_check(runs: dict[str, list[Path]], episodes: int, workers: int
     highway-env reference, the same seeds (so the same scenes): per method and backend,
     each metric's mean and 95% half-width over all episodes, and how many episodes ended
     with the same metrics on both."""
-    backends = ("fast", "highway")
-    jobs = [(str(r), b, episodes) for m in runs for r in runs[m] for b in backends]
-    results = iter(get_executor("process", workers).map(_reference_job, jobs))
+    backends = {b: ({"backend": b}, f"_{b}") for b in ("fast", "highway")}
+    eps = _evaluate_all(runs, backends, episodes, workers)
     rows = []
     for m in runs:
-        eps: dict[str, list[dict[str, float]]] = {b: [] for b in backends}
-        for _ in runs[m]:
-            for b in backends:
-                eps[b] += next(results)
-        same = sum(a == b for a, b in zip(eps["fast"], eps["highway"], strict=True))
+        same = sum(a == b for a, b in zip(eps[m]["fast"], eps[m]["highway"], strict=True))
         for b in backends:
-            row: dict[str, Any] = {"method": m, "backend": b, "episodes": len(eps[b]),
-                                   "identical": same}  # fmt: skip
-            for metric in METRICS:
-                v = np.array([e[metric] for e in eps[b]])
-                half = 1.96 * v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0.0
-                row[f"{metric}_mean"], row[f"{metric}_ci95"] = float(v.mean()), float(half)
-            rows.append(row)
+            rows.append({"method": m, "backend": b, "episodes": len(eps[m][b]),
+                         "identical": same, **_mean_ci(eps[m][b])})  # fmt: skip
     return rows
+
+
+def undecided_check(runs: dict[str, list[Path]], episodes: int, workers: int
+                    ) -> list[dict[str, Any]]:  # fmt: skip
+    """Beyond the thesis: the Safety Check methods' final controllers (trained under
+    Algorithm 5, which ignores the AVs not yet decided), evaluated on the fast backend
+    with undecided AVs ignored and seen at their present lane and speed."""
+    modes = {u: ({"backend": "fast", "safety_undecided": u}, f"_undecided_{u}")
+             for u in ("ignore", "current")}  # fmt: skip
+    sc = {m: r for m, r in runs.items() if m in SAFETY_METHODS}
+    eps = _evaluate_all(sc, modes, episodes, workers)
+    return [{"method": m, "undecided": u, "episodes": len(eps[m][u]), **_mean_ci(eps[m][u])}
+            for m in sc for u in modes]  # fmt: skip
+
+
+def undecided_markdown(rows: list[dict[str, Any]], task: str) -> str:
+    """The undecided-AV check's table for ``chapter4.md``."""
+    t = THESIS[task]["ttc_scs"]
+    lines = ["", "Beyond the thesis: the Safety Check methods' final controllers (every "
+             "seed, greedy, fast backend) with the AVs not yet decided ignored (Algorithm 5, "
+             "as trained) or seen at their present lane and speed "
+             "(`env.params.safety_undecided`); means ± 95% half-widths over all episodes. "
+             f"Thesis, TTC + Safety Check: {t[0]:g} arrivals, {t[1]:g} collisions, "
+             f"{t[2]:g} m/s.", "",
+             "| method | undecided AVs | arrivals | collisions | speed m/s |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        cells = [f"{r[f'{k}_mean']:.2f} ± {r[f'{k}_ci95']:.2f}" for k in METRICS]
+        lines.append(f"| {LABELS[r['method']]} | {r['undecided']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def reference_markdown(rows: list[dict[str, Any]]) -> str:

@@ -67,6 +67,11 @@ class MergeParams:
     )
     obs: Literal["kinematic", "ttc"] = param("kinematic", doc="16 x 5 kinematics or 3 x 3 x 10 TTC")
     safety: float | None = param(None, gt=0, doc="Safety Check threshold, s (None: off)")
+    safety_undecided: Literal["ignore", "current"] = param(
+        "ignore",
+        doc="Safety Check: AVs not yet decided are ignored (thesis Algorithm 5) or seen at "
+        "their present lane and speed",
+    )
     num_agents: int | None = param(None, ge=1, le=12, doc="AVs (None: the task's)")
     num_evs: int | None = param(None, ge=0, le=16, doc="environmental vehicles (None: the task's)")
     obstacle: bool | None = param(None, doc="static obstacle on main lane 0 (None: the task's)")
@@ -199,7 +204,7 @@ class MergeEnv(BatchedEnv):
         executed, replaced = chosen, np.zeros((E, N), bool)
         if p.safety is not None:
             res = safety_check(self.traffic, chosen, act, *self.options, ACTION_OPTIONS,
-                               p.safety, self.model, self.grid)  # fmt: skip
+                               p.safety, self.model, self.grid, p.safety_undecided)  # fmt: skip
             executed, replaced = np.where(act, res.actions, chosen), res.replaced & act
         events = self.sim.advance(np.where(act, executed, IDLE))[:, :N]
         crashed, arrived, missed = ((events == code) & act for code in (1, 2, 3))
