@@ -15,16 +15,13 @@ is attributed to the nearest crashed AV. Writes ``crashes.md`` / ``crashes.csv``
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
 import torch
+from controllers import final_controller, parse_args  # beside this script
 
-from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.envs.merge.fast import CRASH
-from swarmdrl.experiments.evaluate import policy_for
-from swarmdrl.experiments.train import FINAL, load_run_config, make_env
 from swarmdrl.io import write_csv, write_text
 
 CLASSES = ("car behind", "car ahead", "another AV", "obstacle")
@@ -33,13 +30,9 @@ CLASSES = ("car behind", "car ahead", "another AV", "obstacle")
 @torch.inference_mode()
 def classify(run: Path, envs: int, decisions: int) -> dict[str, int]:
     """Counts of AV crashes per class of :data:`CLASSES`, and of decisions taken."""
-    cfg = load_run_config(run)
-    cfg.env.num_envs = envs
-    seed = cfg.run.seed + 10_000  # evaluate_run's unseen episodes
-    env = make_env(cfg, seed, {"backend": "fast"})
+    env, policy, obs = final_controller(run, envs, {"backend": "fast"})
     base = env.unwrapped if hasattr(env, "unwrapped") else env
     sim, n_av, n_ev = base.sim, base.num_agents, base.sim.n_ev
-    policy = policy_for(cfg, load_checkpoint(run / FINAL), env, "cpu", True)
     events = {}
     advance = sim.advance
 
@@ -49,7 +42,6 @@ def classify(run: Path, envs: int, decisions: int) -> dict[str, int]:
 
     sim.advance = recording
     counts = dict.fromkeys(CLASSES, 0) | {"decisions": 0}
-    obs, _ = env.reset(seed=seed)
     for _ in range(decisions):
         x = sim.scene().x.copy()  # before the decision
         counts["decisions"] += int(env.active.sum())
@@ -72,13 +64,7 @@ def classify(run: Path, envs: int, decisions: int) -> dict[str, int]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--groups", type=Path, nargs="+", required=True)
-    ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--envs", type=int, default=8)
-    ap.add_argument("--decisions", type=int, default=50)
-    args = ap.parse_args()
-    torch.set_num_threads(1)
+    args = parse_args(__doc__)
     rows = []
     for group in args.groups:
         total = dict.fromkeys((*CLASSES, "decisions"), 0)

@@ -15,15 +15,12 @@ the drift under thesis Algorithm 4: mass on proposals the check always replaces.
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
 import torch
+from controllers import final_controller, parse_args  # beside this script
 
-from swarmdrl.checkpoint import load_checkpoint
-from swarmdrl.experiments.evaluate import policy_for
-from swarmdrl.experiments.train import FINAL, load_run_config, make_env
 from swarmdrl.io import atomic_write, write_csv, write_text
 
 ACTIONS = ("lane left", "idle", "lane right", "faster", "slower")
@@ -33,12 +30,7 @@ ACTIONS = ("lane left", "idle", "lane right", "faster", "slower")
 def count(run: Path, envs: int, decisions: int) -> np.ndarray:
     """``[2, 5]`` counts over active AVs: row 0 proposed, row 1 executed; and
     ``[5]`` replaced counts per proposed action, stacked as a ``[3, 5]`` array."""
-    cfg = load_run_config(run)
-    cfg.env.num_envs = envs
-    seed = cfg.run.seed + 10_000  # evaluate_run's unseen episodes
-    env = make_env(cfg, seed, None)
-    policy = policy_for(cfg, load_checkpoint(run / FINAL), env, "cpu", True)
-    obs, _ = env.reset(seed=seed)
+    env, policy, obs = final_controller(run, envs, None)
     out = np.zeros((3, len(ACTIONS)), np.int64)
     for _ in range(decisions):
         active = env.active.copy()
@@ -53,13 +45,7 @@ def count(run: Path, envs: int, decisions: int) -> np.ndarray:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--groups", type=Path, nargs="+", required=True)
-    ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--envs", type=int, default=8)
-    ap.add_argument("--decisions", type=int, default=50)
-    args = ap.parse_args()
-    torch.set_num_threads(1)
+    args = parse_args(__doc__)
     rows, shares = [], {}
     for group in args.groups:
         total = sum(count(r, args.envs, args.decisions) for r in sorted(group.glob("seed_*")))
