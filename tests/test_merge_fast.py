@@ -178,3 +178,4 @@ def test_fast_render_is_a_top_view():
     assert img.ndim == 3 and img.shape[2] == 3 and img.dtype == np.uint8
     green = (img == (50, 200, 50)).all(-1).sum()
     assert green > 8 * 10  # eight AVs of 10 x 4 px
+    assert img.shape[1] < 4 * img.shape[0]  # the road folded into strips: readable

@@ -810,9 +810,11 @@ class FastMerge:
             g.bit_generator.state = copy.deepcopy(st)
 
     # -- top view -------------------------------------------------------------------------------
-    def render(self, env: int = 0, scale: float = 2.0) -> np.ndarray:
+    def render(self, env: int = 0, scale: float = 2.0, strips: int = 3) -> np.ndarray:
         """RGB top view ``[H, W, 3]`` uint8 of scene ``env``, ``scale`` px per m: lanes grey,
-        AVs green, cars blue, obstacles and crashed vehicles red."""
+        AVs green, cars blue, obstacles and crashed vehicles red. The 760 m road is cut
+        into ``strips`` pieces along x, stacked top to bottom (white lines between), so
+        that a frame is readable: one strip would be 70 times wider than high."""
         ys = np.arange(-4.0, RAMP_Y + 4.0, 1 / scale)
         xs = np.arange(0.0, X_H, 1 / scale)
         gx, gy = np.meshgrid(xs, ys)
@@ -837,4 +839,10 @@ class FastMerge:
         palette = np.array([(200, 50, 50), (50, 200, 50), (50, 100, 220)], np.uint8)
         hit = inside.any(-1)
         img[hit] = palette[colour[inside[hit].argmax(-1)]]
-        return img
+        width = -(-img.shape[1] // strips)
+        img = np.pad(img, ((0, 0), (0, width * strips - img.shape[1]), (0, 0)))
+        sep = np.full((3, width, 3), 255, np.uint8)
+        out = [img[:, :width]]
+        for k in range(1, strips):
+            out += [sep, img[:, k * width : (k + 1) * width]]
+        return np.concatenate(out)
