@@ -31,22 +31,13 @@ CLASSES = ("car behind", "car ahead", "another AV", "obstacle")
 def classify(run: Path, envs: int, decisions: int) -> dict[str, int]:
     """Counts of AV crashes per class of :data:`CLASSES`, and of decisions taken."""
     env, policy, obs = final_controller(run, envs, {"backend": "fast"})
-    base = env.unwrapped if hasattr(env, "unwrapped") else env
-    sim, n_av, n_ev = base.sim, base.num_agents, base.sim.n_ev
-    events = {}
-    advance = sim.advance
-
-    def recording(*args, **kwargs):  # keep every vehicle's events, not only the AVs'
-        events["last"] = ev = advance(*args, **kwargs)
-        return ev
-
-    sim.advance = recording
+    sim, n_av, n_ev = env.sim, env.num_agents, env.sim.n_ev
     counts = dict.fromkeys(CLASSES, 0) | {"decisions": 0}
     for _ in range(decisions):
         x = sim.scene().x.copy()  # before the decision
         counts["decisions"] += int(env.active.sum())
         obs, *_ = env.step(policy(obs))
-        crashed = events["last"] == CRASH
+        crashed = sim.events == CRASH  # every vehicle's events of that decision, not only the AVs'
         for e in np.flatnonzero(crashed[:, :n_av].any(1)):
             avs = np.flatnonzero(crashed[e, :n_av])
             cars = n_av + np.flatnonzero(crashed[e, n_av : n_av + n_ev])

@@ -28,8 +28,8 @@ ACTIONS = ("lane left", "idle", "lane right", "faster", "slower")
 
 @torch.inference_mode()
 def count(run: Path, envs: int, decisions: int) -> np.ndarray:
-    """``[2, 5]`` counts over active AVs: row 0 proposed, row 1 executed; and
-    ``[5]`` replaced counts per proposed action, stacked as a ``[3, 5]`` array."""
+    """Counts ``[3, 5]`` over the active AVs' decisions, per action: proposed (row 0),
+    executed (row 1), and proposed but replaced by the check (row 2)."""
     env, policy, obs = final_controller(run, envs, None)
     out = np.zeros((3, len(ACTIONS)), np.int64)
     for _ in range(decisions):

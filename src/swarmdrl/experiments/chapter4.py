@@ -38,9 +38,10 @@ from swarmdrl.io import atomic_write, write_csv, write_text
 
 METHODS = ("kinematic", "ttc", "ttc_scs")  # the thesis' ablation
 # Beyond the thesis: under Algorithm 4 PPO learns from the executed action, so a proposal
-# the check always replaces costs the policy nothing and it drifts there (the full simple
-# run proposes "lane left" 84% of the time, never the exit's "lane right"); this variant
-# learns from its own proposals, the check being part of the environment.
+# the check always replaces costs the policy nothing and it drifts there (the full runs'
+# final controllers propose lane changes in 77-89% of decisions, most of them replaced:
+# benchmarks/merge/proposals.py); this variant learns from its own proposals, the check
+# being part of the environment.
 VARIANTS = ("ttc_scs_proposed",)
 LABELS = {"kinematic": "kinematic", "ttc": "TTC", "ttc_scs": "TTC + Safety Check",
           "ttc_scs_proposed": "TTC + Safety Check, learning from proposals"}  # fmt: skip
