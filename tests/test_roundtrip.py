@@ -147,6 +147,45 @@ def test_arrival_switches_the_destination_and_pays_r_d():
     assert info["_episode"][0] and info["episode_metrics"]["arrivals"][0] == 1
 
 
+def test_path_distance_goes_round_the_obstacles():
+    from swarmdrl.envs.roundtrip.paths import path_distance
+
+    env = make("roundtrip", num_envs=1, seed=0, image_size=16)
+    sc = env.scene
+    pts = np.array([[0.0, 0.0], [9.0, 0.0], [15.0, 2.0], [-3.0, 7.0], [5.0, -12.0]])
+    to_blue = path_distance(sc, pts, np.ones(len(pts), np.int64))
+    # the right obstacle (x = 8, y from -5 to 15) stands between the centre and blue:
+    # round its free corner (8.5, -5) rather than the straight 10 m
+    corner = math.dist((0, 0), (7.5, -5)) + 1.0 + (math.dist((8.5, -5), (20, 0)) - 10)
+    assert to_blue[0] == pytest.approx(corner, rel=0.03)
+    assert to_blue[1] == pytest.approx(1.0, abs=0.05)  # clear line to the semicircle
+    assert to_blue[2] == 0.0  # inside it
+    assert to_blue[4] == pytest.approx(math.dist((5, -12), (20, 0)) - 10, rel=0.03)
+    # the layout is symmetric under a half turn that swaps the landmarks
+    to_yellow = path_distance(sc, -pts, np.zeros(len(pts), np.int64))
+    np.testing.assert_allclose(to_yellow, to_blue, atol=1e-9)
+
+
+def test_progress_reward_pays_path_distance_gained_and_not_the_next_leg():
+    hx, R, g = 20.0, 10.0, 2.0
+    env, _ = scene([[0.0, 0.0]], heading=0.0, dest=1, progress_reward=g,
+                   reward_mode="shaped", max_steps=50)  # fmt: skip
+    for _ in range(5):
+        step(env, [FORWARD])  # 1 m/s for 0.5 s towards blue
+    assert env.ep_terms[0, 0, 4] == pytest.approx(g * 0.5, rel=1e-6)
+    start = env.dist[0, 0] + 0.5
+    for _ in range(15):
+        step(env, [LEFT])  # pivoting on the left wheel moves the centre: the terms telescope
+    assert env.ep_terms[0, 0, 4] == pytest.approx(g * (start - env.dist[0, 0]), rel=1e-6)
+    # an arrival pays r_d and the last metres, and is not charged the next 20 m leg
+    env, _ = scene([[hx - R - 0.05, 0.0]], heading=0.0, dest=1, progress_reward=g)
+    _, reward, *_ = step(env, [FORWARD])
+    assert env.dest[0, 0] == 0
+    assert env.ep_terms[0, 0, 4] == pytest.approx(g * 0.05, rel=1e-6)
+    assert env.dist[0, 0] == pytest.approx(2 * (hx - R) + 0.05, rel=1e-6)  # to yellow
+    assert reward[0, 0] >= REWARD_SETTINGS["A"][0]
+
+
 def test_r_l_when_the_destination_landmark_grows_in_view():
     # yellow just inside the left edge of the view
     env, _ = scene([[0.0, 0.0]], heading=3 * math.pi / 4 - 0.05, dest=0)
@@ -271,7 +310,7 @@ def test_under_the_shaped_reward_travelling_pays_best():
         if name != "navigator_memory":
             assert nav["reward"] > r["reward"], name
     # the terms add up to the reward; pixel shaping telescopes, so it stays small
-    terms = sum(nav[f"return_{k}"] for k in "dlfp")
+    terms = sum(nav[f"return_{k}"] for k in "dlfpg")
     assert terms == pytest.approx(nav["reward"], rel=1e-4, abs=1e-3)
     assert abs(nav["return_l"]) + abs(nav["return_f"]) < 6
     thesis = shaped_returns("thesis")

@@ -33,6 +33,7 @@ from gymnasium import spaces
 
 from swarmdrl.envs.core import BatchedEnv, Info, check_memory, check_state, wrap_step_info
 from swarmdrl.envs.roundtrip import kernels as K
+from swarmdrl.envs.roundtrip.paths import path_distance
 from swarmdrl.validation import ConfigError, param
 
 #: (r_d, r_l, r_f, r_p) of thesis Tables 5.3-5.5: arrival, destination landmark seen
@@ -69,6 +70,9 @@ class RoundTripParams:
     )
     arrival_reward: float | None = param(
         None, doc="r_d of an arrival (None: the setting's; shaped: SHAPED_ARRIVAL)"
+    )
+    progress_reward: float = param(
+        0.0, ge=0, doc="r_g per metre of path distance to the destination gained (0: off)"
     )
     shaping_gamma: float = param(
         1.0, gt=0, le=1, doc="shaped: discount of the potential terms (1: they telescope)"
@@ -157,11 +161,20 @@ class RoundTripEnv(BatchedEnv):
     so an arrival outweighs the contacts of a leg even under setting C (``r_p`` = -5).
     The settings keep their ``r_l``, ``r_f`` and ``r_p``.
 
+    ``progress_reward`` (r_g, either mode; 0 turns it off) adds potential-based shaping
+    on the path distance ``d`` to the destination round the obstacles (:mod:`.paths`):
+    ``r_g x (d_before - gamma_s * d_now)`` per step, in metres, measured to the
+    destination sought during the step, so an arrival is not charged the next leg's
+    length. It reads true positions: the reward is the simulator's, the observation
+    stays the robot's own. Without it the only signal beyond a few metres of a landmark
+    is the pixel terms, which a DQN with gamma 0.95 could not turn into travel
+    (``benchmarks/chapter5``).
+
     Episode metrics: ``reward``, ``length``, ``arrivals`` (of the whole swarm),
     ``collisions`` (contact onsets: a robot's move refused after a step in which it was
     not; pressing on counts once), ``near_steps`` (robot-steps with an IR distance below
     ``proximity``: the thesis' collision count) and ``return_d`` / ``return_l`` /
-    ``return_f`` / ``return_p`` (each term's return per robot).
+    ``return_f`` / ``return_p`` / ``return_g`` (each term's return per robot).
     """
 
     env_id = "roundtrip-v0"
@@ -181,7 +194,7 @@ class RoundTripEnv(BatchedEnv):
         threads = p.threads or len(os.sched_getaffinity(0))
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
         self.scene = self._scene(p)
-        self.rewards = np.array(REWARD_SETTINGS[p.reward])
+        self.rewards = np.array([*REWARD_SETTINGS[p.reward], p.progress_reward])
         if p.arrival_reward is not None or p.reward_mode == "shaped":
             self.rewards[0] = SHAPED_ARRIVAL if p.arrival_reward is None else p.arrival_reward
         S = p.image_size
@@ -205,7 +218,8 @@ class RoundTripEnv(BatchedEnv):
         self.blocked = np.zeros((E, N), np.bool_)
         self.was_blocked = np.zeros((E, N), np.bool_)
         self.near = np.zeros((E, N), np.bool_)  # an IR distance below ``proximity``
-        self.ep_terms = np.zeros((E, N, 4))  # return of each of r_d, r_l, r_f, r_p
+        self.dist = np.zeros((E, N))  # path distance to the destination (m)
+        self.ep_terms = np.zeros((E, N, 5))  # return of each of r_d, r_l, r_f, r_p, r_g
         self.ep_near = np.zeros(E, np.int64)  # robot-steps near something: thesis collisions
         self._active = np.ones((E, N), bool)
         self.t = np.zeros(E, np.int64)
@@ -239,19 +253,23 @@ class RoundTripEnv(BatchedEnv):
                        p.robot_diameter, p.dt, self.blocked)  # fmt: skip
         centre_x = np.where(self.dest == 0, -sc.hx, sc.hx)
         arrived = (self.pos[..., 0] - centre_x) ** 2 + self.pos[..., 1] ** 2 < sc.land_r**2
+        # progress towards the destination sought during the step (0 left on arrival)
+        dist = path_distance(sc, self.pos, self.dest)
+        progress = self.dist - p.shaping_gamma * dist
         self.dest[arrived] = 1 - self.dest[arrived]
+        self.dist = np.where(arrived, path_distance(sc, self.pos, self.dest), dist)
         land_before, led_before = self.land_px.copy(), self.led_px.copy()
         self._sense(shift=True)
         contact = self.blocked & ~self.was_blocked
         if p.reward_mode == "thesis":
             # a robot whose destination just switched compares counts of different things
             terms = (arrived, ~arrived & (self.land_px > land_before),
-                     ~arrived & (self.led_px > led_before), self.near)  # fmt: skip
+                     ~arrived & (self.led_px > led_before), self.near, progress)  # fmt: skip
         else:  # potential-based: Phi = share of the image in view; r_p once per contact
             g, px = p.shaping_gamma, float(p.image_size**2)
             terms = (arrived, (g * self.land_px - land_before) / px,
-                     (g * self.led_px - led_before) / px, contact)  # fmt: skip
-        terms = np.stack(terms, -1) * self.rewards  # [E, N, 4]
+                     (g * self.led_px - led_before) / px, contact, progress)  # fmt: skip
+        terms = np.stack(terms, -1) * self.rewards  # [E, N, 5]
         reward = terms.sum(-1).astype(np.float32)
         self.ep_terms += terms
         self.ep_near += self.near.sum(1)
@@ -273,7 +291,7 @@ class RoundTripEnv(BatchedEnv):
                 "collisions": self.ep_collisions.copy(),
                 "near_steps": self.ep_near.copy(),
                 **{f"return_{k}": self.ep_terms[..., i].mean(1).astype(np.float32)
-                   for i, k in enumerate(("d", "l", "f", "p"))},
+                   for i, k in enumerate(("d", "l", "f", "p", "g"))},
             }  # fmt: skip
             final_obs = {k: v.copy() for k, v in obs.items()}
             self._reset(np.flatnonzero(done))
@@ -283,7 +301,7 @@ class RoundTripEnv(BatchedEnv):
 
     _STATE = ("pos", "heading", "dest", "images", "ir", "land_px", "led_px", "blocked",
               "was_blocked", "near", "t", "ep_return", "ep_arrivals", "ep_collisions",
-              "ep_terms", "ep_near")  # fmt: skip
+              "ep_terms", "ep_near", "dist")  # fmt: skip
 
     def get_state(self) -> dict[str, Any]:
         state = {k: getattr(self, k).copy() for k in self._STATE}
@@ -313,6 +331,7 @@ class RoundTripEnv(BatchedEnv):
         self.heading[env] = heading
         self.dest[env] = dest
         self._sense(shift=False)
+        self.dist[env] = path_distance(self.scene, self.pos[env], self.dest[env])
         return {k: v[env] for k, v in self._obs().items()}
 
     def scripted_policy(self):
@@ -387,6 +406,7 @@ class RoundTripEnv(BatchedEnv):
         self.ep_near[ids] = 0
         self.blocked[ids] = False
         self.was_blocked[ids] = False
+        self.dist[ids] = path_distance(self.scene, self.pos[ids], self.dest[ids])
         self._sense(shift=False, ids=ids)
 
     def _sense(self, shift: bool, ids: np.ndarray | None = None) -> None:
