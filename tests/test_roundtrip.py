@@ -285,13 +285,13 @@ def test_landmark_pixels_are_counted_exactly_when_the_rim_rises_above_the_image(
     assert env.land_px[0, 0] == yellow.sum() < 32 * 32
 
 
-def shaped_returns(mode, steps=600):
+def shaped_returns(mode, steps=600, **params):
     from swarmdrl.envs.roundtrip.scripted import POLICIES
 
     out = {}
     for name in ("navigator_memory", "turn", "spread_turn", "alternate", "still", "random"):
         env = make("roundtrip", num_envs=2, seed=0, image_size=32, max_steps=steps,
-                   reward_mode=mode, threads=1)  # fmt: skip
+                   reward_mode=mode, threads=1, **params)  # fmt: skip
         obs, _ = env.reset(seed=0)
         policy = POLICIES[name](env)
         for _ in range(steps):
@@ -313,6 +313,9 @@ def test_under_the_shaped_reward_travelling_pays_best():
     terms = sum(nav[f"return_{k}"] for k in "dlfpg")
     assert terms == pytest.approx(nav["reward"], rel=1e-4, abs=1e-3)
     assert abs(nav["return_l"]) + abs(nav["return_f"]) < 6
+    # so does the progress term (the learning runs' r_g = 5)
+    progress = shaped_returns("shaped", progress_reward=5.0)
+    assert max(progress, key=lambda k: progress[k]["reward"]) == "navigator_memory"
     thesis = shaped_returns("thesis")
     assert thesis["spread_turn"]["reward"] > thesis["navigator_memory"]["reward"]
     assert thesis["navigator_memory"]["near_steps"] == nav["near_steps"]  # same motion
