@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from swarmdrl import io as swarm_io
-from swarmdrl.checkpoint import load_checkpoint, save_checkpoint
+from swarmdrl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from swarmdrl.cli import main
 from swarmdrl.envs import make
 from swarmdrl.experiments.config import load_config
@@ -104,6 +104,24 @@ def test_checkpoints_load_weights_only_and_round_trip_numpy_state(tmp_path):
     assert back["x"] == 1.5 and back["nested"] == [(1, None, "s")]
     with pytest.raises(TypeError, match="cannot be checkpointed safely"):
         save_checkpoint(tmp_path / "d.pt", {"f": lambda: 0})
+
+
+def test_large_images_are_stored_compressed_and_a_damaged_or_bomb_array_is_refused(tmp_path):
+    import zlib
+
+    import numpy as np
+
+    images = np.zeros((64, 6, 64, 64), np.uint8)  # 1.5 MB of flat colours, as rendered
+    images[:, :, 20:] = 95
+    save_checkpoint(tmp_path / "c.pt", {"images": images})
+    assert (tmp_path / "c.pt").stat().st_size < images.nbytes / 20
+    assert (load_checkpoint(tmp_path / "c.pt")["images"] == images).all()
+    # a stored array that inflates beyond its declared shape, or is not zlib, is refused
+    for raw in (zlib.compress(bytes(images.nbytes * 4)), b"not zlib"):
+        arr = {"__ndarray__": raw, "dtype": "|u1", "shape": list(images.shape), "codec": "zlib"}
+        torch.save({"format": 1, "images": arr}, tmp_path / "bad.pt")
+        with pytest.raises(CheckpointError, match="bad.pt: a stored array is damaged"):
+            load_checkpoint(tmp_path / "bad.pt")
 
 
 @pytest.mark.parametrize(
