@@ -72,7 +72,10 @@ class RoundTripParams:
         None, doc="r_d of an arrival (None: the setting's; shaped: SHAPED_ARRIVAL)"
     )
     progress_reward: float = param(
-        0.0, ge=0, doc="r_g per metre of path distance to the destination gained (0: off)"
+        0.0,
+        ge=0,
+        doc="r_g per metre gained on the path round the obstacles to the "
+        "destination (0: off; benchmarks/chapter5 trains with 5)",
     )
     shaping_gamma: float = param(
         1.0, gt=0, le=1, doc="shaped: discount of the potential terms (1: they telescope)"
