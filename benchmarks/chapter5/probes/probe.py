@@ -1,9 +1,9 @@
-"""Probe: what does the chapter-5 DQN learn, and how fast? One trial of the ``full``
-preset (20 episodes of 1000 steps, lambda as given, reward setting A, seed 0), with any
-config overrides; resumable.
+"""Probe: what does the chapter-5 DQN learn, and how fast? One trial of a chapter-5
+preset (default ``full``: 20 episodes of 1000 steps; lambda as given, reward setting A,
+seed 0), with any config overrides; resumable.
 
     taskset -c 1 python benchmarks/chapter5/probes/probe.py NAME LAMBDA [KEY=VALUE ...] \
-        [--out DIR]
+        [--preset full|long] [--out DIR]
 
 e.g. ``probe.py prog1 0.5 'env.params.reward_mode="shaped"' env.params.progress_reward=1``.
 The runs and what they showed: ``README.md`` beside this file.
@@ -25,11 +25,12 @@ def main() -> None:
     ap.add_argument("name")
     ap.add_argument("lam", type=float)
     ap.add_argument("overrides", nargs="*")
+    ap.add_argument("--preset", default="full", choices=["full", "long"])
     ap.add_argument("--out", default="runs/chapter5-probes")
     args = ap.parse_args()
     torch.set_num_threads(1)  # one core per job on these machines
     extra = [f'run.name="{args.name}"', *args.overrides]
-    cfg = trial_config("full", args.lam, "A", Path(args.out), extra)
+    cfg = trial_config(args.preset, args.lam, "A", Path(args.out), extra)
     print(train(cfg, resume=True))
 
 

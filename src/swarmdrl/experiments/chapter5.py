@@ -53,6 +53,12 @@ PRESETS: dict[str, dict[str, Any]] = {
     "long": {"image_size": 64, "max_steps": 3000, "episodes": 60, "train_every": 4,
              "envs": 4, "precision": "bfloat16", "seeds": 2, "test_episodes": 8,
              "occlusion_episodes": 8},
+    # the thesis' episode length and its update ratio (one update per env step) at 32 px:
+    # the one CPU preset whose DQN learns to travel (benchmarks/chapter5/probes); ~1 h a
+    # trial on one core
+    "long32": {"image_size": 32, "max_steps": 3000, "episodes": 60, "train_every": 1,
+               "envs": 4, "precision": "bfloat16", "seeds": 2, "test_episodes": 8,
+               "occlusion_episodes": 8},
     # the thesis schedule (100 episodes of 3000 steps at 128 px, 5 trials): a GPU's job
     "thesis": {"image_size": 128, "max_steps": 3000, "episodes": 100, "train_every": 1,
                "seeds": 5, "test_episodes": 50, "occlusion_episodes": 30},

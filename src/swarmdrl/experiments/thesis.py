@@ -157,7 +157,7 @@ CHAPTERS: dict[str, Chapter] = {
     ),
     "roundtrip": Chapter(
         5, "Explainable DQN for a camera-driven swarm on the round trip",
-        ("lambda", "rewards", "occlusion"), ("quick", "full", "long", "thesis"),
+        ("lambda", "rewards", "occlusion"), ("quick", "full", "long", "long32", "thesis"),
         "swarmdrl.experiments.chapter5", "chapter5",
         {"lambda": "the deconvnet loss weight", "rewards": "reward settings A, B, C",
          "occlusion": "occlusion test"},
