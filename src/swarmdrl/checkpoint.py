@@ -8,8 +8,9 @@ None. NumPy arrays (environment states, replay buffers) are stored as
 become Python numbers. Large uint8 arrays (camera images in replay buffers) are stored
 zlib-compressed (``"codec": "zlib"``): rendered frames of flat colours shrink ~20x, so a
 chapter-5 checkpoint of the ``long`` preset (64 px, four environments) takes 16 MB
-instead of 212 MB and saves in 1.6 s; decompression stops at the size the shape declares. Anything else is refused when saving, and a file that is not such
-a checkpoint (truncated, random, a pickle of objects) is refused when loading with a
+instead of 212 MB and saves in 1.6 s; decompression stops at the size the shape
+declares. Anything else is refused when saving, and a file that is not such a checkpoint
+(truncated, random, a pickle of objects) is refused when loading with a
 :class:`CheckpointError` naming it.
 """
 

@@ -260,7 +260,8 @@ class RoundTripEnv(BatchedEnv):
         dist = path_distance(sc, self.pos, self.dest)
         progress = self.dist - p.shaping_gamma * dist
         self.dest[arrived] = 1 - self.dest[arrived]
-        self.dist = np.where(arrived, path_distance(sc, self.pos, self.dest), dist)
+        dist[arrived] = path_distance(sc, self.pos[arrived], self.dest[arrived])  # new leg
+        self.dist = dist
         land_before, led_before = self.land_px.copy(), self.led_px.copy()
         self._sense(shift=True)
         contact = self.blocked & ~self.was_blocked
