@@ -14,6 +14,7 @@ from swarmdrl.algos.dqn import (
     bellman_targets,
     combined_loss,
     epsilon,
+    reconstruction_loss,
 )
 from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.envs import make
@@ -44,13 +45,31 @@ def test_lambda_one_is_exactly_dqn_and_lambda_zero_exactly_reconstruction():
     g = torch.Generator().manual_seed(0)
     q, target = torch.randn(8, generator=g), torch.randn(8, generator=g)
     image = torch.randint(0, 256, (8, 6, 16, 16), dtype=torch.uint8, generator=g)
-    recon = torch.rand(8, 6, 16, 16, generator=g)
+    recon = torch.randn(8, 6, 16, 16, generator=g)  # the decoder's logits
     dqn_loss = ((target - q) ** 2).mean()
-    rec_loss = 0.5 * ((recon - image.float() / 255) ** 2).mean()
+    rec_loss = 0.5 * ((torch.sigmoid(recon) - image.float() / 255) ** 2).mean()
     assert torch.equal(combined_loss(q, target, recon, image, 1.0)[0], dqn_loss)
     assert torch.allclose(combined_loss(q, target, recon, image, 0.0)[0], rec_loss, rtol=1e-6)
     mixed = combined_loss(q, target, recon, image, 0.5)[0]
     assert mixed == pytest.approx(0.5 * float(dqn_loss) + 0.5 * float(rec_loss))
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+def test_the_fused_reconstruction_loss_has_autograds_value_and_gradient(channels_last):
+    g = torch.Generator().manual_seed(1)
+    logits = torch.randn(3, 6, 8, 8, generator=g, dtype=torch.float64)
+    ref = torch.rand(3, 6, 8, 8, generator=g, dtype=torch.float64)
+    if channels_last:
+        logits = logits.contiguous(memory_format=torch.channels_last)
+    logits.requires_grad_(True)
+    assert torch.autograd.gradcheck(reconstruction_loss, (logits, ref))
+    plain = 0.5 * ((torch.sigmoid(logits) - ref) ** 2).mean()
+    assert torch.allclose(reconstruction_loss(logits, ref), plain)
+    # bfloat16 logits (autocast): the loss in float32, the gradient in the logits' dtype
+    z = logits.detach().to(torch.bfloat16).requires_grad_(True)
+    loss = reconstruction_loss(z, (ref * 255).round().to(torch.uint8))
+    loss.backward()
+    assert loss.dtype == torch.float32 and z.grad.dtype == torch.bfloat16
 
 
 @pytest.mark.parametrize(("size", "sizes"), [(128, [128, 63, 30, 14]), (64, [64, 31, 14, 6])])

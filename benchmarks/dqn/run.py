@@ -5,6 +5,12 @@ each optimisation, measured in the same run; and what a whole trial costs.
 
     taskset -c 0 python benchmarks/dqn/run.py          # one core; writes results.json/.md
     python benchmarks/dqn/run.py --report-only         # results.md again from results.json
+    git worktree add /tmp/dqn-before b8a7eaa           # the code before issue 12's part 3
+    taskset -c 0 python benchmarks/dqn/run.py --baseline-src /tmp/dqn-before/src
+
+``--baseline-src``: the ``before`` variant is also run on that source tree (in a child
+process, interleaved with the others), as the row ``before (that tree)``: the code as it
+was before the speed-ups, beside today's code under the same configuration.
 
 Variants (the algorithm stays the thesis': shared Q, replay, target net, epsilon by
 episode, one update of batch 32 per 4 env steps = 144 transitions):
@@ -21,6 +27,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -42,9 +51,10 @@ EVERY = 4  # env steps per update, as the presets (the thesis: 1)
 
 def learner(size: int, envs: int, precision: str, steps: int) -> DQN:
     env = make("roundtrip", num_envs=envs, seed=0, image_size=size, threads=1)
-    cfg = DQNConfig(recon_lambda=0.5, channels_last=True, precision=precision,
-                    learning_starts=32, train_every=max(EVERY // envs, 1),
-                    iteration_steps=steps)  # fmt: skip
+    # precision only when asked: a baseline tree from before the option has no such key
+    extra = {} if precision == "float32" else {"precision": precision}
+    cfg = DQNConfig(recon_lambda=0.5, channels_last=True, learning_starts=32,
+                    train_every=max(EVERY // envs, 1), iteration_steps=steps, **extra)  # fmt: skip
     return DQN(env, cfg)
 
 
@@ -71,11 +81,24 @@ def ms_per_env_step(size: int, envs: int, precision: str, iterations: int) -> di
             "act_ms_per_env": 1e3 * act, "update_ms": 1e3 * update}  # fmt: skip
 
 
+def on_tree(src: str, size: int, iterations: int) -> dict:
+    """The ``before`` variant measured with the swarmdrl found in ``src`` (a child process)."""
+    env = {**os.environ, "PYTHONPATH": src}
+    cmd = [sys.executable, __file__, "--child", str(size), "--iterations", str(iterations)]
+    out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
 def markdown(rows: list[dict]) -> str:
     lines = ["| image | variant | ms per env step | speed-up | acting ms per env (36 robots) "
              "| one update (ms) |", "|---|---|---|---|---|---|"]  # fmt: skip
+
+    def baseline(size: int) -> dict:  # the old tree's row where there is one
+        at = [r for r in rows if r["image"] == size and r["variant"].startswith("before")]
+        return min(at, key=lambda r: r["variant"] == "before")
+
     for r in rows:
-        base = next(b for b in rows if b["image"] == r["image"] and b["variant"] == "before")
+        base = baseline(r["image"])
         lines.append(f"| {r['image']} | {r['variant']} | {r['ms_per_env_step']:.1f} | "
                      f"{base['ms_per_env_step'] / r['ms_per_env_step']:.2f}x | "
                      f"{r['act_ms_per_env']:.1f} | {r['update_ms']:.1f} |")  # fmt: skip
@@ -92,14 +115,15 @@ def markdown(rows: list[dict]) -> str:
         at = [r for r in rows if r["image"] == size]
         if not at:
             continue
-        base = next(r for r in at if r["variant"] == "before")
+        base = baseline(size)
         fast = min(at, key=lambda r: r["ms_per_env_step"])
         cost.append(f"| {size} | {every} | {minutes(base, 300_000, every):,.0f} | "
                     f"{fast['variant']} | {minutes(fast, 300_000, every):,.0f} |")  # fmt: skip
     return (f"One core (pinned with `taskset`, nothing else on it), torch {torch.__version__}, "
             f"the whole learning loop with an update of batch 32 every {EVERY} env steps "
             "(lambda 0.5, decoder on); an env step is one environment's step (36 robots); "
-            "each variant's fastest of the interleaved repeats.\n\n"
+            "each variant's fastest of the interleaved repeats; speed-up against the "
+            "old code's `before` where it was measured.\n\n"
             + "\n".join(lines + cost) + "\n")  # fmt: skip
 
 
@@ -109,7 +133,19 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2, help="interleaved; the fastest counts")
     ap.add_argument("--sizes", type=int, nargs="+", default=[64, 128], help="image sizes, px")
     ap.add_argument("--report-only", action="store_true", help="results.md from results.json")
+    ap.add_argument("--baseline-src", help="also run `before` on this source tree")
+    ap.add_argument("--child", type=int, help=argparse.SUPPRESS)  # on_tree's child: image size
     args = ap.parse_args()
+    if args.child:
+        torch.set_num_threads(1)
+        print(json.dumps(ms_per_env_step(args.child, 1, "float32", args.iterations)))
+        return
+    variants = dict(VARIANTS)
+    if args.baseline_src:
+        tree = Path(args.baseline_src).resolve()
+        git = ["git", "-C", str(tree), "rev-parse", "--short", "HEAD"]
+        rev = subprocess.run(git, capture_output=True, text=True).stdout.strip() or tree.name
+        variants = {f"before ({rev} code)": None, **variants}
     if args.report_only:
         rows = json.loads((HERE / "results.json").read_text())["rows"]
     else:
@@ -118,8 +154,11 @@ def main() -> None:
         for size in args.sizes:
             best: dict[str, dict] = {}
             for _ in range(args.repeats):  # interleaved: a noisy neighbour hits every variant
-                for name, v in VARIANTS.items():
-                    r = ms_per_env_step(size, v["envs"], v["precision"], args.iterations)
+                for name, v in variants.items():
+                    if v is None:
+                        r = on_tree(str(tree), size, args.iterations)
+                    else:
+                        r = ms_per_env_step(size, v["envs"], v["precision"], args.iterations)
                     print(name, r, flush=True)
                     if name not in best or r["ms_per_env_step"] < best[name]["ms_per_env_step"]:
                         best[name] = {"variant": name, **r}

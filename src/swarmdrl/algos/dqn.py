@@ -114,7 +114,7 @@ class CameraQNet(nn.Module):
     over the two stacked RGB frames ``[B, 6, S, S]`` (128 -> 63 -> 30 -> 14), their output
     concatenated with the sensor vector ``[B, V]``, FC ``hidden``, FC ``n_actions``. The
     decoder mirrors the convs (transposed convs back to ``[B, 6, S, S]``, sigmoid); only
-    :meth:`reconstruct` runs it, never acting."""
+    :meth:`reconstruct` and the update (:meth:`decode_logits`) run it, never acting."""
 
     def __init__(self, image_shape: tuple[int, ...], vec_dim: int, n_actions: int, cfg: DQNConfig):
         super().__init__()
@@ -147,7 +147,7 @@ class CameraQNet(nn.Module):
 
     def encode(self, image: torch.Tensor) -> torch.Tensor:
         """uint8 or [0, 1] float ``[B, 6, S, S]`` -> feature maps ``[B, k, s, s]``."""
-        x = image.float().mul_(1 / 255.0) if image.dtype == torch.uint8 else image
+        x = _scaled(image, _compute_dtype(image)) if image.dtype == torch.uint8 else image
         for conv in self.convs:
             x = F.relu(conv(x))
         return x
@@ -159,16 +159,16 @@ class CameraQNet(nn.Module):
         """Q-values ``[B, n_actions]``."""
         return self.q_from_features(self.encode(image), vec)
 
-    def decode(self, feat: torch.Tensor) -> torch.Tensor:
+    def decode_logits(self, feat: torch.Tensor) -> torch.Tensor:
+        """Feature maps -> the reconstruction before its sigmoid ``[B, 6, S, S]``."""
         x = feat
-        for i, deconv in enumerate(self.deconvs):
-            x = deconv(x)
-            x = torch.sigmoid(x) if i == len(self.deconvs) - 1 else F.relu(x)
-        return x
+        for deconv in self.deconvs[:-1]:
+            x = F.relu(deconv(x))
+        return self.deconvs[-1](x)
 
     def reconstruct(self, image: torch.Tensor) -> torch.Tensor:
         """The decoder's reconstruction of ``image`` in [0, 1], same shape."""
-        return self.decode(self.encode(image))
+        return torch.sigmoid(self.decode_logits(self.encode(image)))
 
 
 def make_qnet(obs_space: spaces.Space, n_actions: int, cfg: DQNConfig) -> nn.Module:
@@ -186,6 +186,18 @@ def q_values(net: nn.Module, obs: Any) -> torch.Tensor:
     return net(obs.flatten(1).float())
 
 
+def _compute_dtype(t: torch.Tensor) -> torch.dtype:
+    """The dtype autocast runs convolutions in here (float32 without autocast)."""
+    on = torch.is_autocast_enabled(t.device.type)
+    return torch.get_autocast_dtype(t.device.type) if on else torch.float32
+
+
+def _scaled(image: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
+    """uint8 pixels -> [0, 1] in ``dtype``, in one pass over the image and no second
+    cast by autocast (the images are the largest tensors of an update)."""
+    return image.to(dtype).mul_(1 / 255.0)
+
+
 def vector_of(obs: dict[str, torch.Tensor]) -> torch.Tensor:
     """The non-image parts of a dict observation, concatenated in key order ``[B, V]``."""
     return torch.cat([obs[k].flatten(1).float() for k in sorted(obs) if k != "image"], 1)
@@ -201,10 +213,40 @@ def bellman_targets(
     return reward + gamma * (1.0 - terminal.float()) * best
 
 
+class _SigmoidHalfMSE(torch.autograd.Function):
+    """``0.5 * mean((sigmoid(z) - ref) ** 2)`` and its gradient in one forward pass:
+    the gradient ``(s - ref) s (1 - s) / n`` is formed while ``s`` is at hand, which
+    saves the separate sigmoid, squared-error and their backward passes over
+    ``[B, 6, S, S]`` that autograd would make."""
+
+    @staticmethod
+    def forward(ctx: Any, logits: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+        s = torch.sigmoid(logits.to(torch.promote_types(logits.dtype, torch.float32)))
+        d = s - ref
+        n = d.numel()
+        loss = 0.5 * torch.linalg.vector_norm(d).square() / n  # any memory layout, no temporary
+        ctx.save_for_backward(s.mul_(1.0 - s).mul_(d).mul_(1.0 / n))
+        ctx.dtype = logits.dtype
+        return loss
+
+    @staticmethod
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
+        (g,) = ctx.saved_tensors
+        return (g * grad).to(ctx.dtype), None
+
+
+def reconstruction_loss(logits: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
+    """Eq. 5.3's ``1/2 ||s* - s||^2`` per pixel (mean over batch, channels and pixels) of
+    the decoder's reconstruction ``s* = sigmoid(logits)`` against ``image`` (uint8, or
+    float in [0, 1]); differentiable in ``logits``."""
+    ref = _scaled(image, torch.float32) if image.dtype == torch.uint8 else image.float()
+    return _SigmoidHalfMSE.apply(logits, ref)
+
+
 def combined_loss(
     q_taken: torch.Tensor,
     target: torch.Tensor,
-    recon: torch.Tensor | None,
+    recon_logits: torch.Tensor | None,
     image: torch.Tensor | None,
     lam: float,
     weights: torch.Tensor | None = None,
@@ -212,17 +254,16 @@ def combined_loss(
     """Eq. 5.4: ``lam * L_bellman + (1 - lam) * L_reconstruct``.
 
     ``L_bellman`` is Eq. 5.2's squared error (mean over the batch, importance-weighted
-    under prioritized replay); ``L_reconstruct`` Eq. 5.3's ``1/2 ||s* - s||^2`` per pixel
-    (mean over batch, channels and pixels, images in [0, 1]). With ``lam == 1`` the
+    under prioritized replay); ``L_reconstruct`` is :func:`reconstruction_loss` of the
+    decoder's logits ``recon_logits`` against ``image``. With ``lam == 1`` the
     reconstruction is not computed.
     """
     td2 = (target - q_taken) ** 2
     bellman = (td2 * weights).mean() if weights is not None else td2.mean()
     stats = {"bellman": float(bellman.detach())}
-    if lam >= 1.0 or recon is None:
+    if lam >= 1.0 or recon_logits is None:
         return bellman, stats
-    ref = image.float().mul_(1 / 255.0) if image.dtype == torch.uint8 else image
-    rec = 0.5 * F.mse_loss(recon, ref)  # one fused pass over [B, 6, S, S]
+    rec = reconstruction_loss(recon_logits, image)
     stats["reconstruction"] = float(rec.detach())
     if lam <= 0.0:
         return rec, stats
@@ -449,7 +490,7 @@ class DQN:
                 feat = self.net.encode(obs["image"])
                 q = self.net.q_from_features(feat, vector_of(obs))
                 if cfg.recon_lambda < 1.0:
-                    recon, image = self.net.decode(feat).float(), obs["image"]
+                    recon, image = self.net.decode_logits(feat), obs["image"]
             else:
                 q = q_values(self.net, obs)
         q_taken = q.float().gather(1, action[:, None]).squeeze(1)
