@@ -24,13 +24,15 @@ def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
     assert rows["STACL: final reward"].verdict.startswith(("matches", "differs"))
     assert "flexibility: best method per wall height" in rows
     for name in ("curves.png", "lessons.png", "flexibility.png", "flexibility.csv",
-                 "robustness.png", "robustness.csv", "summary.md", "chapter3.md"):  # fmt: skip
+                 "robustness.png", "robustness.csv", "summary.md", "chapter3.md",
+                 "faults4.gif"):  # fmt: skip
         assert (report / name).stat().st_size > 0, name
     md = (report / "chapter3.md").read_text()
     assert "| STACL |" in md and "~0.43" in md and "7 m" in md and "| STACL, vote shares |" in md
     assert "| STACL | STACL, vote shares | +" in md and "seeds solving" in md
     assert "| STACL, vote shares | 1 |" in (report / "summary.md").read_text()  # method names
     assert "48 robots" in md and "8 disabled halfway" in md and "ray noise 10%" in md
+    assert "best checkpoint, the best on the 5 m wall, with 4 robots disabled" in md
     robust = {r["condition"]: r for r in csv.DictReader((report / "robustness.csv").open())
               if r["method"] == "stacl"}  # fmt: skip
     assert (

@@ -208,6 +208,20 @@ def test_faulty_robots_leave_the_task_but_stay_as_motionless_obstacles():
         make("walljump", num_agents=6, faults=4, arrivals_to_finish=3)
 
 
+def test_render_shows_disabled_robots_in_red():
+    from swarmdrl.envs.walljump.env import DISABLED_RGBA
+
+    def red_pixels(env) -> int:
+        img = env.render(0, "top", size=(120, 160)).astype(int)
+        return int(((img[..., 0] > 150) & (img[..., 1] < 80) & (img[..., 2] < 80)).sum())
+
+    faulty = make("walljump", num_envs=1, seed=0, num_agents=6, faults=2, arrivals_to_finish=2)
+    healthy = make("walljump", num_envs=1, seed=0, num_agents=6)
+    assert red_pixels(faulty) > 0 and red_pixels(healthy) == 0
+    gid = faulty.model.geom(f"robot{np.flatnonzero(faulty.failed[0])[0]}").id
+    assert tuple(faulty.model.geom_rgba[gid]) != DISABLED_RGBA  # the model is left as it was
+
+
 def test_ray_noise_perturbs_only_the_ray_distances():
     clean = make("walljump", num_envs=1, seed=0, num_agents=4)
     noisy = make("walljump", num_envs=1, seed=0, num_agents=4, ray_noise=0.1)

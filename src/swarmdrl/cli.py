@@ -159,7 +159,7 @@ def _render(args: argparse.Namespace) -> int:
 
     params = apply_overrides({}, args.set)
     result = render_clip(args.env, args.policy, args.out, args.steps, args.every, args.view,
-                         seed=args.seed, params=params)  # fmt: skip
+                         seed=args.seed, params=params, checkpoint=args.checkpoint)  # fmt: skip
     print(json.dumps(result, indent=2))
     return 0
 
@@ -296,6 +296,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--view", help="the env's views: walljump side|top, roundtrip top|camera")
     v.add_argument("--seed", type=int, default=0)
     v.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE")
+    v.add_argument("--checkpoint", choices=["final", "latest", "best"],
+                   help="a run's checkpoint (default: final, else latest)")  # fmt: skip
     v.set_defaults(fn=_render)
 
     x = sub.add_parser("reproduce", help="a thesis experiment end to end, with its report")

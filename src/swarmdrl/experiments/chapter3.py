@@ -197,8 +197,7 @@ def reproduce(part: str, req: Request) -> Outcome:
         r["height"] = r["wall_height"]
     write_csv(report / "flexibility.csv", flex, list(flex[0]))
     fig_flexibility(flex, report)
-    target_wall = {"wall_height": cur.lessons[target].get("wall_height", 5.0),
-                   "max_steps": max_steps}  # fmt: skip
+    target_wall = {"wall_height": target_height(cfgs["stacl"]), "max_steps": max_steps}
     half = {r["method"]: max(1, round(r["length_mean"] / 2))
             for r in flex if r["wall_height"] == target_wall["wall_height"]}  # fmt: skip
     robust_conditions = {
@@ -208,12 +207,43 @@ def reproduce(part: str, req: Request) -> Outcome:
     robust = evaluate_methods(chosen, robust_conditions, episodes, workers)
     write_csv(report / "robustness.csv", robust, _union_fields(robust))
     fig_robustness(robust, flex, target_wall["wall_height"], report)
+    fault_clip(flex, target_wall, report)
     md, rows = summary_markdown(runs, target, flex, robust, preset, seeds, cfgs)
     write_text(report / "chapter3.md", md)
     figures = [report / f for f in ("curves.png", "lessons.png", "flexibility.png",
                                     "robustness.png")]  # fmt: skip
     return Outcome(report, report / "chapter3.md", rows, figures,
                    describe_budget(cfgs["stacl"], seeds, f"{len(METHODS)} methods"))  # fmt: skip
+
+
+def target_height(cfg) -> float:
+    """The wall height of the curriculum's target lesson, m."""
+    cur = cfg.curriculum
+    return cur.lessons[cur.target % len(cur.lessons)].get("wall_height", 5.0)
+
+
+CLIP_FAULTS = 4  # robots disabled from the start in the clip of the best controller
+
+
+def fault_clip(flex: list[dict[str, Any]], wall: dict[str, Any], report: Path) -> Path | None:
+    """``faults4.gif``: the best controller (highest mean reward on the target ``wall``
+    in the flexibility test) on that wall with ``CLIP_FAULTS`` robots disabled from the
+    start (drawn red), seen from above, a frame every 20 decisions; None (an earlier
+    clip kept) where the run's checkpoint is not here (committed runs keep none)."""
+    from swarmdrl.experiments.evaluate import checkpoint_path
+    from swarmdrl.experiments.render import render_clip
+
+    on_wall = [r for r in flex if r["wall_height"] == wall["wall_height"]]
+    best = max(on_wall, key=lambda r: r["reward_mean"])
+    try:
+        checkpoint_path(Path(best["run"]), best["checkpoint"])
+    except FileNotFoundError:
+        return None
+    out = report / f"faults{CLIP_FAULTS}.gif"
+    render_clip("walljump", best["run"], out, steps=wall["max_steps"], every=20, view="top",
+                params={**wall, "faults": CLIP_FAULTS, "fault_step": 0},
+                checkpoint=best["checkpoint"])  # fmt: skip
+    return out
 
 
 def _union_fields(rows: list[dict[str, Any]]) -> list[str]:
@@ -408,7 +438,12 @@ def summary_markdown(runs, target, flex_rows, robust_rows, preset, seeds, cfgs
         rs = {r["condition"]: r for r in robust_rows if r["method"] == m}
         cells = [f"{rs[k]['reward_mean']:.3f} / {rs[k]['arrivals_mean']:.1f}" for k in labels]
         lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
+    on_wall = [r for r in flex_rows if r["wall_height"] == target_height(cfg)]
+    best = max(on_wall, key=lambda r: r["reward_mean"]) if on_wall else None
+    clip = (f", `faults{CLIP_FAULTS}.gif` ({LABELS[best['method']]}'s best checkpoint, the "
+            f"best on the 5 m wall, with {CLIP_FAULTS} robots disabled from the start, in "
+            "red, from above)") if best else ""  # fmt: skip
     lines += ["", "Figures: `curves.png` (reward, length, arrivals: all episodes, mean ± std "
               "and each seed faintly, as Figs. 3.7-3.8), `lessons.png` (Fig. 3.9), "
-              "`flexibility.png` (Fig. 3.10), `robustness.png`."]  # fmt: skip
+              f"`flexibility.png` (Fig. 3.10), `robustness.png`{clip}."]  # fmt: skip
     return "\n".join(lines) + "\n", thesis_rows(fin, flex_rows)

@@ -81,14 +81,7 @@ def evaluate_run(
     if num_envs is not None:
         cfg.env.num_envs = num_envs
     device = device or cfg.run.device
-    ckpt = {"final": FINAL, "latest": LATEST, "best": BEST}.get(checkpoint)
-    if ckpt is None:
-        raise ValueError(f"checkpoint: got {checkpoint!r}, allowed: 'final', 'latest', 'best'")
-    path = run_dir / ckpt
-    if not path.exists():
-        raise FileNotFoundError(
-            f"{path} not found: has the run finished? (try --checkpoint latest)"
-        )
+    path = checkpoint_path(run_dir, checkpoint)
     state = load_checkpoint(path, device)
     require(state, path, cfg.algo)
     seed = cfg.run.seed + 10_000 if seed is None else seed  # unseen episodes
@@ -132,6 +125,19 @@ def saved_evaluation(
     if not same or (env_params is not None and res["env_params"] != env_params):
         return None
     return res
+
+
+def checkpoint_path(run_dir: Path, checkpoint: str) -> Path:
+    """The file of a run's ``checkpoint`` (``final``, ``latest`` or ``best``); it must exist."""
+    ckpt = {"final": FINAL, "latest": LATEST, "best": BEST}.get(checkpoint)
+    if ckpt is None:
+        raise ValueError(f"checkpoint: got {checkpoint!r}, allowed: 'final', 'latest', 'best'")
+    path = run_dir / ckpt
+    if not path.exists():
+        raise FileNotFoundError(
+            f"{path} not found: has the run finished? (try --checkpoint latest)"
+        )
+    return path
 
 
 def policy_for(

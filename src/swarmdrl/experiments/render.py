@@ -33,11 +33,12 @@ def renderable() -> list[str]:
     return [e for e in registered() if getattr(env_class(e), "render", None) not in (None, base)]
 
 
-def run_policy(run: Path, seed: int, params: dict[str, Any]):
+def run_policy(run: Path, seed: int, params: dict[str, Any], checkpoint: str | None = None):
     """One environment as run ``run`` trained in (``params`` fixed in every episode, its
-    curriculum off) and the run's stochastic policy (final checkpoint, else latest)."""
+    curriculum off) and the run's stochastic policy (``checkpoint``: ``final``,
+    ``latest`` or ``best``; None: final, else latest)."""
     from swarmdrl.checkpoint import load_checkpoint, require
-    from swarmdrl.experiments.evaluate import policy_for
+    from swarmdrl.experiments.evaluate import checkpoint_path, policy_for
     from swarmdrl.experiments.train import FINAL, LATEST, load_run_config, make_env
 
     if not (run / "config.toml").exists():
@@ -47,7 +48,10 @@ def run_policy(run: Path, seed: int, params: dict[str, Any]):
     cfg = load_run_config(run)
     cfg.env.num_envs = 1
     env = make_env(cfg, seed, params)
-    path = run / FINAL if (run / FINAL).exists() else run / LATEST
+    if checkpoint is not None:
+        path = checkpoint_path(run, checkpoint)
+    else:
+        path = run / FINAL if (run / FINAL).exists() else run / LATEST
     state = load_checkpoint(path)
     require(state, path, cfg.algo)
     act = policy_for(cfg, state, env, deterministic=False)
@@ -64,10 +68,12 @@ def render_clip(
     decision_seconds: float = 0.1,
     seed: int = 0,
     params: dict[str, Any] | None = None,
+    checkpoint: str | None = None,
 ) -> dict[str, Any]:
     """Run one episode (at most ``steps`` decisions) and write every ``every``-th frame
     to ``out`` (.gif); ``view`` is passed to the environment's ``render`` (None: its
-    default view). Returns the episode's metrics (or the partial ones)."""
+    default view); ``checkpoint``: a run policy's (:func:`run_policy`). Returns the
+    episode's metrics (or the partial ones)."""
     from PIL import Image
 
     from swarmdrl.envs import make
@@ -83,7 +89,7 @@ def render_clip(
         obs, _ = env.reset(seed=seed)
         act = demo_policy(policy, env, seed)
     else:
-        env, act = run_policy(Path(policy), seed, params or {})
+        env, act = run_policy(Path(policy), seed, params or {}, checkpoint)
         obs, _ = env.reset(seed=seed)
 
     def render() -> np.ndarray:

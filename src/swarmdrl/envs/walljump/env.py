@@ -97,6 +97,7 @@ class WallJumpParams:
 SIZE = 1.0  # robot edge, m (thesis: 1 m tall)
 HALF = SIZE / 2
 TOUCH = 0.06  # m: a surface this close below / above counts as contact
+DISABLED_RGBA = (0.85, 0.15, 0.15, 1.0)  # how render() shows robots disabled by faults
 
 
 class WallJumpEnv(BatchedEnv):
@@ -306,7 +307,8 @@ class WallJumpEnv(BatchedEnv):
     ) -> np.ndarray:
         """An RGB frame ``[H, W, 3]`` of environment ``env`` (MuJoCo's offscreen renderer:
         set ``MUJOCO_GL=egl`` on a machine without a display). ``view``: ``"side"`` (from
-        behind the robots' start, looking across the wall) or ``"top"``."""
+        behind the robots' start, looking across the wall) or ``"top"``. Robots disabled
+        by ``faults`` are drawn red (``DISABLED_RGBA``), the others blue."""
         view = view or "side"
         if view not in ("side", "top"):
             raise ValueError(f"view: got {view!r}, allowed: 'side', 'top'")
@@ -324,7 +326,12 @@ class WallJumpEnv(BatchedEnv):
         else:
             cam.lookat[:] = [-4.0, 0.0, 2.0]
             cam.distance, cam.elevation, cam.azimuth = 34.0, -25.0, 30.0
+        # the colour is the shared model's: change it for this scene only
+        disabled = [self.model.geom(f"robot{i}").id for i in np.flatnonzero(self.failed[env])]
+        rgba = self.model.geom_rgba[disabled].copy()
+        self.model.geom_rgba[disabled] = DISABLED_RGBA
         self._renderer.update_scene(data, camera=cam)
+        self.model.geom_rgba[disabled] = rgba
         return self._renderer.render()
 
     # -- internals ------------------------------------------------------------------------
