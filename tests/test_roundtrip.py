@@ -285,6 +285,17 @@ def test_landmark_pixels_are_counted_exactly_when_the_rim_rises_above_the_image(
     assert env.land_px[0, 0] == yellow.sum() < 32 * 32
 
 
+def test_the_keep_right_waypoint_follower_puts_the_two_directions_in_lanes():
+    from swarmdrl.envs.roundtrip.scripted import WaypointFollower
+
+    env = make("roundtrip", num_envs=1, seed=0, num_agents=2, image_size=8, threads=1)
+    obs = env.place(0, [[-12.0, 0.0], [12.0, 0.0]], heading=0.0, dest=[1, 0])  # blue, yellow
+    wx0, wy0 = WaypointFollower(env).waypoint(obs)
+    wx, wy = WaypointFollower(env, lane=2.5).waypoint(obs)
+    np.testing.assert_array_equal(wx, wx0)
+    np.testing.assert_allclose(wy - wy0, [[-2.5, 2.5]])  # each on its own right (+x: -y)
+
+
 def shaped_returns(mode, steps=600, **params):
     from swarmdrl.envs.roundtrip.scripted import POLICIES
 

@@ -1,6 +1,7 @@
 """What does the round-trip reward pay for? Scripted policies, no learning.
 
     taskset -c 0 python benchmarks/roundtrip_rewards/run.py [--episodes 2] [--out DIR]
+        [--modes thesis shaped] [--policies NAME ...]   # rows of the others are kept
 
 Every policy of ``swarmdrl.envs.roundtrip.scripted`` (only the waypoint follower reads
 true positions) runs on ``roundtrip-v0`` with 36 robots for each reward mode (``thesis``,
@@ -49,12 +50,15 @@ def main() -> None:
     ap.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES,
                     help="reward modes to run; the other modes' rows of an existing "
                     "results.csv are kept")  # fmt: skip
+    ap.add_argument("--policies", nargs="+", default=list(POLICIES), choices=list(POLICIES),
+                    help="policies to run; the other policies' rows are kept")  # fmt: skip
     args = ap.parse_args()
     out = Path(args.out)
     old = out / "results.csv"
     results = []
     if old.exists():
-        results = [r for r in csv.DictReader(old.open()) if r["mode"] not in args.modes]
+        results = [r for r in csv.DictReader(old.open())
+                   if r["mode"] not in args.modes or r["policy"] not in args.policies]  # fmt: skip
         for r in results:  # back to numbers
             r.update({k: float(r[k]) for k in COLUMNS}, image=int(r["image"]),
                      steps=int(r["steps"]))  # fmt: skip
@@ -63,7 +67,7 @@ def main() -> None:
         for setting in ("A", "B", "C"):
             for size in (64, 128):
                 for steps in (1000, 3000):
-                    for name in POLICIES:
+                    for name in args.policies:
                         r = run_policy(name, mode, setting, size, steps, args.episodes)
                         results.append({"mode": mode, "setting": setting, "image": size,
                                         "steps": steps, "policy": name, **r})  # fmt: skip

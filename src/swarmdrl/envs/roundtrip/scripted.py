@@ -145,10 +145,12 @@ class Navigator:
 
 class WaypointFollower:
     """Privileged upper reference: reads the true positions of ``env`` and drives
-    through the gap beside each obstacle, then into the destination; IR avoidance."""
+    through the gap beside each obstacle, then into the destination; IR avoidance.
+    ``lane`` (m): each direction keeps that far to its right of the line through the
+    gaps' centres, so the two streams pass instead of meeting head-on (0: one line)."""
 
-    def __init__(self, env: Any):
-        self.env = env
+    def __init__(self, env: Any, lane: float = 0.0):
+        self.env, self.lane = env, lane
         sc, p = env.scene, env.p
         self.ox = p.obstacle_x
         span = p.obstacle_block * p.field_width
@@ -157,20 +159,29 @@ class WaypointFollower:
         self.hx = sc.hx
         self.detour = _Detour()
 
-    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
-        x, y = self.env.pos[..., 0], self.env.pos[..., 1]
+    def waypoint(self, obs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Each robot's next waypoint ``(x, y)``, m, each ``[E, N]``."""
+        x = self.env.pos[..., 0]
         blue = obs["destination"][..., 1] > 0.5
         ox = self.ox
         wx = np.where(blue, np.where(x < -ox, -ox, np.where(x < ox, ox, self.hx)),
                       np.where(x > ox, ox, np.where(x > -ox, -ox, -self.hx)))  # fmt: skip
         wy = np.where(np.abs(wx) == self.hx, 0.0,
                       np.where(wx < 0, self.gap_left, self.gap_right))  # fmt: skip
+        wy = wy + np.where(blue, -self.lane, self.lane)  # towards +x, the right is -y
         # aim past the gap, not at its edge: a point 2 m beyond the obstacle's plane
         wx = np.where(np.abs(wx) == ox, wx + np.where(blue, 2.0, -2.0), wx)
+        return wx, wy
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        x, y = self.env.pos[..., 0], self.env.pos[..., 1]
+        wx, wy = self.waypoint(obs)
         goal = np.arctan2(wy - y, wx - x)
         act = _steer(_wrap(goal - _heading(obs)))
         return self.detour(obs, act)[..., None]
 
+
+KEEP_RIGHT = 2.5  # m, the lane of the keep-right waypoint follower
 
 POLICIES = {
     "navigator_memory": lambda env: Navigator(memory=True),
@@ -181,4 +192,5 @@ POLICIES = {
     "random": lambda env: Random(),
     "still": lambda env: Still(),
     "waypoint (privileged)": WaypointFollower,
+    "waypoint, keep right (privileged)": lambda env: WaypointFollower(env, lane=KEEP_RIGHT),
 }
