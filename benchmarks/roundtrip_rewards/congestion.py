@@ -1,0 +1,59 @@
+"""How many arrivals does the round trip allow? The privileged waypoint follower, with and
+without lanes, for several swarm sizes: arrivals per 3000-step episode, in total and per
+robot. Its motion ignores the camera, so the image is 16 px (cheap) and the numbers hold
+for every image size and reward setting.
+
+    taskset -c 0 python benchmarks/roundtrip_rewards/congestion.py   # writes congestion.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from swarmdrl.envs import make
+from swarmdrl.envs.core import finished_episodes
+from swarmdrl.envs.roundtrip.scripted import KEEP_RIGHT, WaypointFollower
+from swarmdrl.io import write_text
+
+
+def arrivals(num_agents: int, lane: float, steps: int, episodes: int) -> dict[str, float]:
+    """Mean arrivals and contact onsets of ``episodes`` episodes (one environment each)."""
+    env = make("roundtrip", num_envs=episodes, seed=0, image_size=16, max_steps=steps,
+               num_agents=num_agents, threads=1)  # fmt: skip
+    obs, _ = env.reset(seed=0)
+    policy = WaypointFollower(env, lane=lane)
+    rows = []
+    for _ in range(steps):
+        obs, _, _, _, info = env.step(policy(obs))
+        rows += [m for _, m in finished_episodes(info)]
+    env.close()
+    return {k: float(np.mean([r[k] for r in rows])) for k in ("arrivals", "collisions")}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--episodes", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 12, 36])
+    args = ap.parse_args()
+    lines = [f"Privileged waypoint follower on roundtrip-v0, {args.steps}-step episodes, mean "
+             f"of {args.episodes} (thesis, 36 robots: max 74-81 arrivals for the DQN).", "",
+             "| robots | lanes | arrivals per episode | per robot | contact onsets |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    t0 = time.perf_counter()
+    for n in args.sizes:
+        for lane in (0.0, KEEP_RIGHT):
+            r = arrivals(n, lane, args.steps, args.episodes)
+            label = f"keep right, {lane:g} m" if lane else "one line"
+            lines.append(f"| {n} | {label} | {r['arrivals']:.1f} | {r['arrivals'] / n:.2f} | "
+                         f"{r['collisions']:.0f} |")  # fmt: skip
+            print(f"{time.perf_counter() - t0:6.0f}s", lines[-1], flush=True)
+    write_text(Path(__file__).parent / "congestion.md", "\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
