@@ -1,0 +1,47 @@
+"""The chapter-3 study's per-seed table for the README (seeds as rows, methods as columns).
+
+    python benchmarks/chapter3/seed_table.py benchmarks/chapter3/full   # or the run folder
+
+Per seed, over the last 10% of its target-lesson (5 m) episodes: mean reward, the share
+that met the arrival target (bold where the seed solves the wall) and, in brackets, the
+share of all its episodes on the 5 m lesson.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from swarmdrl.experiments.chapter3 import LABELS, METHODS, SOLVED, final_on_target
+
+root = Path(sys.argv[1])
+cols = {}
+for m in METHODS:
+    runs = sorted((root / f"ch3-full-{m}").glob("seed_*"), key=lambda p: int(p.name[5:]))
+    runs = [r for r in runs if (r / "summary.json").exists()]
+    f = final_on_target(runs, 3, 12)
+    cols[m] = {
+        int(r.name[5:]): (f["reward"][i], f["finished"][i], f["share"][i])
+        for i, r in enumerate(runs)
+    }
+seeds = sorted(set().union(*[c.keys() for c in cols.values()]))
+print("| seed | " + " | ".join(LABELS[m] for m in METHODS) + " |")
+print("|---" * (len(METHODS) + 1) + "|")
+for s in seeds:
+    cells = []
+    for m in METHODS:
+        if s not in cols[m]:
+            cells.append("")
+            continue
+        r, fin, sh = cols[m][s]
+        mark = "**" if fin >= SOLVED else ""
+        share = "" if m == "none" else f" ({sh:.0%})"
+        cells.append(f"{mark}{r:+.2f}, {fin:.0%}{mark}{share}")
+    print(f"| {s} | " + " | ".join(cells) + " |")
+print(
+    "| solving | "
+    + " | ".join(
+        f"{sum(v[1] >= SOLVED for v in cols[m].values())} / {len(cols[m])}" for m in METHODS
+    )
+    + " |"
+)
