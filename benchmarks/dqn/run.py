@@ -9,7 +9,7 @@ each optimisation, measured in the same run; and what a whole trial costs.
     taskset -c 0 python benchmarks/dqn/run.py --baseline-src /tmp/dqn-before/src
 
 ``--baseline-src``: the ``before`` variant is also run on that source tree (in a child
-process, interleaved with the others), as the row ``before (that tree)``: the code as it
+process, interleaved with the others), as the row ``before (REV code)``: the code as it
 was before the speed-ups, beside today's code under the same configuration.
 
 Variants (the algorithm stays the thesis': shared Q, replay, target net, epsilon by

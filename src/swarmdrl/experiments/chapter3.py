@@ -222,6 +222,12 @@ def target_height(cfg) -> float:
     return cur.lessons[cur.target % len(cur.lessons)].get("wall_height", 5.0)
 
 
+def best_on_wall(flex: list[dict[str, Any]], height: float) -> dict[str, Any] | None:
+    """The flexibility row with the highest mean reward at wall ``height`` (None: none)."""
+    on_wall = [r for r in flex if r["wall_height"] == height]
+    return max(on_wall, key=lambda r: r["reward_mean"]) if on_wall else None
+
+
 CLIP_FAULTS = 4  # robots disabled from the start in the clip of the best controller
 
 
@@ -233,8 +239,7 @@ def fault_clip(flex: list[dict[str, Any]], wall: dict[str, Any], report: Path) -
     from swarmdrl.experiments.evaluate import checkpoint_path
     from swarmdrl.experiments.render import render_clip
 
-    on_wall = [r for r in flex if r["wall_height"] == wall["wall_height"]]
-    best = max(on_wall, key=lambda r: r["reward_mean"])
+    best = best_on_wall(flex, wall["wall_height"])
     try:
         checkpoint_path(Path(best["run"]), best["checkpoint"])
     except FileNotFoundError:
@@ -438,8 +443,7 @@ def summary_markdown(runs, target, flex_rows, robust_rows, preset, seeds, cfgs
         rs = {r["condition"]: r for r in robust_rows if r["method"] == m}
         cells = [f"{rs[k]['reward_mean']:.3f} / {rs[k]['arrivals_mean']:.1f}" for k in labels]
         lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
-    on_wall = [r for r in flex_rows if r["wall_height"] == target_height(cfg)]
-    best = max(on_wall, key=lambda r: r["reward_mean"]) if on_wall else None
+    best = best_on_wall(flex_rows, target_height(cfg))
     clip = (f", `faults{CLIP_FAULTS}.gif` ({LABELS[best['method']]}'s best checkpoint, the "
             f"best on the 5 m wall, with {CLIP_FAULTS} robots disabled from the start, in "
             "red, from above)") if best else ""  # fmt: skip
