@@ -29,7 +29,7 @@ def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
         assert (report / name).stat().st_size > 0, name
     md = (report / "chapter3.md").read_text()
     assert "| STACL |" in md and "~0.43" in md and "7 m" in md and "| STACL, vote shares |" in md
-    assert "| STACL | STACL, vote shares | +" in md and "seeds solving" in md
+    assert "| STACL | STACL, vote shares | +" in md and "seeds solving | frozen |" in md
     assert "| STACL, vote shares | 1 |" in (report / "summary.md").read_text()  # method names
     assert "48 robots" in md and "8 disabled halfway" in md and "ray noise 10%" in md
     assert "best checkpoint, the best on the 5 m wall, with 4 robots disabled" in md
@@ -72,3 +72,22 @@ def test_seed_statistics_separate_clear_differences_from_noise():
     lo, hi = bootstrap_diff_ci(*same)
     assert lo < 0 < hi
     assert np.isnan(permutation_p([np.nan], [1.0]))  # a method with no finished seed
+
+
+def test_frozen_solves_scores_only_the_seeds_that_solve_in_training(tmp_path):
+    """A seed's frozen share comes from its final checkpoint's saved evaluation; seeds
+    that do not solve the wall in training are not evaluated (None)."""
+    from swarmdrl.experiments.chapter3 import frozen_solves
+    from swarmdrl.io import write_csv, write_json
+
+    wall = {"max_steps": 5000, "wall_height": 5.0}
+    runs = {m: [tmp_path / m / f"seed_{i}" for i in range(2)] for m in METHODS}
+    for r in runs["stacl"][:1]:  # saved: 3 of 4 episodes with 12 robots across
+        write_csv(r / "eval_final_max_steps5000_wall_height5.csv",
+                  [{"arrivals": a} for a in (12, 12, 9, 13)], ["arrivals"])  # fmt: skip
+        write_json(r / "eval_final_max_steps5000_wall_height5.json",
+                   {"episodes": 4, "deterministic": False, "env_params": wall, "metrics": {}})  # fmt: skip
+    fin = {m: {"finished": [1.0 if m == "stacl" else 0.0, 0.5]} for m in METHODS}
+    frozen = frozen_solves(runs, fin, wall, needed=12, episodes=4, workers=1)
+    assert frozen["stacl"] == [0.75, None]
+    assert all(frozen[m] == [None, None] for m in METHODS if m != "stacl")

@@ -10,6 +10,7 @@ calling the command again continues unfinished runs and reuses finished ones.
 
 from __future__ import annotations
 
+import csv
 import json
 import textwrap
 from pathlib import Path
@@ -78,21 +79,22 @@ def method_config(preset: str, method: str, out: Path, extra: list[str]):
     )  # fmt: skip
 
 
-def _eval_job(job: tuple[str, dict[str, Any], int, str]) -> dict[str, Any]:
-    """Evaluate a run's best checkpoint (final if none) with ``params`` for ``episodes``
-    stochastic episodes, or read the result an earlier call saved in the run folder
-    (``eval_<checkpoint><tag>.json``: committed runs keep no checkpoints)."""
+def _eval_job(job: tuple[str, dict[str, Any], int, str, tuple[str, ...]]) -> dict[str, Any]:
+    """Evaluate a run's checkpoint (``order`` ``("best", "final")``: the best, else the
+    final; ``("final",)``: the final) with ``params`` for ``episodes`` stochastic episodes, or
+    read the result an earlier call saved in the run folder (``eval_<checkpoint><tag>``
+    ``.json`` / ``.csv``: committed runs keep no checkpoints)."""
     import torch
 
     from swarmdrl.experiments.evaluate import evaluate_run, saved_evaluation
 
-    run_dir, params, episodes, tag = job
-    for ckpt in ("best", "final"):
+    run_dir, params, episodes, tag, order = job
+    for ckpt in order:
         res = saved_evaluation(Path(run_dir), ckpt, tag, episodes, False, params)
         if res is not None:
             return {"checkpoint": ckpt, **res["metrics"]}
     torch.set_num_threads(1)  # one process per core: contended threads slow torch a lot
-    ckpt = "best" if (Path(run_dir) / BEST).exists() else "final"
+    ckpt = "best" if "best" in order and (Path(run_dir) / BEST).exists() else "final"
     res = evaluate_run(Path(run_dir), episodes, ckpt, deterministic=False, num_envs=episodes,
                        env_params=params, tag=tag)  # fmt: skip
     return {"checkpoint": ckpt, **res["metrics"]}
@@ -119,7 +121,8 @@ def evaluate_methods(
     """One row per (method, condition): each method's chosen run evaluated under its
     conditions (label, env params) over ``episodes`` episodes, in parallel processes."""
     keys = [(m, label, params) for m in chosen for label, params in conditions[m]]
-    jobs = [(str(chosen[m]), params, episodes, "_" + _tag(params)) for m, _, params in keys]
+    jobs = [(str(chosen[m]), params, episodes, "_" + _tag(params), ("best", "final"))
+            for m, _, params in keys]  # fmt: skip
     results = get_executor("process", workers).map(_eval_job, jobs)
     return [
         {"method": m, "condition": label, "run": str(chosen[m]), "checkpoint": r["checkpoint"],
@@ -208,7 +211,10 @@ def reproduce(part: str, req: Request) -> Outcome:
     write_csv(report / "robustness.csv", robust, _union_fields(robust))
     fig_robustness(robust, flex, target_wall["wall_height"], report)
     fault_clip(flex, target_wall, report)
-    md, rows = summary_markdown(runs, target, flex, robust, preset, seeds, cfgs)
+    needed = arrivals_needed(cfgs["stacl"])
+    fin = {m: final_on_target(runs[m], target, needed) for m in METHODS}
+    frozen = frozen_solves(runs, fin, target_wall, needed, episodes, workers)
+    md, rows = summary_markdown(runs, fin, frozen, needed, flex, robust, preset, seeds, cfgs)
     write_text(report / "chapter3.md", md)
     figures = [report / f for f in ("curves.png", "lessons.png", "flexibility.png",
                                     "robustness.png")]  # fmt: skip
@@ -220,6 +226,39 @@ def target_height(cfg) -> float:
     """The wall height of the curriculum's target lesson, m."""
     cur = cfg.curriculum
     return cur.lessons[cur.target % len(cur.lessons)].get("wall_height", 5.0)
+
+
+def arrivals_needed(cfg) -> int:
+    """Robots that must cross the wall for an episode to succeed, under ``cfg``'s env."""
+    from swarmdrl.envs import env_class
+    from swarmdrl.validation import build
+
+    return build(env_class(cfg.env.name).Params, cfg.env.params).arrivals_needed
+
+
+def frozen_solves(
+    runs: dict[str, list[Path]],
+    fin: dict[str, dict[str, list[float]]],
+    wall: dict[str, Any],
+    needed: int,
+    episodes: int,
+    workers: int,
+) -> dict[str, list[float | None]]:
+    """Per method and seed: the share of ``episodes`` episodes on the target ``wall`` in
+    which the seed's final checkpoint, frozen (no more updates), got ``needed`` robots
+    across; None for seeds that do not solve the wall in training (``fin``, from
+    :func:`final_on_target`), which are not evaluated. A seed whose success needs the
+    updates that go on during training shows up here."""
+    tag = "_" + _tag(wall)
+    keys = [(m, i) for m in METHODS for i, x in enumerate(fin[m]["finished"]) if _solves(x)]
+    jobs = [(str(runs[m][i]), wall, episodes, tag, ("final",)) for m, i in keys]
+    get_executor("process", workers).map(_eval_job, jobs)
+    out: dict[str, list[float | None]] = {m: [None] * len(runs[m]) for m in METHODS}
+    for m, i in keys:
+        with open(runs[m][i] / f"eval_final{tag}.csv", newline="") as f:
+            arrivals = np.array([float(r["arrivals"]) for r in csv.DictReader(f)])
+        out[m][i] = float((arrivals >= needed).mean())
+    return out
 
 
 def best_on_wall(flex: list[dict[str, Any]], height: float) -> dict[str, Any] | None:
@@ -349,6 +388,10 @@ def final_on_target(runs: list[Path], target: int, needed: int, frac: float = 0.
 SOLVED = 0.9
 
 
+def _solves(share: float | None) -> bool:
+    return share is not None and share >= SOLVED
+
+
 def thesis_rows(fin: dict[str, dict[str, list[float]]], flex_rows: list[dict[str, Any]]
                 ) -> list[Row]:  # fmt: skip
     """The thesis' chapter-3 numbers and claims beside ours (final values per seed ``fin``
@@ -375,15 +418,11 @@ def thesis_rows(fin: dict[str, dict[str, list[float]]], flex_rows: list[dict[str
     return rows
 
 
-def summary_markdown(runs, target, flex_rows, robust_rows, preset, seeds, cfgs
+def summary_markdown(runs, fin, frozen, needed, flex_rows, robust_rows, preset, seeds, cfgs
                      ) -> tuple[str, list[Row]]:  # fmt: skip
-    """``chapter3.md`` and the thesis rows of ``thesis.md``."""
-    from swarmdrl.envs import env_class
-    from swarmdrl.validation import build
-
-    cfg = cfgs["stacl"]
-    needed = build(env_class(cfg.env.name).Params, cfg.env.params).arrivals_needed
-    fin = {m: final_on_target(runs[m], target, needed) for m in METHODS}
+    """``chapter3.md`` and the thesis rows of ``thesis.md`` (``fin`` from
+    :func:`final_on_target`, ``frozen`` from :func:`frozen_solves`)."""
+    cfg, episodes = cfgs["stacl"], flex_rows[0]["episodes"]
     counts = ", ".join(f"{LABELS[m]} {len(runs[m])}" for m in METHODS)
     lines = [
         f"# Chapter 3 reproduction ({preset} preset, {seeds} seed(s) per method)",
@@ -392,11 +431,13 @@ def summary_markdown(runs, target, flex_rows, robust_rows, preset, seeds, cfgs
         f"trial, {cfg.env.num_envs} environments x 24 robots, episodes of at most "
         f"{cfg.env.params.get('max_steps', 5000)} steps. Ours: the last 10% of each seed's "
         "episodes on the target lesson (5 m wall), mean ± std over seeds. A seed *solves* "
-        f"the wall when >= {SOLVED:.0%} of those episodes end with {needed} robots across.",
+        f"the wall when >= {SOLVED:.0%} of those episodes end with {needed} robots across; "
+        f"*frozen*, when its final checkpoint also does so in >= {SOLVED:.0%} of "
+        f"{episodes} evaluation episodes without the updates that go on in training.",
         "",
         "| method | reward (ours) | reward (thesis) | length (ours) | length (thesis) | "
-        "target-lesson share (ours) | target share (thesis) | seeds solving |",
-        "|---|---|---|---|---|---|---|---|",
+        "target-lesson share (ours) | target share (thesis) | seeds solving | frozen |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
 
     def ms(v):
@@ -405,13 +446,21 @@ def summary_markdown(runs, target, flex_rows, robust_rows, preset, seeds, cfgs
 
     for m in METHODS:
         f = fin[m]
-        solved = sum(x >= SOLVED for x in f["finished"])
+        solved = sum(_solves(x) for x in f["finished"])
         lines.append(
             f"| {LABELS[m]} | {ms(f['reward'])} | {THESIS[m]['reward']} | "
             f"{ms(f['length']).replace('.000', '')} | {THESIS[m]['length']} | "
             f"{100 * np.mean(f['share']):.0f}% | {THESIS[m].get('target_share', '')} | "
-            f"{solved} / {len(f['finished'])} |"
+            f"{solved} / {len(f['finished'])} | {sum(_solves(x) for x in frozen[m])} |"
         )
+    lines += ["", f"Frozen final checkpoints of the seeds that solve the wall in training: "
+              f"share of {episodes} episodes with {needed} robots across.", "",
+              "| method | " + " | ".join(f"seed {i}" for i in range(seeds)) + " |",
+              "|---" * (seeds + 1) + "|"]  # fmt: skip
+    for m in METHODS:
+        cells = [("" if x is None else f"{100 * x:.0f}%") for x in frozen[m]]
+        cells += [""] * (seeds - len(cells))
+        lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
     lines += ["", "Do the methods differ? Final target-lesson reward, difference of the seed "
               "means (row minus column method), its 95% bootstrap interval and a two-sided "
               "permutation test over seeds (no normality assumed: seeds are often bimodal).",
@@ -426,7 +475,7 @@ def summary_markdown(runs, target, flex_rows, robust_rows, preset, seeds, cfgs
             lines.append(f"| {LABELS[a]} | {LABELS[b]} | {diff:+.3f} | [{lo:+.3f}, {hi:+.3f}] "
                          f"| {pval:.3f} | {verdict} |")  # fmt: skip
     lines += ["", "Flexibility (best checkpoint of each method, reward mean ± std over "
-              f"{flex_rows[0]['episodes']} episodes per height; thesis Fig. 3.10: STACL best "
+              f"{episodes} episodes per height; thesis Fig. 3.10: STACL best "
               "with least variance at every height):", "",
               "| method | " + " | ".join(f"{h:g} m" for h in FLEX_HEIGHTS) + " |",
               "|---" * (len(FLEX_HEIGHTS) + 1) + "|"]  # fmt: skip

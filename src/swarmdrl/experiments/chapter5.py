@@ -110,7 +110,7 @@ def snapshot_callback(learner: Any, run_dir: Path, episodes: list[dict[str, Any]
     frames, ``snapshots/episode_K.png`` (Figs. 5.7-5.10)."""
     from swarmdrl.explain.reconstruction import save_snapshot
 
-    if not episodes or not hasattr(learner.net, "reconstruct"):  # lambda 1: an untrained decoder
+    if not episodes or not hasattr(learner.net, "reconstruct"):  # an MLP Q-net has no decoder
         return
     k = learner.env_steps // learner.cfg.episode_steps - 1
     images = learner.obs["image"][0, :4].copy()
