@@ -331,9 +331,11 @@ def fig_flexibility(rows: list[dict[str, Any]], report: Path) -> None:
     ax.set_xticks(np.arange(len(FLEX_HEIGHTS)), [f"{h:g} m" for h in FLEX_HEIGHTS])
     ax.set_ylabel("episode reward")
     ax.set_title("Flexibility: best checkpoint on other wall heights")
-    ax.legend(fontsize=7)
+    # below the axes: inside, it hides the bars of some height whatever the results
+    ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.1))
     fig.tight_layout()
-    atomic_write(report / "flexibility.png", lambda f: fig.savefig(f, format="png", dpi=110))
+    atomic_write(report / "flexibility.png",
+                 lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"))  # fmt: skip
     plt.close(fig)
 
 
