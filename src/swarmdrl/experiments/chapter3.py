@@ -442,16 +442,20 @@ def summary_markdown(runs, fin, frozen, needed, flex_rows, robust_rows, preset, 
         "|---|---|---|---|---|---|---|---|---|",
     ]
 
-    def ms(v):
+    def ms(v, digits=3):
         v = np.array(v, float)
-        return "n/a" if np.isnan(v).all() else f"{np.nanmean(v):.3f} ± {np.nanstd(v):.3f}"
+        return (
+            "n/a"
+            if np.isnan(v).all()
+            else f"{np.nanmean(v):.{digits}f} ± {np.nanstd(v):.{digits}f}"
+        )
 
     for m in METHODS:
         f = fin[m]
         solved = sum(_solves(x) for x in f["finished"])
         lines.append(
             f"| {LABELS[m]} | {ms(f['reward'])} | {THESIS[m]['reward']} | "
-            f"{ms(f['length']).replace('.000', '')} | {THESIS[m]['length']} | "
+            f"{ms(f['length'], 0)} | {THESIS[m]['length']} | "
             f"{100 * np.mean(f['share']):.0f}% | {THESIS[m].get('target_share', '')} | "
             f"{solved} / {len(f['finished'])} | {sum(_solves(x) for x in frozen[m])} |"
         )
