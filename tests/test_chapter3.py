@@ -82,11 +82,10 @@ def test_frozen_solves_scores_only_the_seeds_that_solve_in_training(tmp_path):
 
     wall = {"max_steps": 5000, "wall_height": 5.0}
     runs = {m: [tmp_path / m / f"seed_{i}" for i in range(2)] for m in METHODS}
-    for r in runs["stacl"][:1]:  # saved: 3 of 4 episodes with 12 robots across
-        write_csv(r / "eval_final_max_steps5000_wall_height5.csv",
-                  [{"arrivals": a} for a in (12, 12, 9, 13)], ["arrivals"])  # fmt: skip
-        write_json(r / "eval_final_max_steps5000_wall_height5.json",
-                   {"episodes": 4, "deterministic": False, "env_params": wall, "metrics": {}})  # fmt: skip
+    saved = runs["stacl"][0] / "eval_final_max_steps5000_wall_height5"  # 3 of 4 across
+    write_csv(saved.with_suffix(".csv"), [{"arrivals": a} for a in (12, 12, 9, 13)], ["arrivals"])
+    write_json(saved.with_suffix(".json"),
+               {"episodes": 4, "deterministic": False, "env_params": wall, "metrics": {}})  # fmt: skip
     fin = {m: {"finished": [1.0 if m == "stacl" else 0.0, 0.5]} for m in METHODS}
     frozen = frozen_solves(runs, fin, wall, needed=12, episodes=4, workers=1)
     assert frozen["stacl"] == [0.75, None]
