@@ -12,17 +12,30 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from swarmdrl.experiments.chapter3 import LABELS, METHODS, SOLVED, final_on_target
+from swarmdrl.experiments.chapter3 import (
+    LABELS,
+    METHODS,
+    SOLVED,
+    arrivals_needed,
+    final_on_target,
+)
+from swarmdrl.experiments.train import load_run_config
 
 root = Path(sys.argv[1])
+runs = {}
+for m in METHODS:
+    found = sorted((root / f"ch3-full-{m}").glob("seed_*"), key=lambda p: int(p.name[5:]))
+    runs[m] = [r for r in found if (r / "summary.json").exists()]
+# the target lesson and the arrivals an episode needs, as the study's STACL runs were set
+cfg = load_run_config(runs["stacl"][0])
+target = cfg.curriculum.target % len(cfg.curriculum.lessons)
+needed = arrivals_needed(cfg)
 cols = {}
 for m in METHODS:
-    runs = sorted((root / f"ch3-full-{m}").glob("seed_*"), key=lambda p: int(p.name[5:]))
-    runs = [r for r in runs if (r / "summary.json").exists()]
-    f = final_on_target(runs, 3, 12)
+    f = final_on_target(runs[m], target, needed)
     cols[m] = {
         int(r.name[5:]): (f["reward"][i], f["finished"][i], f["share"][i])
-        for i, r in enumerate(runs)
+        for i, r in enumerate(runs[m])
     }
 seeds = sorted(set().union(*[c.keys() for c in cols.values()]))
 print("| seed | " + " | ".join(LABELS[m] for m in METHODS) + " |")
