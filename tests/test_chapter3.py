@@ -51,12 +51,16 @@ def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
     assert clip["frames"] == 3
     # running it again reuses the finished runs and their saved evaluations
     before = (report / "chapter3.md").read_text()
+    clip_time = (report / "faults4.gif").stat().st_mtime_ns
     again = reproduce("walljump", "curricula", replace(request, report_only=True))
     assert (
         again.report == report
         and again.rows == outcome.rows
         and (report / "chapter3.md").read_text() == before
     )
+    assert (
+        report / "faults4.gif"
+    ).stat().st_mtime_ns == clip_time  # the clip is not rendered again
 
 
 def test_seed_statistics_separate_clear_differences_from_noise():

@@ -274,16 +274,19 @@ def fault_clip(flex: list[dict[str, Any]], wall: dict[str, Any], report: Path) -
     """``faults4.gif``: the best controller (highest mean reward on the target ``wall``
     in the flexibility test) on that wall with ``CLIP_FAULTS`` robots disabled from the
     start (drawn red), seen from above, a frame every 20 decisions; None (an earlier
-    clip kept) where the run's checkpoint is not here (committed runs keep none)."""
+    clip kept) where the run's checkpoint is not here (committed runs keep none). A clip
+    newer than its checkpoint is kept: rebuilding a report does not render it again."""
     from swarmdrl.experiments.evaluate import checkpoint_path
     from swarmdrl.experiments.render import render_clip
 
     best = best_on_wall(flex, wall["wall_height"])
     try:
-        checkpoint_path(Path(best["run"]), best["checkpoint"])
+        ckpt = checkpoint_path(Path(best["run"]), best["checkpoint"])
     except FileNotFoundError:
         return None
     out = report / f"faults{CLIP_FAULTS}.gif"
+    if out.exists() and out.stat().st_mtime > ckpt.stat().st_mtime:
+        return out
     render_clip("walljump", best["run"], out, steps=wall["max_steps"], every=20, view="top",
                 params={**wall, "faults": CLIP_FAULTS, "fault_step": 0},
                 checkpoint=best["checkpoint"])  # fmt: skip
