@@ -58,9 +58,8 @@ def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
         and again.rows == outcome.rows
         and (report / "chapter3.md").read_text() == before
     )
-    assert (
-        report / "faults4.gif"
-    ).stat().st_mtime_ns == clip_time  # the clip is not rendered again
+    # and does not render the clip again
+    assert (report / "faults4.gif").stat().st_mtime_ns == clip_time
 
 
 def test_seed_statistics_separate_clear_differences_from_noise():
