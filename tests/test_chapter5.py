@@ -1,5 +1,7 @@
 """The chapter 5 pipeline end to end on a tiny budget (the real runs are in benchmarks/)."""
 
+from dataclasses import replace
+
 from swarmdrl.experiments.render import render_clip
 from swarmdrl.experiments.thesis import Request, reproduce
 
@@ -43,6 +45,14 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     clip = render_clip("roundtrip", str(run), tmp_path / "dqn.gif", steps=3, every=1)
     assert clip["frames"] == 4
     assert reproduce("roundtrip", "lambda", req).report == lam  # finished runs are reused
+    # reported while another seed trains, the report holds the finished seeds only
+    training = run.parent / "seed_1"
+    training.mkdir()
+    rows = (run / "episodes.csv").read_text().splitlines()[:2]
+    (training / "episodes.csv").write_text("\n".join(rows) + "\n")
+    before = (lam / "lambda.csv").read_text()
+    reproduce("roundtrip", "lambda", replace(req, report_only=True))
+    assert (lam / "lambda.csv").read_text() == before
 
 
 def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path):

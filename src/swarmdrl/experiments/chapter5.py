@@ -198,8 +198,9 @@ def _lambda_report(cfgs: dict[float, ExperimentConfig], report: Path, preset: st
                    ) -> tuple[list[Row], list[Path]]:  # fmt: skip
     groups = {lam: run_dir_for(c).parent for lam, c in cfgs.items()}
     p = PRESETS[preset]
+    # finished runs only: a study reported in parts has seeds still training
     write_report(list(groups.values()), report, points=p["episodes"],
-                 metrics=("arrivals", "collisions", "reward"),
+                 metrics=("arrivals", "collisions", "reward"), finished=True,
                  labels={g.name: f"lambda {lam:g}" for lam, g in groups.items()})  # fmt: skip
     lines = [f"# Chapter 5, lambda experiment ({preset} preset)", "",
              f"{p['episodes']} episodes of {p['max_steps']} steps, {p['image_size']} px "
@@ -210,7 +211,7 @@ def _lambda_report(cfgs: dict[float, ExperimentConfig], report: Path, preset: st
              "last-episode arrivals (ours) |", "|---|---|---|---|---|"]  # fmt: skip
     rows = []
     for lam, group in groups.items():
-        runs = find_runs(group)
+        runs = find_runs(group, finished=True)
         arr = [read_episodes(r)["arrivals"] for r in runs]
         n = min(len(a) for a in arr)
         curve = np.mean([a[:n] for a in arr], 0)
