@@ -21,6 +21,7 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
         assert (lam / name).stat().st_size > 0, name
     md = (lam / "chapter5_lambda.md").read_text()
     assert "| 0.5 | 1 |" in md and "| 81 |" in md
+    assert "reward setting A under the thesis reward as written" in md
 
     outcome = reproduce("roundtrip", "rewards", req)
     rewards = outcome.report

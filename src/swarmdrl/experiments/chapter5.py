@@ -119,6 +119,18 @@ def snapshot_callback(learner: Any, run_dir: Path, episodes: list[dict[str, Any]
                   f"lambda = {learner.cfg.recon_lambda:g}, after episode {k}")  # fmt: skip
 
 
+def reward_text(cfg: ExperimentConfig) -> str:
+    """The reward a trial trains on, as a report's header states it: the mode, and r_g
+    where the progress term is on (e.g. ``the thesis reward as written``)."""
+    from swarmdrl.envs import env_class
+    from swarmdrl.validation import build
+
+    params = build(env_class("roundtrip").Params, cfg.env.params)
+    mode = {"thesis": "the thesis reward as written", "shaped": "the shaped reward"}
+    progress = f" with r_g = {params.progress_reward:g} per metre" if params.progress_reward else ""
+    return f'{mode[params.reward_mode]} (`reward_mode = "{params.reward_mode}"`){progress}'
+
+
 def best_model(cfg: ExperimentConfig) -> Path:
     """The finished seed of ``cfg`` with the most arrivals in its last three episodes."""
 
@@ -202,9 +214,11 @@ def _lambda_report(cfgs: dict[float, ExperimentConfig], report: Path, preset: st
     write_report(list(groups.values()), report, points=p["episodes"],
                  metrics=("arrivals", "collisions", "reward"), finished=True,
                  labels={g.name: f"lambda {lam:g}" for lam, g in groups.items()})  # fmt: skip
+    every = "step" if p["train_every"] == 1 else f"{p['train_every']} steps"
     lines = [f"# Chapter 5, lambda experiment ({preset} preset)", "",
              f"{p['episodes']} episodes of {p['max_steps']} steps, {p['image_size']} px "
-             f"cameras, reward A, an update every {p['train_every']} steps (thesis: 100 "
+             f"cameras, reward setting A under {reward_text(next(iter(cfgs.values())))}, "
+             f"an update every {every} (thesis: 100 "
              "episodes of 3000 steps, 128 px, every step). Max arrivals: the highest "
              "episode of the seed-mean arrivals curve (as the thesis).", "",
              "| lambda | seeds | max arrivals (ours) | max arrivals (thesis) | "
@@ -260,7 +274,8 @@ def _rewards_report(
     for s in SETTINGS:
         _explain_model(best[s], s, report)
     lines = [f"# Chapter 5, reward settings ({preset} preset)", "",
-             f"Best model of each setting (lambda 0.5), {p['test_episodes']} test episodes "
+             f"Best model of each setting (lambda 0.5; {reward_text(cfgs['A'])}), "
+             f"{p['test_episodes']} test episodes "
              f"of {p['max_steps']} steps at epsilon 0.05 (thesis: 50 episodes).", "",
              "| setting | (r_d, r_l, r_f, r_p) | arrivals (ours) | collisions (ours) | thesis |",
              "|---|---|---|---|---|"]  # fmt: skip
@@ -362,7 +377,8 @@ def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers:
     write_csv(report / "occlusion.csv", rows, list(rows[0]))
     base = rows[0]["mean"]
     lines = [f"# Chapter 5, occlusion ({preset} preset)", "",
-             f"Best setting-A model (lambda 0.5), a grey square of half the image side over "
+             f"Best setting-A model (lambda 0.5; {reward_text(cfg)}), a grey square of half "
+             "the image side over "
              f"every robot's camera, {p['occlusion_episodes']} episodes per place (thesis: 30; "
              f"Table 5.9). Thesis: {THESIS_OCCLUSION}.", "",
              "Arrivals per episode (the thesis' measure), and the mean episode reward and "
