@@ -234,7 +234,8 @@ def _lambda_report(cfgs: dict[float, ExperimentConfig], report: Path, preset: st
                      "last_mean": float(last.mean()), "last_std": float(last.std())})  # fmt: skip
         lines.append(f"| {lam:g} | {len(runs)} | {curve.max():.1f} | {THESIS_MAX_ARRIVALS[lam]} "
                      f"| {last.mean():.1f} ± {last.std():.1f} |")  # fmt: skip
-        snaps = sorted((runs[0] / "snapshots").glob("episode_*.png"))
+        # the first seed that saved snapshots (a run placed in the study may have none)
+        snaps = next((s for r in runs if (s := sorted(r.glob("snapshots/episode_*.png")))), [])
         for snap in snaps[:1] + snaps[-1:]:  # early and late, as Figs. 5.7-5.10
             shutil.copyfile(snap, report / f"reconstruction_lambda{lam:g}_{snap.name}")
     write_csv(report / "lambda.csv", rows, list(rows[0]))
