@@ -72,3 +72,23 @@ def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path
     updates_per_env_step = long.dqn.gradient_steps / (long.dqn.train_every * E)
     assert updates_per_env_step == 1 / PRESETS["long"]["train_every"]
     assert long.run.total_agent_steps == PRESETS["long"]["episodes"] * 3000 * 36
+
+
+def test_snapshots_are_named_after_the_episodes_finished_in_every_environment(tmp_path):
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from swarmdrl.algos.dqn import CameraQNet, DQNConfig
+    from swarmdrl.experiments.chapter5 import snapshot_callback
+
+    images = np.zeros((4, 5, 6, 24, 24), np.uint8)  # 4 environments x 5 robots, two frames
+    learner = SimpleNamespace(
+        net=CameraQNet((6, 24, 24), 12, 6, DQNConfig()),
+        obs={"image": images},
+        env=SimpleNamespace(num_envs=4, current_frame=slice(3, 6)),
+        env_steps=60,  # two rounds of 30-step episodes: 8 episodes finished
+        cfg=SimpleNamespace(episode_steps=30, recon_lambda=0.5),
+    )
+    snapshot_callback(learner, tmp_path, [{"reward": 0.0}] * 4)
+    assert [p.name for p in (tmp_path / "snapshots").iterdir()] == ["episode_007.png"]

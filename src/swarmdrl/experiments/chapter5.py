@@ -106,13 +106,15 @@ def trial_config(
 
 
 def snapshot_callback(learner: Any, run_dir: Path, episodes: list[dict[str, Any]]) -> None:
-    """After each finished episode: the decoder's reconstruction of four robots' current
-    frames, ``snapshots/episode_K.png`` (Figs. 5.7-5.10)."""
+    """After each round of finished episodes: the decoder's reconstruction of four robots'
+    current frames in the first environment, ``snapshots/episode_K.png``, K the last
+    episode finished (Figs. 5.7-5.10)."""
     from swarmdrl.explain.reconstruction import save_snapshot
 
     if not episodes or not hasattr(learner.net, "reconstruct"):  # an MLP Q-net has no decoder
         return
-    k = learner.env_steps // learner.cfg.episode_steps - 1
+    # episodes as episodes.csv counts them: every environment's (they end together)
+    k = learner.env_steps * learner.env.num_envs // learner.cfg.episode_steps - 1
     images = learner.obs["image"][0, :4].copy()
     save_snapshot(learner.net, images, run_dir / "snapshots" / f"episode_{k:03d}.png",
                   learner.env.current_frame,
