@@ -28,7 +28,7 @@ for m in METHODS:
     runs[m] = [r for r in found if (r / "summary.json").exists()]
 # the target lesson and the arrivals an episode needs, as the study's STACL runs were set
 cfg = load_run_config(runs["stacl"][0])
-target = cfg.curriculum.target % len(cfg.curriculum.lessons)
+target = cfg.curriculum.target_index
 needed = arrivals_needed(cfg)
 cols = {}
 for m in METHODS:

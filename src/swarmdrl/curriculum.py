@@ -57,6 +57,11 @@ class CurriculumConfig:
         doc="manual: agent-steps per lesson, scaled to the run's budget",
     )
 
+    @property
+    def target_index(self) -> int:
+        """The target lesson's index in ``lessons`` (``target`` may count from the end)."""
+        return self.target % len(self.lessons)
+
     def validate(self, where: str) -> None:
         if not self.lessons:
             raise ConfigError(f"{where}.lessons: at least one lesson (a table of env params)")

@@ -186,7 +186,7 @@ def reproduce(part: str, req: Request) -> Outcome:
                  finished=True, labels={groups[m].name: LABELS[m] for m in METHODS})  # fmt: skip
 
     cur = cfgs["stacl"].curriculum
-    target = cur.target % len(cur.lessons)
+    target = cur.target_index
     fig_lessons(runs, len(cur.lessons), report)
 
     # flexibility (thesis Fig. 3.10), then robustness: each method's best seed
@@ -225,7 +225,7 @@ def reproduce(part: str, req: Request) -> Outcome:
 def target_height(cfg) -> float:
     """The wall height of the curriculum's target lesson, m."""
     cur = cfg.curriculum
-    return cur.lessons[cur.target % len(cur.lessons)].get("wall_height", 5.0)
+    return cur.lessons[cur.target_index].get("wall_height", 5.0)
 
 
 def arrivals_needed(cfg) -> int:

@@ -139,10 +139,7 @@ def best_model(cfg: ExperimentConfig) -> Path:
     def score(run: Path) -> float:
         return float(read_episodes(run)["arrivals"][-3:].mean())
 
-    runs = [r for r in find_runs(run_dir_for(cfg).parent) if (r / "summary.json").exists()]
-    if not runs:
-        raise FileNotFoundError(f"{run_dir_for(cfg).parent}: no finished run")
-    return max(runs, key=score)
+    return max(find_runs(run_dir_for(cfg).parent, finished=True), key=score)
 
 
 def _agent(run: Path, env: Any):

@@ -87,7 +87,7 @@ def evaluate_run(
     seed = cfg.run.seed + 10_000 if seed is None else seed  # unseen episodes
     if env_params is None and cfg.curriculum is not None:  # judge the target task
         cur = cfg.curriculum
-        env_params = dict(cur.lessons[cur.target % len(cur.lessons)])
+        env_params = dict(cur.lessons[cur.target_index])
     env = make_env(cfg, seed, env_params)
     policy = policy_for(cfg, state, env, device, deterministic)
     rows = evaluate(policy, env, episodes, seed)

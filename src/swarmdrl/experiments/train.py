@@ -99,7 +99,7 @@ class BestTracker:
 
     def __init__(self, cfg: ExperimentConfig, window: int = 50):
         cur = cfg.curriculum
-        self.target = None if cur is None else cur.target % len(cur.lessons)
+        self.target = None if cur is None else cur.target_index
         self.window, self.best, self.recent = window, -np.inf, []
 
     def add(self, episodes: list[dict[str, Any]]) -> None:
