@@ -230,10 +230,7 @@ def target_height(cfg) -> float:
 
 def arrivals_needed(cfg) -> int:
     """Robots that must cross the wall for an episode to succeed, under ``cfg``'s env."""
-    from swarmdrl.envs import env_class
-    from swarmdrl.validation import build
-
-    return build(env_class(cfg.env.name).Params, cfg.env.params).arrivals_needed
+    return cfg.env.typed_params().arrivals_needed
 
 
 def frozen_solves(

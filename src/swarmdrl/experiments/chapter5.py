@@ -124,10 +124,7 @@ def snapshot_callback(learner: Any, run_dir: Path, episodes: list[dict[str, Any]
 def reward_text(cfg: ExperimentConfig) -> str:
     """The reward a trial trains on, as a report's header states it: the mode, and r_g
     where the progress term is on (e.g. ``the thesis reward as written``)."""
-    from swarmdrl.envs import env_class
-    from swarmdrl.validation import build
-
-    params = build(env_class("roundtrip").Params, cfg.env.params)
+    params = cfg.env.typed_params()
     mode = {"thesis": "the thesis reward as written", "shaped": "the shaped reward"}
     progress = f" with r_g = {params.progress_reward:g} per metre" if params.progress_reward else ""
     return f'{mode[params.reward_mode]} (`reward_mode = "{params.reward_mode}"`){progress}'

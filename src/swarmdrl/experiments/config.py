@@ -82,7 +82,12 @@ class EnvConfig:
             check_gym_params(self.name[4:], self.params, f"{where}.params")
             return
         self.name = resolve(self.name)
-        build(env_class(self.name).Params, self.params, f"{where}.params")
+        self.typed_params(where=f"{where}.params")
+
+    def typed_params(self, overrides: dict | None = None, where: str = "env.params") -> Any:
+        """The environment's ``Params`` dataclass built from ``params`` (and ``overrides``,
+        e.g. a curriculum lesson), checked; errors name ``where``."""
+        return build(env_class(self.name).Params, {**self.params, **(overrides or {})}, where)
 
 
 @dataclass
@@ -104,9 +109,8 @@ class ExperimentConfig:
     def validate(self, where: str) -> None:
         if self.curriculum is None or self.env.name.startswith("gym:"):
             return
-        params = env_class(self.env.name).Params
         for i, lesson in enumerate(self.curriculum.lessons):
-            build(params, {**self.env.params, **lesson}, f"curriculum.lessons[{i}]")
+            self.env.typed_params(lesson, f"curriculum.lessons[{i}]")
 
     def to_dict(self) -> dict[str, Any]:
         """The config as plain tables; a DQN config has no ``ppo`` table."""
