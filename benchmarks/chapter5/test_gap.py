@@ -17,10 +17,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from swarmdrl.experiments.chapter5 import _agent
-from swarmdrl.experiments.evaluate import evaluate
+from swarmdrl.experiments.chapter5 import evaluate_model
 from swarmdrl.experiments.report import read_episodes
-from swarmdrl.experiments.train import load_run_config, make_env
 
 
 def main() -> None:
@@ -37,10 +35,7 @@ def main() -> None:
         train = read_episodes(run)["arrivals"]
         last = train[-max(len(train) // 10, 1) :].mean()
         for eps in args.eps:
-            env = make_env(load_run_config(run), args.seed)
-            agent = _agent(run, env)
-            rows = evaluate(lambda obs, agent=agent, eps=eps: agent.act(obs, eps), env,
-                            args.episodes, args.seed)  # fmt: skip
+            rows = evaluate_model(run, args.episodes, args.seed, eps=eps)
             a = [int(e["arrivals"]) for e in rows]
             c = np.mean([e["collisions"] for e in rows])
             print(f"| {run} | {eps:g} | {a} | {np.mean(a):.2f} | {c:,.0f} | {last:.1f} |")

@@ -152,22 +152,31 @@ def _agent(run: Path, env: Any):
     return agent
 
 
-def _test_job(job: tuple[str, str | None, int, int]) -> list[dict[str, Any]]:
-    """Test episodes of a run's model, its cameras occluded at ``place`` (or not)."""
-    import torch
-
+def evaluate_model(run: Path, episodes: int, seed: int, place: str | None = None,
+                  eps: float | None = None) -> list[dict[str, Any]]:  # fmt: skip
+    """The metrics of ``episodes`` test episodes of a run's trained model (best, else
+    final), its cameras occluded at ``place`` (or not), acting epsilon-greedily with
+    ``eps`` (default: the run's ``dqn.eval_epsilon``)."""
     from swarmdrl.experiments.evaluate import evaluate
     from swarmdrl.experiments.train import load_run_config, make_env
     from swarmdrl.explain.occlusion import Occluded
 
-    torch.set_num_threads(1)  # one process per core
-    run, place, episodes, seed = job
-    cfg = load_run_config(Path(run))
+    cfg = load_run_config(run)
+    eps = cfg.dqn.eval_epsilon if eps is None else eps
     env = make_env(cfg, seed)
     if place is not None:
         env = Occluded(env, place)
-    agent = _agent(Path(run), env)
-    return evaluate(lambda obs: agent.act(obs, cfg.dqn.eval_epsilon), env, episodes, seed)
+    agent = _agent(run, env)
+    return evaluate(lambda obs: agent.act(obs, eps), env, episodes, seed)
+
+
+def _test_job(job: tuple[str, str | None, int, int]) -> list[dict[str, Any]]:
+    """:func:`evaluate_model` of ``(run, place, episodes, seed)`` in a worker process."""
+    import torch
+
+    torch.set_num_threads(1)  # one process per core
+    run, place, episodes, seed = job
+    return evaluate_model(Path(run), episodes, seed, place)
 
 
 def reproduce(part: str, req: Request) -> Outcome:
