@@ -29,7 +29,7 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     for s in "ABC":
         for name in (f"gradcam_{s}.png", f"swarm_{s}.png"):
             assert (rewards / name).stat().st_size > 0, name
-    assert "| C | (1.0, 1.0, 5.0, -5.0) |" in (rewards / "chapter5_rewards.md").read_text()
+    assert "| C | (1, 1, 5, -5) |" in (rewards / "chapter5_rewards.md").read_text()
 
     outcome = reproduce("roundtrip", "occlusion", req)
     occlusion = outcome.report

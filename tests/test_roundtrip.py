@@ -7,7 +7,7 @@ import pytest
 from pettingzoo.test import parallel_api_test
 
 from swarmdrl.envs import check_batched_env, make, make_pettingzoo
-from swarmdrl.envs.roundtrip.env import COLOURS, REWARD_SETTINGS
+from swarmdrl.envs.roundtrip.env import COLOURS, REWARD_SETTINGS, SHAPED_ARRIVAL
 from swarmdrl.validation import ConfigError
 
 YELLOW, BLUE, WALL, BODY, ORANGE, SKY, FLOOR = (COLOURS[i] for i in (3, 4, 2, 6, 5, 0, 1))
@@ -136,12 +136,23 @@ def test_robots_never_overlap_leave_the_field_or_enter_obstacles():
     assert env.ep_arrivals.sum() > 0  # and they travelled
 
 
-def test_arrival_switches_the_destination_and_pays_r_d():
+@pytest.mark.parametrize(
+    "params, r_d",
+    [
+        ({}, REWARD_SETTINGS["A"][0]),
+        ({"reward_mode": "shaped"}, SHAPED_ARRIVAL),
+        ({"reward_mode": "shaped", "arrival_reward": 42.0}, 42.0),
+        ({"reward": "C", "arrival_reward": 2.0}, 2.0),
+    ],
+)
+def test_arrival_switches_the_destination_and_pays_r_d(params, r_d):
     hx, R = 20.0, 10.0
-    env, _ = scene([[-(hx - R) + 0.05, 0.0]], heading=math.pi, dest=0, max_steps=3)
+    env, _ = scene([[-(hx - R) + 0.05, 0.0]], heading=math.pi, dest=0, max_steps=3, **params)
     _, reward, *_ = step(env, [FORWARD])
     assert env.dest[0, 0] == 1
-    assert reward[0, 0] == pytest.approx(REWARD_SETTINGS["A"][0])
+    # the shaped pixel terms of this step are at most r_l = 1 (a lone robot sees no LEDs)
+    tol = 1.0 if params.get("reward_mode") == "shaped" else 1e-9
+    assert reward[0, 0] == pytest.approx(r_d, abs=tol)
     *_, info = step(env, [IDLE])
     *_, info = step(env, [IDLE])
     assert info["_episode"][0] and info["episode_metrics"]["arrivals"][0] == 1

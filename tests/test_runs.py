@@ -174,10 +174,13 @@ def test_cli_entry_point_is_installed():
     assert out.returncode == 0 and "train" in out.stdout
 
 
-def test_ctrl_c_stops_a_run_at_once_with_a_checkpoint_and_resume_ends_as_uninterrupted(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_stop_signal_stops_a_run_at_once_with_a_checkpoint_and_resume_ends_as_uninterrupted(
+    tmp_path, sig
+):
     def press_ctrl_c(learner, run_dir, episodes):  # in this process: the single-run path
         if learner.updates == 3:
-            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), sig)
 
     cfg = small_cfg(tmp_path / "a", "run.tensorboard=false")
     with pytest.raises(Interrupted, match=r"stopped at \d+ agent-steps, checkpoint saved"):
@@ -191,9 +194,11 @@ def test_ctrl_c_stops_a_run_at_once_with_a_checkpoint_and_resume_ends_as_uninter
     assert comparable(run_a) == comparable(run_b)
 
 
-def test_ctrl_c_stops_the_seed_runner_and_nothing_new_starts(tmp_path):
-    """One SIGINT to `swarmdrl train --seeds 3` over two worker processes: both running
-    seeds save a checkpoint, the third never starts, and the printed command resumes."""
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_stop_signal_stops_the_seed_runner_and_nothing_new_starts(tmp_path, sig):
+    """One SIGINT (Ctrl-C) or SIGTERM (`kill PID`) to `swarmdrl train --seeds 3` over two
+    worker processes: both running seeds save a checkpoint, the third never starts, no
+    worker outlives the driver, and the printed command resumes."""
     args = [*SMALL, "env.num_envs=8", "run.total_agent_steps=16000", "run.checkpoint_every=3",
             "run.tensorboard=false", "run.workers=2", f'run.out_dir="{tmp_path}"']  # fmt: skip
     argv = ["train", "reach_ppo", *[x for a in args for x in ("--set", a)], "--seeds", "3",
@@ -210,11 +215,15 @@ def test_ctrl_c_stops_the_seed_runner_and_nothing_new_starts(tmp_path):
     deadline = time.time() + 120
     while not both_past_a_checkpoint() and time.time() < deadline:
         time.sleep(0.01)
-    proc.send_signal(signal.SIGINT)
+    workers = Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()
+    proc.send_signal(sig)
     t0 = time.time()
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert time.time() - t0 < 15, "did not stop at once"
+    while any(Path(f"/proc/{w}").exists() for w in workers) and time.time() < t0 + 20:
+        time.sleep(0.05)  # multiprocessing's resource tracker ends soon after its driver
+    assert not [w for w in workers if Path(f"/proc/{w}").exists()], "a worker outlived the driver"
     assert not runs[2].exists(), "a new trial started after Ctrl-C"
     for run in runs[:2]:
         assert not (run / "summary.json").exists()

@@ -285,12 +285,13 @@ def _rewards_report(
              f"of {p['max_steps']} steps at epsilon 0.05 (thesis: 50 episodes).", "",
              "| setting | (r_d, r_l, r_f, r_p) | arrivals (ours) | collisions (ours) | thesis |",
              "|---|---|---|---|---|"]  # fmt: skip
-    from swarmdrl.envs.roundtrip.env import REWARD_SETTINGS
+    from swarmdrl.envs.roundtrip.env import reward_weights
 
     for s in SETTINGS:
         a = np.array([r["arrivals"] for r in tests[s]], float)
         c = np.array([r["collisions"] for r in tests[s]], float)
-        lines.append(f"| {s} | {REWARD_SETTINGS[s]} | {a.mean():.1f} ± {a.std():.1f} | "
+        w = ", ".join(f"{x:g}" for x in reward_weights(cfgs[s].env.typed_params())[:4])
+        lines.append(f"| {s} | ({w}) | {a.mean():.1f} ± {a.std():.1f} | "
                      f"{c.mean():.0f} ± {c.std():.0f} | {THESIS_REWARDS[s]} |")  # fmt: skip
     lines += ["", "Collisions: onsets of contact (a robot's move refused after a free step). Figures: `tests.png` "
               "(Fig. 5.12), `gradcam_<setting>.png` (Figs. 5.13-5.15), `swarm_<setting>.png` "

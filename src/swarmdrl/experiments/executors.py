@@ -38,9 +38,10 @@ class SerialExecutor:
 
 class ProcessExecutor:
     """Runs items in up to ``workers`` fresh processes on this machine ("spawn": no
-    state leaks between runs and torch's threads are not forked). On Ctrl-C the running
-    items stop at their next safe point (:mod:`swarmdrl.experiments.stop`), queued ones
-    are cancelled, and :class:`stop.Interrupted` is raised once all have stopped."""
+    state leaks between runs and torch's threads are not forked). On Ctrl-C or SIGTERM to
+    the driver the running items stop at their next safe point
+    (:mod:`swarmdrl.experiments.stop`), queued ones are cancelled, and
+    :class:`stop.Interrupted` is raised once all have stopped."""
 
     def __init__(self, workers: int):
         self.workers = workers
@@ -50,8 +51,11 @@ class ProcessExecutor:
             return SerialExecutor().map(fn, items)
         ctx = multiprocessing.get_context("spawn")
         flag = ctx.Event()
-        with ProcessPoolExecutor(min(self.workers, len(items)), mp_context=ctx,
-                                 initializer=stop.share, initargs=(flag,)) as pool:  # fmt: skip
+        with (
+            stop.signals_interrupt(),
+            ProcessPoolExecutor(min(self.workers, len(items)), mp_context=ctx,
+                                initializer=stop.share, initargs=(flag,)) as pool,
+        ):  # fmt: skip
             futures = [pool.submit(fn, x) for x in items]
             try:
                 return [f.result() for f in futures]

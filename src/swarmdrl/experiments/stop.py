@@ -1,9 +1,10 @@
-"""Stopping on Ctrl-C, with one press: running trials finish their current iteration,
-save a checkpoint and raise :class:`Interrupted`; trials not yet started do not start.
+"""Stopping on Ctrl-C or ``kill PID`` (SIGINT or SIGTERM), with one signal: running trials
+finish their current iteration, save a checkpoint and raise :class:`Interrupted`; trials
+not yet started do not start.
 
-In this process Ctrl-C sets a flag (see :func:`sigint_stops`) that the training loop reads
-after each iteration; the process executor's workers ignore SIGINT and read the flag its
-driver sets for all of them (:func:`share`)."""
+In this process a stop signal sets a flag (see :func:`signals_stop`) that the training loop
+reads after each iteration; the process executor's workers ignore SIGINT and read the flag
+its driver sets for all of them (:func:`share`)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
+#: the signals that stop a run; SIGTERM too, so that ``kill PID`` loses no work either
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _flag: Any = threading.Event()  # a multiprocessing Event in the process executor's workers
 
 
@@ -37,18 +40,35 @@ def share(flag: Any) -> None:
 
 
 @contextmanager
-def sigint_stops() -> Iterator[None]:
-    """Within: Ctrl-C requests a stop instead of raising KeyboardInterrupt somewhere in
-    the middle of an update. Only in the main thread (signals go there) and not where
-    SIGINT is ignored (a worker of the process executor); the request is forgotten
-    afterwards, so a later run in this process starts normally."""
+def signals_stop() -> Iterator[None]:
+    """Within: a stop signal requests a stop instead of raising KeyboardInterrupt (or
+    ending the process) somewhere in the middle of an update. Only in the main thread
+    (signals go there) and not where SIGINT is ignored (a worker of the process executor,
+    whose driver handles the signals); the request is forgotten afterwards, so a later run
+    in this process starts normally."""
     main = threading.current_thread() is threading.main_thread()
     if not main or signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         yield
         return
-    previous = signal.signal(signal.SIGINT, lambda *_: request())
+    previous = {s: signal.signal(s, lambda *_: request()) for s in STOP_SIGNALS}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
         _flag.clear()
+
+
+@contextmanager
+def signals_interrupt() -> Iterator[None]:
+    """Within (in the main thread): SIGTERM raises KeyboardInterrupt as Ctrl-C does, so a
+    driver that catches it stops its workers on ``kill PID`` too, instead of dying and
+    leaving them running."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -299,7 +299,7 @@ def train(
     Raises:
         RunExistsError: ``run_dir`` holds results and neither ``resume`` nor ``overwrite``.
         ConfigError: a bad run folder, device, or a resume with a changed config.
-        stop.Interrupted: Ctrl-C (:mod:`swarmdrl.experiments.stop`); the run saved
+        stop.Interrupted: Ctrl-C or SIGTERM (:mod:`swarmdrl.experiments.stop`); the run saved
             ``checkpoints/latest.pt`` after its current iteration (resume continues it).
     """
     if stop.requested():  # a stop of the whole group: this trial does not start
@@ -322,7 +322,7 @@ def train(
     write_text(run_dir / "config.toml", to_toml(cfg.to_dict()))
     rec = Recorder(run_dir, run.rows, cfg.run.tensorboard, learner.agent_steps)
     try:
-        with stop.sigint_stops():
+        with stop.signals_stop():
             wall, steps = _loop(cfg, learner, run, rec, run_dir, progress, position, callback)
     finally:
         rec.close()

@@ -132,6 +132,17 @@ class RoundTripParams:
 SHAPED_ARRIVAL = 300.0
 
 
+def reward_weights(p: RoundTripParams) -> tuple[float, float, float, float, float]:
+    """The weights ``(r_d, r_l, r_f, r_p, r_g)`` an env with ``p`` pays: the setting's
+    (Tables 5.3-5.5), r_d replaced by ``arrival_reward`` or, shaped, ``SHAPED_ARRIVAL``."""
+    r_d, r_l, r_f, r_p = REWARD_SETTINGS[p.reward]
+    if p.arrival_reward is not None:
+        r_d = p.arrival_reward
+    elif p.reward_mode == "shaped":
+        r_d = SHAPED_ARRIVAL
+    return r_d, r_l, r_f, r_p, p.progress_reward
+
+
 class RoundTripEnv(BatchedEnv):
     """Observation per robot (a ``spaces.Dict``):
 
@@ -197,9 +208,7 @@ class RoundTripEnv(BatchedEnv):
         threads = p.threads or len(os.sched_getaffinity(0))
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
         self.scene = self._scene(p)
-        self.rewards = np.array([*REWARD_SETTINGS[p.reward], p.progress_reward])
-        if p.arrival_reward is not None or p.reward_mode == "shaped":
-            self.rewards[0] = SHAPED_ARRIVAL if p.arrival_reward is None else p.arrival_reward
+        self.rewards = np.array(reward_weights(p))
         S = p.image_size
         self.observation_space = spaces.Dict(
             {
