@@ -15,7 +15,7 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     outcome = reproduce("roundtrip", "lambda", req)
     lam = outcome.report
     assert [r.thesis for r in outcome.rows] == ["74", "81", "69", "0.5"]
-    for name in ("curves.png", "lambda.csv", "chapter5_lambda.md",
+    for name in ("curves.png", "arrivals.png", "lambda.csv", "chapter5_lambda.md",
                  "reconstruction_lambda0.5_episode_000.png",
                  "reconstruction_lambda0.5_episode_003.png"):  # fmt: skip
         assert (lam / name).stat().st_size > 0, name

@@ -228,12 +228,13 @@ def _lambda_report(cfgs: dict[float, ExperimentConfig], report: Path, preset: st
              "episode of the seed-mean arrivals curve (as the thesis).", "",
              "| lambda | seeds | max arrivals (ours) | max arrivals (thesis) | "
              "last-episode arrivals (ours) |", "|---|---|---|---|---|"]  # fmt: skip
-    rows = []
+    rows, per_episode = [], {}
     for lam, group in groups.items():
         runs = find_runs(group, finished=True)
         arr = [read_episodes(r)["arrivals"] for r in runs]
         n = min(len(a) for a in arr)
-        curve = np.mean([a[:n] for a in arr], 0)
+        per_episode[lam] = np.array([a[:n] for a in arr], float)  # [seeds, episodes]
+        curve = per_episode[lam].mean(0)
         last = np.array([a[n - 1] for a in arr])
         rows.append({"lambda": lam, "seeds": len(runs), "max_arrivals": float(curve.max()),
                      "last_mean": float(last.mean()), "last_std": float(last.std())})  # fmt: skip
@@ -244,9 +245,13 @@ def _lambda_report(cfgs: dict[float, ExperimentConfig], report: Path, preset: st
         for snap in snaps[:1] + snaps[-1:]:  # early and late, as Figs. 5.7-5.10
             shutil.copyfile(snap, report / f"reconstruction_lambda{lam:g}_{snap.name}")
     write_csv(report / "lambda.csv", rows, list(rows[0]))
-    lines += ["", "Figures: `curves.png` (arrivals, collisions and reward per episode, mean ± "
-              "std over seeds: Fig. 5.6), `reconstruction_lambda*_episode_*.png` (input above "
-              "reconstruction, early and late in training: Figs. 5.7-5.10)."]  # fmt: skip
+    _fig_arrivals(per_episode, report / "arrivals.png")
+    lines += ["", "Figures: `arrivals.png` (arrivals per episode, the seed mean whose highest "
+              "point is the table's max: Fig. 5.6), `curves.png` (arrivals, collisions and "
+              "reward against agent-steps, mean ± std over seeds; with several environments "
+              "a point averages the episodes that end together, so it stays below the max), "
+              "`reconstruction_lambda*_episode_*.png` (input above reconstruction, early and "
+              "late in training: Figs. 5.7-5.10)."]  # fmt: skip
     write_text(report / "chapter5_lambda.md", "\n".join(lines) + "\n")
     thesis = [
         compare(
@@ -262,7 +267,31 @@ def _lambda_report(cfgs: dict[float, ExperimentConfig], report: Path, preset: st
     best = strict_best({r["lambda"]: r["max_arrivals"] for r in rows})
     thesis.append(claim("Fig. 5.6", "lambda with the most arrivals", "0.5",
                         "tie" if best is None else f"{best:g}", best == 0.5))  # fmt: skip
-    return thesis, [report / "curves.png"]
+    return thesis, [report / "arrivals.png", report / "curves.png"]
+
+
+def _fig_arrivals(per_episode: dict[float, np.ndarray], path: Path) -> None:
+    """Arrivals per episode (``[seeds, episodes]`` per lambda): each seed faint, the
+    seed mean bold, its max marked (Fig. 5.6)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for lam, arr in per_episode.items():
+        x = np.arange(1, arr.shape[1] + 1)
+        mean = arr.mean(0)
+        (line,) = ax.plot(x, mean, label=f"lambda {lam:g} (max {mean.max():.1f})")
+        for seed in arr:
+            ax.plot(x, seed, color=line.get_color(), alpha=0.25, lw=0.8)
+        ax.plot(x[mean.argmax()], mean.max(), "o", color=line.get_color())
+    ax.set_xlabel("episode")
+    ax.set_ylabel("arrivals per episode")
+    ax.legend()
+    fig.tight_layout()
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
+    plt.close(fig)
 
 
 def _rewards_report(
