@@ -186,8 +186,12 @@ def test_a_stop_signal_stops_a_run_at_once_with_a_checkpoint_and_resume_ends_as_
     with pytest.raises(Interrupted, match=r"stopped at \d+ agent-steps, checkpoint saved"):
         train(cfg, progress=False, callback=press_ctrl_c)
     run_a = tmp_path / "a" / "reach-ppo" / "seed_0"
-    assert load_checkpoint(run_a / LATEST)["ppo"]["updates"] == 3  # not a periodic one (2, 4)
+    stopped = load_checkpoint(run_a / LATEST)
+    assert stopped["ppo"]["updates"] == 3  # not a periodic one (2, 4)
     train(cfg, progress=False, resume=True)
+    text = (run_a / "summary.json").read_text()
+    assert json.loads(text)["wall_time_s"] > stopped["wall_s"] > 0  # both processes' time
+    assert str(tmp_path) not in text  # no path: a run folder may be moved
     run_b = Path(
         train(small_cfg(tmp_path / "b", "run.tensorboard=false"), progress=False)["run_dir"]
     )

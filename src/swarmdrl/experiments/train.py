@@ -225,6 +225,13 @@ class RunState:
         self.best = BestTracker(cfg)
         self.recent: list[dict[str, Any]] = []
         self.rows: dict[str, int] | None = None  # set when resumed
+        self.wall_before = 0.0  # seconds trained by the processes before this one (resumes)
+        self.clock = time.perf_counter()  # when this process started training
+
+    def wall_s(self) -> float:
+        """Seconds of training over every process of the run (a resumed one's up to its
+        last checkpoint)."""
+        return self.wall_before + time.perf_counter() - self.clock
 
     def add(self, episodes: list[dict[str, Any]]) -> None:
         self.recent = (self.recent + episodes)[-self.RECENT :]
@@ -241,6 +248,7 @@ class RunState:
             "best": self.best.best,
             "best_recent": self.best.recent,
             "recent": self.recent,
+            "wall_s": self.wall_s(),
         }
 
     def load_state_dict(self, state: dict[str, Any], learner: Any, path: Path) -> None:
@@ -250,20 +258,22 @@ class RunState:
         self.best.best = state.get("best", -np.inf)
         self.best.recent = list(state.get("best_recent", []))
         self.recent = list(state.get("recent", []))
+        self.wall_before = float(state.get("wall_s", 0.0))
         random.setstate(state["python_rng"])
         np.random.set_state(state["numpy_rng"])  # noqa: NPY002
         torch.set_rng_state(state["torch_rng"])
 
-    def summary(self, run_dir: Path, learner: Any, rec: Recorder, wall: float, steps: int):
-        """``summary.json``'s content; ``wall`` seconds for ``steps`` agent-steps here."""
+    def summary(self, learner: Any, rec: Recorder, wall: float, steps: int):
+        """``summary.json``'s content: ``wall_time_s`` over every process of the run,
+        ``samples_per_s`` of this one (``steps`` agent-steps in ``wall`` seconds). No
+        path: a run folder may be moved or committed."""
         first = self.recent[0] if self.recent else {}
         return {
-            "run_dir": str(run_dir),
             "seed": self.cfg.run.seed,
             "agent_steps": learner.agent_steps,
             "updates": learner.updates,
             "episodes": rec.rows()["episodes"],
-            "wall_time_s": wall,
+            "wall_time_s": self.wall_s(),
             "samples_per_s": steps / max(wall, 1e-9),
             "replaced_actions": learner.replaced,
             "best": self.best.best,  # the score of checkpoints/best.pt (-inf: none)
@@ -284,7 +294,8 @@ def train(
     position: int = 0,
     callback: Callable[[Any, Path, list[dict[str, Any]]], None] | None = None,
 ) -> dict[str, Any]:
-    """Train PPO (DQN where ``cfg.dqn`` is set) as ``cfg`` says; returns the run's summary.
+    """Train PPO (DQN where ``cfg.dqn`` is set) as ``cfg`` says; returns the run's summary
+    (``summary.json``) with its ``run_dir``.
 
     Args:
         cfg: the validated experiment configuration (its ``run.seed`` is this run's seed).
@@ -308,7 +319,7 @@ def train(
     given = Path(run_dir) if run_dir is not None else run_dir_for(cfg)
     run_dir, resuming = prepare_run_dir(cfg, given, resume, overwrite)
     if resume and (run_dir / "summary.json").exists():
-        return _read_summary(run_dir)
+        return {"run_dir": str(run_dir), **_read_summary(run_dir)}
     torch.set_num_threads(cfg.run.threads)
     seed_everything(cfg.run.seed)
     env = make_env(cfg, cfg.run.seed)
@@ -327,9 +338,9 @@ def train(
     finally:
         rec.close()
         env.close()
-    summary = run.summary(run_dir, learner, rec, wall, steps)
+    summary = run.summary(learner, rec, wall, steps)
     write_json(run_dir / "summary.json", summary)
-    return summary
+    return {"run_dir": str(run_dir), **summary}
 
 
 def _loop(cfg, learner: Learner, run: RunState, rec: Recorder, run_dir: Path, progress: bool,
@@ -343,6 +354,7 @@ def _loop(cfg, learner: Learner, run: RunState, rec: Recorder, run_dir: Path, pr
         dynamic_ncols=True, leave=True,
     )  # fmt: skip
     start_steps, t_start = learner.agent_steps, time.perf_counter()
+    run.clock = t_start
     shown = -np.inf
 
     def checkpoint(path: str) -> None:
