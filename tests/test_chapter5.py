@@ -30,6 +30,8 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
         for name in (f"gradcam_{s}.png", f"swarm_{s}.png"):
             assert (rewards / name).stat().st_size > 0, name
     assert "| C | (1, 1, 5, -5) |" in (rewards / "chapter5_rewards.md").read_text()
+    tests = (rewards / "tests.csv").read_text().splitlines()
+    assert tests[0] == "setting,episode,arrivals,collisions,near_steps" and len(tests) > 3
 
     outcome = reproduce("roundtrip", "occlusion", req)
     occlusion = outcome.report

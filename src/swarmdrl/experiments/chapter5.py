@@ -301,7 +301,8 @@ def _rewards_report(
     best = {s: best_model(c) for s, c in cfgs.items()}
     jobs = [(str(best[s]), None, p["test_episodes"], 10_000) for s in SETTINGS]
     tests = dict(zip(SETTINGS, get_executor("process", workers).map(_test_job, jobs), strict=True))
-    rows = [{"setting": s, "episode": i, "arrivals": r["arrivals"], "collisions": r["collisions"]}
+    keys = ("arrivals", "collisions", "near_steps")
+    rows = [{"setting": s, "episode": i, **{k: r[k] for k in keys}}
             for s in SETTINGS for i, r in enumerate(tests[s])]  # fmt: skip
     report.mkdir(parents=True, exist_ok=True)
     write_csv(report / "tests.csv", rows, list(rows[0]))
@@ -312,17 +313,21 @@ def _rewards_report(
              f"Best model of each setting (lambda 0.5; {reward_text(cfgs['A'])}), "
              f"{p['test_episodes']} test episodes "
              f"of {p['max_steps']} steps at epsilon 0.05 (thesis: 50 episodes).", "",
-             "| setting | (r_d, r_l, r_f, r_p) | arrivals (ours) | collisions (ours) | thesis |",
-             "|---|---|---|---|---|"]  # fmt: skip
+             "| setting | (r_d, r_l, r_f, r_p) | arrivals (ours) | collisions (ours) | "
+             "r_p events (the thesis' count) | thesis |", "|---|---|---|---|---|---|"]  # fmt: skip
     from swarmdrl.envs.roundtrip.env import reward_weights
 
     for s in SETTINGS:
         a = np.array([r["arrivals"] for r in tests[s]], float)
         c = np.array([r["collisions"] for r in tests[s]], float)
+        near = np.array([r["near_steps"] for r in tests[s]], float)
         w = ", ".join(f"{x:g}" for x in reward_weights(cfgs[s].env.typed_params())[:4])
         lines.append(f"| {s} | ({w}) | {a.mean():.1f} ± {a.std():.1f} | "
-                     f"{c.mean():.0f} ± {c.std():.0f} | {THESIS_REWARDS[s]} |")  # fmt: skip
-    lines += ["", "Collisions: onsets of contact (a robot's move refused after a free step). Figures: `tests.png` "
+                     f"{c.mean():.0f} ± {c.std():.0f} | {near.mean():.0f} ± {near.std():.0f} | "
+                     f"{THESIS_REWARDS[s]} |")  # fmt: skip
+    lines += ["", "Collisions: onsets of contact (a robot's move refused after a free step); "
+              "r_p events: robot-steps with an IR distance below 0.5 m, what the thesis' "
+              "r_p counts. Figures: `tests.png` "
               "(Fig. 5.12), `gradcam_<setting>.png` (Figs. 5.13-5.15), `swarm_<setting>.png` "
               "(Figs. 5.16-5.18)."]  # fmt: skip
     write_text(report / "chapter5_rewards.md", "\n".join(lines) + "\n")
@@ -380,10 +385,12 @@ def _fig_tests(tests: dict[str, list[dict[str, Any]]], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(8, 3.2))
-    for ax, key in zip(axes, ("arrivals", "collisions"), strict=True):
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.2))
+    titles = {"arrivals": "arrivals", "collisions": "collisions (ours)",
+              "near_steps": "r_p events (IR < 0.5 m)"}  # fmt: skip
+    for ax, (key, title) in zip(axes, titles.items(), strict=True):
         ax.boxplot([[r[key] for r in tests[s]] for s in SETTINGS], tick_labels=list(SETTINGS))
-        ax.set_title(f"{key} per test episode")
+        ax.set_title(f"{title} per test episode", fontsize=10)
         ax.set_xlabel("reward setting")
     fig.tight_layout()
     atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
