@@ -41,6 +41,10 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     ]
     md = (occlusion / "chapter5_occlusion.md").read_text()
     assert "| upper_left |" in md and "~70%" in md
+    # the tiny model never arrives: there is no change of the arrivals to measure
+    none = next(r for r in (occlusion / "occlusion.csv").read_text().splitlines() if "none" in r)
+    assert float(none.split(",")[6]) == 0
+    assert "n/a (none to cut)" in md and {r.verdict for r in outcome.rows} == {"no result"}
     assert (occlusion / "occlusion_map.png").stat().st_size > 0
 
     # a trained DQN renders as a clip

@@ -419,6 +419,9 @@ def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers:
                      "collisions": np.mean([e["collisions"] for e in eps])})  # fmt: skip
     write_csv(report / "occlusion.csv", rows, list(rows[0]))
     base = rows[0]["mean"]
+    # no arrivals without occlusion: no change to measure
+    change = {r["occlusion"]: 100 * (r["mean"] - base) / base if base else np.nan
+              for r in rows[1:]}  # fmt: skip
     lines = [f"# Chapter 5, occlusion ({preset} preset)", "",
              f"Best setting-A model (lambda 0.5; {reward_text(cfg)}), a grey square of half "
              "the image side over "
@@ -430,11 +433,12 @@ def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers:
              "| reward change | collisions |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         first = r is rows[0]
-        change = "" if first else f"{100 * (r['mean'] - base) / max(base, 1e-9):+.0f}%"
+        c = change.get(r["occlusion"], np.nan)
+        text = "" if first else "n/a (none to cut)" if np.isnan(c) else f"{c:+.0f}%"
         ref = max(abs(rows[0]["reward"]), 1e-9)
         rchange = "" if first else f"{100 * (r['reward'] - rows[0]['reward']) / ref:+.0f}%"
         lines.append(f"| {r['occlusion']} | {r['max']:.0f} | {r['min']:.0f} | "
-                     f"{r['median']:.1f} | {r['std']:.1f} | {change} | {r['reward']:.0f} | "
+                     f"{r['median']:.1f} | {r['std']:.1f} | {text} | {r['reward']:.0f} | "
                      f"{rchange} | {r['collisions']:.0f} |")  # fmt: skip
     # one frame: how much covering each place lowers the chosen action's Q-value
     from swarmdrl.experiments.train import load_run_config, make_env
@@ -454,9 +458,6 @@ def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers:
     lines += ["", "Figure: `occlusion_map.png`, one frame and the drop of its chosen action's "
               "Q-value when a grey patch covers each place."]  # fmt: skip
     write_text(report / "chapter5_occlusion.md", "\n".join(lines) + "\n")
-    # no arrivals without occlusion: no change to measure
-    change = {r["occlusion"]: 100 * (r["mean"] - base) / base if base else np.nan
-              for r in rows[1:]}  # fmt: skip
     thesis = [compare("Table 5.9", f"occluded {place.replace('_', '-')}: change of the mean "
                       "arrivals, %", -70.0, change[place], OCCLUSION_TOL, 0, "~-70%")
               for place in ("upper_left", "centre")]  # fmt: skip
