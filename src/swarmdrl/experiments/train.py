@@ -353,8 +353,7 @@ def _loop(cfg, learner: Learner, run: RunState, rec: Recorder, run_dir: Path, pr
         desc=f"{cfg.run.name}/seed_{cfg.run.seed}", position=position, disable=not progress,
         dynamic_ncols=True, leave=True,
     )  # fmt: skip
-    start_steps, t_start = learner.agent_steps, time.perf_counter()
-    run.clock = t_start
+    start_steps, run.clock = learner.agent_steps, time.perf_counter()
     shown = -np.inf
 
     def checkpoint(path: str) -> None:
@@ -396,7 +395,7 @@ def _loop(cfg, learner: Learner, run: RunState, rec: Recorder, run_dir: Path, pr
         checkpoint(FINAL)
     finally:
         bar.close()
-    return time.perf_counter() - t_start, learner.agent_steps - start_steps
+    return time.perf_counter() - run.clock, learner.agent_steps - start_steps
 
 
 def _read_summary(run_dir: Path) -> dict[str, Any]:
