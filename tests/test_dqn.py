@@ -54,6 +54,15 @@ def test_lambda_one_is_exactly_dqn_and_lambda_zero_exactly_reconstruction():
     assert mixed == pytest.approx(0.5 * float(dqn_loss) + 0.5 * float(rec_loss))
 
 
+def test_huber_bellman_loss_is_squared_near_zero_and_linear_far_away():
+    q = torch.tensor([0.0, 0.0])
+    target = torch.tensor([0.5, 3.0])
+    huber = combined_loss(q, target, None, None, 1.0, bellman_loss="huber")[0]
+    # 0.5 * 0.5^2 inside delta 1, 3 - 0.5 outside; the squared loss would give 4.625
+    assert float(huber) == pytest.approx((0.125 + 2.5) / 2)
+    assert float(combined_loss(q, target, None, None, 1.0)[0]) == pytest.approx(4.625)
+
+
 @pytest.mark.parametrize("channels_last", [False, True])
 def test_the_fused_reconstruction_loss_has_autograds_value_and_gradient(channels_last):
     g = torch.Generator().manual_seed(1)

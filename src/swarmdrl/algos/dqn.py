@@ -54,6 +54,11 @@ class DQNConfig:
     decay_episodes: float = param(8.0, ge=0, doc="episodes of linear decay (thesis: 1-8)")
     episode_steps: int = param(3000, ge=1, doc="env steps per episode, for the schedule")
     eval_epsilon: float = param(0.05, ge=0, le=1, doc="epsilon of a test run")
+    bellman_loss: Literal["squared", "huber"] = param(
+        "squared",
+        doc="the Bellman error's loss: squared (thesis Eq. 5.2) or huber (smooth L1, delta 1: "
+        "Mnih et al. 2015's error clipping, a reading)",
+    )
     double: bool = param(False, doc="double DQN targets")
     dueling: bool = param(False, doc="dueling value/advantage heads")
     prioritized: bool = param(False, doc="proportional prioritized replay")
@@ -250,16 +255,21 @@ def combined_loss(
     image: torch.Tensor | None,
     lam: float,
     weights: torch.Tensor | None = None,
+    bellman_loss: str = "squared",
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Eq. 5.4: ``lam * L_bellman + (1 - lam) * L_reconstruct``.
 
-    ``L_bellman`` is Eq. 5.2's squared error (mean over the batch, importance-weighted
-    under prioritized replay); ``L_reconstruct`` is :func:`reconstruction_loss` of the
+    ``L_bellman`` is Eq. 5.2's squared error, or with ``bellman_loss="huber"`` the smooth
+    L1 error (delta 1) (mean over the batch, importance-weighted under prioritized
+    replay); ``L_reconstruct`` is :func:`reconstruction_loss` of the
     decoder's logits ``recon_logits`` against ``image``. With ``lam == 1`` the
     reconstruction is not computed.
     """
-    td2 = (target - q_taken) ** 2
-    bellman = (td2 * weights).mean() if weights is not None else td2.mean()
+    if bellman_loss == "huber":
+        err = F.smooth_l1_loss(q_taken, target, reduction="none")
+    else:
+        err = (target - q_taken) ** 2
+    bellman = (err * weights).mean() if weights is not None else err.mean()
     stats = {"bellman": float(bellman.detach())}
     if lam >= 1.0 or recon_logits is None:
         return bellman, stats
@@ -495,7 +505,9 @@ class DQN:
                 q = q_values(self.net, obs)
         q_taken = q.float().gather(1, action[:, None]).squeeze(1)
         weights = torch.as_tensor(w, device=dev) if cfg.prioritized else None
-        loss, stats = combined_loss(q_taken, target, recon, image, cfg.recon_lambda, weights)
+        loss, stats = combined_loss(
+            q_taken, target, recon, image, cfg.recon_lambda, weights, cfg.bellman_loss
+        )
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         nn.utils.clip_grad_norm_(self.net.parameters(), cfg.max_grad_norm)
