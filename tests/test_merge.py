@@ -170,3 +170,19 @@ def test_bad_parameters_name_the_field():
         make("merge", num_agents=12, num_evs=16)
     with pytest.raises(ConfigError, match="obs: got 'pixels'"):
         make("merge", obs="pixels")
+
+
+@pytest.mark.parametrize("reading", ["scaled", "faster", "rose"])
+def test_speed_reward_readings(reading):
+    """Table 4.2's r_s under each reading: one AV alone at 20 m/s on the main road."""
+    env = make("merge", num_envs=1, seed=0, num_agents=1, num_evs=0, speed_reward=reading,
+               lane_change_reward=0.0)  # fmt: skip
+    env.place(0, [Placement(("a", "b", 0), 20.0, 20.0)], [])
+    rewards = [float(env.step(np.full((1, 1, 1), a))[1][0, 0]) for a in (IDLE, FASTER, IDLE)]
+    # idle at 20 m/s; faster (speed rises towards 25 m/s); idle again (holds 25 m/s)
+    expected = {
+        "scaled": lambda r: r[0] == pytest.approx(0.0, abs=1e-3) and 0 < r[1] < r[2] <= 0.1 + 1e-3,
+        "faster": lambda r: r == [0.0, pytest.approx(0.2), 0.0],
+        "rose": lambda r: r[0] == 0.0 and r[1] == pytest.approx(0.2),
+    }
+    assert expected[reading](rewards), rewards

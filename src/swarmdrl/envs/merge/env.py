@@ -19,8 +19,8 @@ replaces actions whose time to collision is below ``safety`` seconds; the execut
 are in ``info["executed_action"]``, the replaced ones in ``info["action_replaced"]``.
 
 Reward per AV and step (Eq. 4.2, Table 4.2): -50 when it crashes, +100 when it arrives at
-the off-ramp's end, 0.2 x its speed scaled from 20-30 m/s to 0-1 while it drives, -0.05
-for a lane-change action. An AV that crashes, arrives, or reaches the main road's end
+the off-ramp's end, 0.2 x its speed scaled from 20-30 m/s to 0-1 while it drives (other
+readings of this r_s: ``speed_reward``), -0.05 for a lane-change action. An AV that crashes, arrives, or reaches the main road's end
 (missed the exit) is terminated and taken off the road. An episode ends when no AV is
 left, or is truncated after ``max_steps`` decision steps (50 s: an AV starting last at
 20 m/s needs about 37 s to the goal). Episode metrics: ``reward`` (mean per AV),
@@ -84,7 +84,14 @@ class MergeParams:
                                        doc="speeds the AVs' faster / slower actions track")  # fmt: skip
     collision_reward: float = param(-50.0, doc="reward when an AV crashes")
     arrival_reward: float = param(100.0, doc="reward when an AV reaches the off-ramp's end")
-    high_speed_reward: float = param(0.2, doc="reward per step at 30 m/s (linear from 20)")
+    high_speed_reward: float = param(0.2, doc="r_s: see speed_reward")
+    speed_reward: Literal["scaled", "faster", "rose"] = param(
+        "scaled",
+        doc="Table 4.2's r_s ('the reward when the vehicle speeds up'), readings: 'scaled' "
+        "(highway-env's term: r_s x the speed mapped from the slowest to the fastest target "
+        "speed onto 0-1, each decision), 'faster' (r_s for each decision whose executed "
+        "action is 'faster'), 'rose' (r_s for each decision in which the AV's speed rose)",
+    )
     lane_change_reward: float = param(-0.05, doc="reward per lane-change action")
     ttc_horizon: float = param(
         10.0, gt=0, doc="horizon of the TTC prediction (observation and Safety Check), s"
@@ -201,6 +208,7 @@ class MergeEnv(BatchedEnv):
         p, E, N = self.p, self.num_envs, self.num_agents
         chosen = self.check_actions(actions)[..., 0]
         act = self._active.copy()
+        speed_before = self.traffic.v[:, :N].copy()
         executed, replaced = chosen, np.zeros((E, N), bool)
         if p.safety is not None:
             res = safety_check(self.traffic, chosen, act, *self.options, ACTION_OPTIONS,
@@ -213,11 +221,10 @@ class MergeEnv(BatchedEnv):
         obs = self._scene()
         speed = self.traffic.v[:, :N]
         driving = act & ~left
-        lo, hi = self.speeds[0], self.speeds[-1]
         reward = (
             p.collision_reward * crashed
             + p.arrival_reward * arrived
-            + p.high_speed_reward * np.clip((speed - lo) / (hi - lo), 0, 1) * driving
+            + p.high_speed_reward * self._speed_term(speed, speed_before, executed) * driving
             + p.lane_change_reward * ((executed == LEFT) | (executed == RIGHT))
         )
         reward = np.where(act, reward, 0.0).astype(np.float32)
@@ -248,6 +255,17 @@ class MergeEnv(BatchedEnv):
             obs[ids] = self._scene()[ids]
         info = {"executed_action": executed[..., None], "action_replaced": replaced}
         return obs, reward, left & act, truncated, wrap_step_info(info, done, final_obs, metrics)
+
+    def _speed_term(
+        self, speed: np.ndarray, before: np.ndarray, executed: np.ndarray
+    ) -> np.ndarray:
+        """What ``high_speed_reward`` multiplies, ``[E, N]``, under :attr:`speed_reward`."""
+        if self.p.speed_reward == "faster":
+            return (executed == FASTER).astype(float)
+        if self.p.speed_reward == "rose":
+            return (speed > before + 1e-6).astype(float)
+        lo, hi = self.speeds[0], self.speeds[-1]
+        return np.clip((speed - lo) / (hi - lo), 0, 1)
 
     def render(self, env: int = 0, view: str | None = "top") -> np.ndarray:
         """An RGB frame ``[H, W, 3]`` of environment ``env`` from above, whatever ``view``

@@ -1,0 +1,73 @@
+"""Chapter 4's speed gap: which reading of Table 4.2's r_s ("the reward when the vehicle
+speeds up") gives the thesis' speeds? One probe trains ``merge_ch4`` (the full preset's
+config: simple task, 3e5 agent-steps, fast backend) per reading x method x seed and
+writes ``results.md`` / ``results.csv`` beside this file: the last 10% of each run's
+training episodes (as the chapter-4 report), mean ± std over seeds.
+
+    taskset -c 0 python benchmarks/merge/speed/probe.py --out OUT [--seeds 2] [--report-only]
+
+Readings (``env.params.speed_reward``): ``scaled`` (ours so far: highway-env's scaled
+speed, each decision), ``faster`` (r_s for each decision whose executed action is
+"faster"), ``rose`` (r_s for each decision in which the speed rose).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from swarmdrl.experiments.chapter4 import THESIS, method_config
+from swarmdrl.experiments.report import final_values
+from swarmdrl.experiments.train import run_dir_for, train
+from swarmdrl.io import write_csv, write_text
+
+READINGS = ("scaled", "faster", "rose")
+METHODS = ("ttc", "ttc_scs")
+METRICS = ("arrivals", "collisions", "speed", "replaced")
+HERE = Path(__file__).parent
+
+
+def config(method: str, reading: str, seed: int, out: Path):
+    extra = [f'env.params.speed_reward="{reading}"', "run.tensorboard=false",
+             f'run.name="speed-{reading}-{method}"', f"run.seed={seed}"]  # fmt: skip
+    return method_config("simple", "full", method, out, extra)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("runs/merge-speed"))
+    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--report-only", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    rows = []
+    for reading in READINGS:
+        for method in METHODS:
+            finals = []
+            for seed in range(args.seeds):
+                cfg = config(method, reading, seed, args.out)
+                if not args.report_only:
+                    train(cfg, resume=True)
+                finals.append(final_values(run_dir_for(cfg)))
+            row = {"reading": reading, "method": method, "seeds": len(finals)}
+            for m in METRICS:
+                v = np.array([f[m] for f in finals])
+                row[f"{m}_mean"], row[f"{m}_std"] = float(v.mean()), float(v.std())
+            rows.append(row)
+    write_csv(HERE / "results.csv", rows, list(rows[0]))
+    t = THESIS["simple"]
+    lines = ["| r_s reading | method | arrivals | collisions | speed m/s | replaced | "
+             "thesis arrivals / collisions / speed |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        cells = [f"{r[f'{m}_mean']:.2f} ± {r[f'{m}_std']:.2f}" for m in METRICS]
+        th = "{:g} / {:g} / {:g}".format(*t[r["method"]])
+        lines.append(f"| {r['reading']} | {r['method']} | " + " | ".join(cells) + f" | {th} |")
+    write_text(HERE / "results.md", "\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
