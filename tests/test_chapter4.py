@@ -30,7 +30,10 @@ def test_reproduce_merge_writes_curves_sweep_and_thesis_table(tmp_path):
     # PPO learnt from the executed actions and counted the replacements
     with (tmp_path / "ch4-simple-quick-ttc_scs" / "seed_0" / "updates.csv").open() as f:
         assert max(float(row["replaced_frac"]) for row in csv.DictReader(f)) > 0
-    assert (report / "sweep.csv").read_text().count("\n") == len(THRESHOLDS) + 1
+    sweep = list(csv.DictReader((report / "sweep.csv").open()))
+    assert [(r["method"], float(r["threshold"])) for r in sweep] == [
+        ("ttc_scs", t) for t in THRESHOLDS
+    ]
     # controllers trained on the fast backend behave the same on highway-env's
     ref = list(csv.DictReader((report / "reference.csv").open()))
     assert {(r["method"], r["backend"]) for r in ref} == {
@@ -48,3 +51,14 @@ def test_reproduce_merge_writes_curves_sweep_and_thesis_table(tmp_path):
     fast = next(r for r in ref if r["method"] == "ttc_scs" and r["backend"] == "fast")
     assert und[0]["collisions_mean"] == fast["collisions_mean"]
     assert "| TTC + Safety Check | current |" in md
+
+
+def test_each_swept_method_trains_a_controller_per_threshold_with_its_own_rules(tmp_path):
+    from swarmdrl.experiments.chapter4 import method_config, sweep_name
+
+    assert sweep_name("ttc_scs", 3.0) == "ttc_scs" and sweep_name("ttc_scs", 5.0) == "scs_5"
+    both = method_config("simple", "full", sweep_name("ttc_scs_both", 7.0), tmp_path, [])
+    p = both.env.typed_params()
+    assert (p.safety, p.safety_undecided, both.ppo.learn_from) == (7.0, "current", "proposed")
+    thesis = method_config("simple", "full", "scs_1", tmp_path, []).env.typed_params()
+    assert (thesis.safety, thesis.safety_undecided) == (1.0, "ignore")

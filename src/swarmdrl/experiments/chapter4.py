@@ -10,7 +10,9 @@ command again continues unfinished runs and reuses finished ones.
 
 Threshold sweep: the ``full`` preset trains one controller per threshold and evaluates
 each under its own threshold, 50 episodes (as the thesis); the ``quick`` preset evaluates
-the 3-s controller under each threshold (no extra training).
+the 3-s controller under each threshold (no extra training). The full preset adds two
+methods beyond the thesis (:data:`VARIANTS`) and sweeps the thresholds of the thesis'
+Safety Check and of the variant with both rules (:data:`SWEPT`).
 """
 
 from __future__ import annotations
@@ -42,17 +44,25 @@ METHODS = ("kinematic", "ttc", "ttc_scs")  # the thesis' ablation
 # final controllers propose lane changes in 77-89% of decisions, most of them replaced:
 # benchmarks/merge/proposals.py); this variant learns from its own proposals, the check
 # being part of the environment.
-VARIANTS = ("ttc_scs_proposed",)
+# The second variant adds the other rule beyond the thesis: the check sees the AVs not yet
+# decided at their present lane and speed (Algorithm 5 ignores them).
+VARIANTS = ("ttc_scs_proposed", "ttc_scs_both")
 LABELS = {"kinematic": "kinematic", "ttc": "TTC", "ttc_scs": "TTC + Safety Check",
-          "ttc_scs_proposed": "TTC + Safety Check, learning from proposals"}  # fmt: skip
+          "ttc_scs_proposed": "TTC + Safety Check, learning from proposals",
+          "ttc_scs_both": "TTC + Safety Check, learning from proposals, undecided AVs seen"}  # fmt: skip
 METHOD_PARAMS = {
     "kinematic": ['env.params.obs="kinematic"'],
     "ttc": ['env.params.obs="ttc"'],
     "ttc_scs": ['env.params.obs="ttc"', "env.params.safety=3.0"],
     "ttc_scs_proposed": ['env.params.obs="ttc"', "env.params.safety=3.0",
                          'ppo.learn_from="proposed"'],
+    "ttc_scs_both": ['env.params.obs="ttc"', "env.params.safety=3.0",
+                     'ppo.learn_from="proposed"', 'env.params.safety_undecided="current"'],
 }  # fmt: skip
-SAFETY_METHODS = ("ttc_scs", "ttc_scs_proposed")
+SAFETY_METHODS = ("ttc_scs", "ttc_scs_proposed", "ttc_scs_both")
+# the methods whose threshold is swept (Fig. 4.8) -> the name prefix of their controllers
+# trained at the other thresholds (``scs_5``: the thesis' method at 5 s)
+SWEPT = {"ttc_scs": "scs", "ttc_scs_both": "both"}
 METRICS = ("arrivals", "collisions", "speed")
 EXTRA_METRICS = ("missed", "replaced")  # ours only: missed exits, replaced actions
 THRESHOLDS = (1.0, 3.0, 5.0, 7.0, 9.0)
@@ -79,13 +89,22 @@ PRESETS: dict[str, dict[str, Any]] = {
 }  # fmt: skip
 
 
+def sweep_name(method: str, threshold: float) -> str:
+    """The name of ``method``'s controller trained at ``threshold`` s (``method`` itself at
+    the 3 s all methods train with)."""
+    return method if threshold == 3.0 else f"{SWEPT[method]}_{threshold:g}"
+
+
 def method_config(task: str, preset: str, method: str, out: Path, extra: list[str]):
     """The config of one method; ``method`` is one of :data:`METHODS`, :data:`VARIANTS`
-    or ``scs_T`` (the Safety Check at threshold ``T`` s, for the sweep)."""
-    if method.startswith("scs_"):
-        params = ['env.params.obs="ttc"', f"env.params.safety={float(method[4:])}"]
-    else:
+    or a sweep controller's :func:`sweep_name` (e.g. ``scs_5``: the thesis' Safety Check
+    at 5 s)."""
+    prefix, _, threshold = method.rpartition("_")
+    base = {v: k for k, v in SWEPT.items()}.get(prefix)
+    if base is None:
         params = METHOD_PARAMS[method]
+    else:
+        params = [*METHOD_PARAMS[base], f"env.params.safety={float(threshold)}"]
     steps = PRESETS[preset]["steps"][task]
     return load_config(
         "merge_ch4",
@@ -114,7 +133,9 @@ def reproduce(part: str, req: Request) -> Outcome:
     task, preset, out = part, req.preset, req.out
     pre = PRESETS[preset]
     seeds, methods = req.seeds or pre["seeds"], pre["methods"]
-    sweep = [f"scs_{t:g}" for t in THRESHOLDS if t != 3.0] if pre["sweep_training"] else []
+    swept = [m for m in methods if m in SWEPT]
+    sweep = ([sweep_name(m, t) for m in swept for t in THRESHOLDS if t != 3.0]
+             if pre["sweep_training"] else [])  # fmt: skip
     cfgs = {m: method_config(task, preset, m, out, list(req.extra)) for m in (*methods, *sweep)}
     jobs = [(cfgs[m], s) for s in range(seeds) for m in methods]
     req.train(jobs + [(cfgs[m], 0) for m in sweep])  # one controller per threshold (thesis)
@@ -123,17 +144,18 @@ def reproduce(part: str, req: Request) -> Outcome:
     write_report(list(groups.values()), report, metrics=METRICS + EXTRA_METRICS,
                  labels={groups[m].name: LABELS[m] for m in methods})  # fmt: skip
 
-    # threshold sweep: each threshold's controller (first seed), evaluated under it
-    def controller(t: float) -> Path:
-        name = "ttc_scs" if t == 3.0 or not sweep else f"scs_{t:g}"
-        return run_dir_for(cfgs[name])
+    # threshold sweep: each threshold's controller (first seed), evaluated under it (the
+    # quick preset: the 3-s controller under each threshold)
+    def controller(m: str, t: float) -> Path:
+        return run_dir_for(cfgs[sweep_name(m, t) if sweep else m])
 
     episodes = pre["sweep_episodes"]
-    sweep_jobs = [(str(controller(t)), t, episodes) for t in THRESHOLDS]
+    points = [(m, t) for m in swept for t in THRESHOLDS]
+    sweep_jobs = [(str(controller(m, t)), t, episodes) for m, t in points]
     results = get_executor("process", req.workers).map(_sweep_job, sweep_jobs)
-    rows = [{"threshold": r["threshold"], "run": r["run"], "episodes": episodes,
-             **{f"{m}_{s}": r[m][s] for m in (*METRICS, "replaced") for s in ("mean", "std")}}
-            for r in results]  # fmt: skip
+    rows = [{"method": m, "threshold": t, "run": r["run"], "episodes": episodes,
+             **{f"{k}_{s}": r[k][s] for k in (*METRICS, "replaced") for s in ("mean", "std")}}
+            for (m, t), r in zip(points, results, strict=True)]  # fmt: skip
     write_csv(report / "sweep.csv", rows, list(rows[0]))
     fig_sweep(rows, report)
     runs = {m: find_runs(groups[m]) for m in methods}
@@ -227,8 +249,9 @@ def undecided_markdown(rows: list[dict[str, Any]], task: str) -> str:
     """The undecided-AV check's table for ``chapter4.md``."""
     t = THESIS[task]["ttc_scs"]
     lines = ["", "Beyond the thesis: the Safety Check methods' final controllers (every "
-             "seed, greedy, fast backend) with the AVs not yet decided ignored (Algorithm 5, "
-             "as trained) or seen at their present lane and speed "
+             "seed, greedy, fast backend) with the AVs not yet decided ignored (Algorithm 5; "
+             "the methods without *undecided AVs seen* trained so) or seen at their present "
+             "lane and speed "
              "(`env.params.safety_undecided`); means ± 95% half-widths over all episodes. "
              f"Thesis, TTC + Safety Check: {t[0]:g} arrivals, {t[1]:g} collisions, "
              f"{t[2]:g} m/s.", "",
@@ -270,7 +293,8 @@ def thesis_rows(task: str, finals: dict[str, list[dict[str, float]]],
             rows.append(compare(f"§4.4, Fig. {4.5 if task == 'simple' else 4.6}",
                                 f"{LABELS[m]}: {metric}", THESIS[task][m][k],
                                 [f[metric] for f in finals[m]], TOLERANCE[metric]))  # fmt: skip
-    fewest = strict_best({r["threshold"]: r["collisions_mean"] for r in sweep_rows}, False)
+    thesis_sweep = [r for r in sweep_rows if r["method"] == "ttc_scs"]
+    fewest = strict_best({r["threshold"]: r["collisions_mean"] for r in thesis_sweep}, False)
     rows.append(claim("Fig. 4.8", "Safety Check threshold with the fewest collisions", "3 s",
                       "tie" if fewest is None else f"{fewest:g} s", fewest == 3.0))  # fmt: skip
     return rows
@@ -284,12 +308,20 @@ def fig_sweep(rows: list[dict[str, Any]], report: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(8, 3.2))
-    x = np.arange(len(rows))
-    for ax, m in zip(axes, ("collisions", "arrivals"), strict=True):
-        ax.bar(x, [r[f"{m}_mean"] for r in rows], yerr=[r[f"{m}_std"] for r in rows], capsize=3)
-        ax.set_xticks(x, [f"{r['threshold']:g} s" for r in rows])
-        ax.set_title(f"{m} per episode ({rows[0]['episodes']} episodes each)")
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    x, width = np.arange(len(THRESHOLDS)), 0.8 / len(methods)
+    for ax, key in zip(axes, ("collisions", "arrivals"), strict=True):
+        for i, m in enumerate(methods):
+            pts = [r for r in rows if r["method"] == m]
+            ax.bar(x + (i - (len(methods) - 1) / 2) * width, [r[f"{key}_mean"] for r in pts],
+                   width, yerr=[r[f"{key}_std"] for r in pts], capsize=3, label=LABELS[m])  # fmt: skip
+        ax.set_xticks(x, [f"{t:g} s" for t in THRESHOLDS])
+        ax.set_title(f"{key} per episode ({rows[0]['episodes']} episodes each)")
         ax.set_xlabel("Safety Check threshold")
+    if len(methods) > 1:
+        fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=1,
+                   fontsize=7, frameon=False)  # fmt: skip
+        fig.subplots_adjust(bottom=0.3)
     fig.tight_layout()
     atomic_write(report / "sweep.png", lambda f: fig.savefig(f, format="png", dpi=110))
     plt.close(fig)
@@ -322,17 +354,23 @@ def summary_markdown(task, preset, seeds, finals, sweep_rows, cfgs, retrained) -
     lines += ["", f"Safety Check threshold sweep ({how}, {sweep_rows[0]['episodes']} greedy "
               "evaluation episodes each; thesis Fig. 4.8: fewest collisions at 3 s, more "
               "as the threshold grows, large spread at 1 s):", "",
-              "| threshold | collisions | arrivals | speed m/s | replaced actions |",
-              "|---|---|---|---|---|"]  # fmt: skip
+              "| method | threshold | collisions | arrivals | speed m/s | replaced actions |",
+              "|---|---|---|---|---|---|"]  # fmt: skip
     for r in sweep_rows:
         cells = [f"{r[f'{m}_mean']:.2f} ± {r[f'{m}_std']:.2f}"
                  for m in ("collisions", "arrivals", "speed", "replaced")]  # fmt: skip
-        lines.append(f"| {r['threshold']:g} s | " + " | ".join(cells) + " |")
+        lines.append(
+            f"| {LABELS[r['method']]} | {r['threshold']:g} s | " + " | ".join(cells) + " |"
+        )
     if any(m in VARIANTS for m in finals):
         lines += ["", "Beyond the thesis: *learning from proposals* trains TTC + Safety Check "
                   "with `ppo.learn_from = \"proposed\"`: PPO stores the action its policy "
                   "proposed, not the one the check executed (thesis Algorithm 4), so a "
                   "proposal the check replaces is judged by what the replacement led to."]  # fmt: skip
+    if "ttc_scs_both" in finals:
+        lines += ["", "*Undecided AVs seen* (`env.params.safety_undecided = \"current\"`): "
+                  "the check sees the AVs not yet decided at their present lane and speed; "
+                  "Algorithm 5 ignores them."]  # fmt: skip
     lines += ["", "Figures: `curves.png` (arrivals, collisions, speed, missed exits and "
               "replaced actions over training: Figs. 4.5 / 4.6), `sweep.png` (Fig. 4.8)."]  # fmt: skip
     return "\n".join(lines) + "\n"
