@@ -174,6 +174,55 @@ def test_cli_entry_point_is_installed():
     assert out.returncode == 0 and "train" in out.stdout
 
 
+def tensorboard_points(run: Path) -> dict[str, list[tuple[int, float]]]:
+    """Every scalar tag's (step, value) points as TensorBoard shows them (purges applied)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(run / "tb"))
+    acc.Reload()
+    return {t: [(e.step, e.value) for e in acc.Scalars(t)] for t in acc.Tags()["scalars"]}
+
+
+def test_a_run_crashed_and_resumed_several_times_reproduces_every_file(tmp_path):
+    """What the README promises of a resumed run, file by file: CSV files byte for byte but
+    the timing column, summary.json and config.toml equal but for timing, checkpoints equal
+    in content but for wall_s, every TensorBoard tag one point per update with the
+    uninterrupted run's values (the timing tag's steps only)."""
+    crash_after = {5, 9, 14}  # updates; checkpoints every 2, so each loses logged updates
+
+    def crash(learner, run_dir, episodes):
+        if learner.updates in crash_after:
+            crash_after.remove(learner.updates)
+            raise RuntimeError("killed")  # after the update was logged, as a SIGKILL would
+
+    cfg_a, cfg_b = small_cfg(tmp_path / "a"), small_cfg(tmp_path / "b")
+    for _ in range(3):
+        with pytest.raises(RuntimeError, match="killed"):
+            train(cfg_a, progress=False, resume=True, callback=crash)
+    run_a = Path(train(cfg_a, progress=False, resume=True, callback=crash)["run_dir"])
+    run_b = Path(train(cfg_b, progress=False)["run_dir"])
+    updates = len(rows(run_b / "updates.csv"))
+    assert updates > 14
+    assert comparable(run_a) == comparable(run_b)  # CSV, summary, config
+    for name in (FINAL, LATEST):
+        ca, cb = (load_checkpoint(r / name) for r in (run_a, run_b))
+        assert ca.pop("wall_s") > 0 and cb.pop("wall_s") > 0
+        # tensors print their values; the config names its out_dir
+        text_a, text_b = (
+            repr(c).replace(str(r.parents[1]), "OUT") for c, r in ((ca, run_a), (cb, run_b))
+        )
+        assert text_a == text_b, name
+    ta, tb = tensorboard_points(run_a), tensorboard_points(run_b)
+    assert set(ta) == set(tb) and "train/samples_per_s" in ta
+    for tag in tb:
+        assert len(ta[tag]) == len({s for s, _ in ta[tag]}), f"{tag}: a step twice"
+        if tag == "train/samples_per_s":
+            assert [s for s, _ in ta[tag]] == [s for s, _ in tb[tag]]
+        else:
+            assert ta[tag] == tb[tag], tag
+    assert len(ta["train/explained_var"]) == updates
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_stop_signal_stops_a_run_at_once_with_a_checkpoint_and_resume_ends_as_uninterrupted(
     tmp_path, sig

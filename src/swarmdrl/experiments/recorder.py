@@ -59,7 +59,8 @@ class Recorder:
         rows_kept: ``{"episodes": n, "updates": m}`` from a checkpoint when resuming
             (the CSV files are cut back to these row counts), else None (fresh files).
         tensorboard: also write TensorBoard event files under ``run_dir/tb``.
-        step: the agent-step to resume TensorBoard from (later events are purged).
+        step: when resuming, the agent-step of the checkpoint's last logged update: its
+            points stay, later ones (logged before the run was killed) are purged.
     """
 
     def __init__(
@@ -75,7 +76,8 @@ class Recorder:
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
-            self.tb = SummaryWriter(str(run_dir / "tb"), purge_step=step if rows_kept else None)
+            # TensorBoard drops events at or after purge_step: keep the checkpointed update's
+            self.tb = SummaryWriter(str(run_dir / "tb"), purge_step=step + 1 if rows_kept else None)
 
     def rows(self) -> dict[str, int]:
         return {"episodes": self.episodes.rows, "updates": self.updates.rows}
