@@ -288,3 +288,29 @@ def test_a_stop_signal_stops_the_seed_runner_and_nothing_new_starts(tmp_path, si
     cfg = load_config("reach_ppo", [*args, "run.seeds=3", f'run.out_dir="{tmp_path / "b"}"'])
     run_b = Path(train(cfg, progress=False)["run_dir"])
     assert comparable(runs[0]) == comparable(run_b)
+
+
+@pytest.mark.parametrize("how", ["background", "nohup"])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_run_started_in_the_background_stops_cleanly_on_a_signal(tmp_path, how, sig):
+    """`cmd &` in a script (or under nohup) inherits SIGINT ignored: the run must not take
+    itself for a worker. `kill PID` / `kill -INT PID` stop it with a checkpoint, the
+    resume hint, and exit code 130."""
+    args = [*SMALL, "run.total_agent_steps=200000", "run.tensorboard=false",
+            f'run.out_dir="{tmp_path}"']  # fmt: skip
+    cmd = shlex.join([sys.executable, "-m", "swarmdrl.cli", "train", "reach_ppo",
+                      *[x for a in args for x in ("--set", a)], "--no-progress"])  # fmt: skip
+    log = tmp_path / "log.txt"
+    prefix = "nohup " if how == "nohup" else ""
+    script = f"{prefix}{cmd} > {log} 2>&1 & echo $!; wait $!; echo rc=$? >> {log}"
+    shell = subprocess.Popen(["sh", "-c", script], stdout=subprocess.PIPE, text=True)
+    pid = int(shell.stdout.readline())
+    run = tmp_path / "reach-ppo" / "seed_0"
+    deadline = time.time() + 120
+    while not (run / LATEST).exists() and time.time() < deadline:
+        time.sleep(0.05)
+    os.kill(pid, sig)
+    shell.wait(timeout=60)
+    text = log.read_text()
+    assert "rc=130" in text and "checkpoint saved" in text and "--resume" in text, text
+    assert 0 < load_checkpoint(run / LATEST)["ppo"]["agent_steps"] < 200_000

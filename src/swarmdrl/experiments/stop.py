@@ -4,7 +4,9 @@ not yet started do not start.
 
 In this process a stop signal sets a flag (see :func:`signals_stop`) that the training loop
 reads after each iteration; the process executor's workers ignore SIGINT and read the flag
-its driver sets for all of them (:func:`share`)."""
+its driver sets for all of them (:func:`share`). A run started in the background (``cmd &``
+in a script, ``nohup``) inherits SIGINT ignored; it handles both signals all the same, so
+``kill PID`` and ``kill -INT PID`` stop it cleanly however it was started."""
 
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ from typing import Any
 #: the signals that stop a run; SIGTERM too, so that ``kill PID`` loses no work either
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _flag: Any = threading.Event()  # a multiprocessing Event in the process executor's workers
+_worker = False  # a process executor's worker: its driver handles the signals
 
 
 class Interrupted(Exception):
@@ -34,8 +37,8 @@ def request() -> None:
 def share(flag: Any) -> None:
     """In a worker process: stop when the driver sets ``flag``; Ctrl-C here is the
     driver's to handle (a terminal sends it to every process of the group)."""
-    global _flag
-    _flag = flag
+    global _flag, _worker
+    _flag, _worker = flag, True
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
@@ -43,11 +46,11 @@ def share(flag: Any) -> None:
 def signals_stop() -> Iterator[None]:
     """Within: a stop signal requests a stop instead of raising KeyboardInterrupt (or
     ending the process) somewhere in the middle of an update. Only in the main thread
-    (signals go there) and not where SIGINT is ignored (a worker of the process executor,
-    whose driver handles the signals); the request is forgotten afterwards, so a later run
-    in this process starts normally."""
+    (signals go there) and not in a worker of the process executor (its driver handles the
+    signals); the request is forgotten afterwards, so a later run in this process starts
+    normally."""
     main = threading.current_thread() is threading.main_thread()
-    if not main or signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    if not main or _worker:
         yield
         return
     previous = {s: signal.signal(s, lambda *_: request()) for s in STOP_SIGNALS}
@@ -61,14 +64,15 @@ def signals_stop() -> Iterator[None]:
 
 @contextmanager
 def signals_interrupt() -> Iterator[None]:
-    """Within (in the main thread): SIGTERM raises KeyboardInterrupt as Ctrl-C does, so a
-    driver that catches it stops its workers on ``kill PID`` too, instead of dying and
-    leaving them running."""
+    """Within (in the main thread): SIGTERM raises KeyboardInterrupt as Ctrl-C does (and
+    SIGINT does, even where it was inherited ignored), so a driver that catches it stops
+    its workers on ``kill PID`` too, instead of dying and leaving them running."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGTERM, signal.default_int_handler)
+    previous = {s: signal.signal(s, signal.default_int_handler) for s in STOP_SIGNALS}
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
