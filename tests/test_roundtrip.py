@@ -341,3 +341,21 @@ def test_under_the_shaped_reward_travelling_pays_best():
     thesis = shaped_returns("thesis")
     assert thesis["spread_turn"]["reward"] > thesis["navigator_memory"]["reward"]
     assert thesis["navigator_memory"]["near_steps"] == nav["near_steps"]  # same motion
+
+
+def test_a_reactive_swarm_with_one_avoidance_side_makes_round_trips():
+    """Compass + IR alone, no memory: turning one fixed way at whatever is ahead lets 36
+    robots slide past the obstacles and each other (the arena allows a reactive policy
+    many arrivals); the memoryless navigator, turning to the freer side, dithers."""
+    from swarmdrl.envs.roundtrip.scripted import POLICIES
+
+    arrivals = {}
+    for name in ("reactive, turn right", "navigator"):
+        env = make("roundtrip", num_envs=2, seed=0, image_size=8, max_steps=1000, threads=1)
+        obs, _ = env.reset(seed=0)
+        policy = POLICIES[name](env)
+        for _ in range(1000):
+            obs, _, _, _, info = env.step(policy(obs))
+        arrivals[name] = info["episode_metrics"]["arrivals"]
+    assert (arrivals["reactive, turn right"] >= 15).all(), arrivals
+    assert (arrivals["navigator"] <= 5).all(), arrivals

@@ -1,7 +1,8 @@
 """How many arrivals does the round trip allow? The privileged waypoint follower, with and
-without lanes, for several swarm sizes: arrivals per 3000-step episode, in total and per
-robot. Its motion ignores the camera, so the image is 16 px (cheap) and the numbers hold
-for every image size and reward setting.
+without lanes, and the reactive policy (compass + IR, one avoidance side), for several
+swarm sizes: arrivals per 3000-step episode, in total and per robot. Their motion ignores
+the camera, so the image is 16 px (cheap) and the numbers hold for every image size and
+reward setting.
 
     taskset -c 0 python benchmarks/roundtrip_rewards/congestion.py   # writes congestion.md
 """
@@ -16,16 +17,18 @@ import numpy as np
 
 from swarmdrl.envs import make
 from swarmdrl.envs.core import finished_episodes
-from swarmdrl.envs.roundtrip.scripted import KEEP_RIGHT, WaypointFollower
+from swarmdrl.envs.roundtrip.scripted import POLICIES
 from swarmdrl.io import write_text
 
+NAMES = ("waypoint (privileged)", "waypoint, keep right (privileged)", "reactive, turn right")
 
-def arrivals(num_agents: int, lane: float, steps: int, episodes: int) -> dict[str, float]:
+
+def arrivals(num_agents: int, name: str, steps: int, episodes: int) -> dict[str, float]:
     """Mean arrivals and contact onsets of ``episodes`` episodes (one environment each)."""
     env = make("roundtrip", num_envs=episodes, seed=0, image_size=16, max_steps=steps,
                num_agents=num_agents, threads=1)  # fmt: skip
     obs, _ = env.reset(seed=0)
-    policy = WaypointFollower(env, lane=lane)
+    policy = POLICIES[name](env)
     rows = []
     for _ in range(steps):
         obs, _, _, _, info = env.step(policy(obs))
@@ -40,16 +43,18 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 12, 36])
     args = ap.parse_args()
-    lines = [f"Privileged waypoint follower on roundtrip-v0, {args.steps}-step episodes, mean "
-             f"of {args.episodes} (thesis, 36 robots: max 74-81 arrivals for the DQN).", "",
-             "| robots | lanes | arrivals per episode | per robot | contact onsets |",
+    lines = [f"Scripted policies on roundtrip-v0, {args.steps}-step episodes, mean of "
+             f"{args.episodes} (thesis, 36 robots: max 74-81 arrivals for the DQN). The "
+             "waypoint followers read true positions (keep right: each direction 2.5 m to its "
+             "right of the gaps' centres); the reactive policy only its own compass, "
+             "destination and IR.", "",
+             "| robots | policy | arrivals per episode | per robot | contact onsets |",
              "|---|---|---|---|---|"]  # fmt: skip
     t0 = time.perf_counter()
     for n in args.sizes:
-        for lane in (0.0, KEEP_RIGHT):
-            r = arrivals(n, lane, args.steps, args.episodes)
-            label = f"keep right, {lane:g} m" if lane else "one line"
-            lines.append(f"| {n} | {label} | {r['arrivals']:.1f} | {r['arrivals'] / n:.2f} | "
+        for name in NAMES:
+            r = arrivals(n, name, args.steps, args.episodes)
+            lines.append(f"| {n} | {name} | {r['arrivals']:.1f} | {r['arrivals'] / n:.2f} | "
                          f"{r['collisions']:.0f} |")  # fmt: skip
             print(f"{time.perf_counter() - t0:6.0f}s", lines[-1], flush=True)
     write_text(Path(__file__).parent / "congestion.md", "\n".join(lines) + "\n")

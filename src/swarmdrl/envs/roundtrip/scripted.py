@@ -143,6 +143,31 @@ class Navigator:
         return act[..., None]
 
 
+class Reactive:
+    """Memoryless compass + IR: head for the destination's side (+x blue, -x yellow;
+    forward within ``tolerance`` rad of it); whenever something is closer than ``clear``
+    ahead or on the side away from ``side`` (rays 0, 45 and 90 degrees), turn to ``side``.
+    One side for every robot and every encounter is the difference from the memoryless
+    :class:`Navigator` (which turns to the freer side and dithers in front of obstacles):
+    a robot slides along an obstacle kept on its other side, and two robots meeting
+    head-on both turn the same way and pass. Its parameters were chosen by a small sweep
+    (``benchmarks/roundtrip_rewards/results.md``)."""
+
+    WATCH = {"right": [0, 1, 2], "left": [0, 7, 6]}  # ahead, and 45 / 90 degrees away
+
+    def __init__(self, side: str = "right", clear: float = 0.7, tolerance: float = 0.15):
+        if side not in self.WATCH:
+            raise ValueError(f"Reactive side: got {side!r}, allowed: 'left', 'right'")
+        self.turn = RIGHT if side == "right" else LEFT
+        self.rays, self.clear, self.tolerance = self.WATCH[side], clear, tolerance
+
+    def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        goal = np.where(obs["destination"][..., 1] > 0.5, 0.0, np.pi)
+        act = _steer(_wrap(goal - _heading(obs)), self.tolerance)
+        blocked = obs["ir"][..., self.rays].min(-1) < self.clear
+        return np.where(blocked, self.turn, act)[..., None]
+
+
 class WaypointFollower:
     """Privileged upper reference: reads the true positions of ``env`` and drives
     through the gap beside each obstacle, then into the destination; IR avoidance.
@@ -186,6 +211,8 @@ KEEP_RIGHT = 2.5  # m, the lane of the keep-right waypoint follower
 POLICIES = {
     "navigator_memory": lambda env: Navigator(memory=True),
     "navigator": lambda env: Navigator(memory=False),
+    "reactive, turn right": lambda env: Reactive("right"),
+    "reactive, turn left": lambda env: Reactive("left"),
     "turn": lambda env: Turn(),
     "spread_turn": lambda env: Turn(spread=60),
     "alternate": lambda env: Alternate(),
