@@ -165,6 +165,23 @@ def test_same_seed_same_training_and_state_dict_resumes_exactly():
     assert not torch.equal(different.policy.actor_head.weight, a.policy.actor_head.weight)
 
 
+def test_ml_agents_schedule_decays_lr_and_entropy_coefficient_linearly_to_zero():
+    env = make("reach", num_envs=4, seed=0)
+    cfg = PPOConfig(num_steps=16, lr=1e-3, ent_coef=0.01, anneal_lr=True, anneal_ent=True)
+    total = 4 * 16 * env.num_agents * 4  # about four updates (agents that arrive leave)
+    ppo = PPO(env, cfg, seed=0, total_agent_steps=total)
+    seen = []
+    while ppo.agent_steps < total:
+        _, stats = ppo.train_iteration()
+        left = max(0, 1 - ppo.agent_steps / total)  # each update: the budget after its rollout
+        assert stats["lr"] == pytest.approx(1e-3 * left)
+        assert stats["ent_coef"] == pytest.approx(0.01 * left)
+        seen.append(stats["ent_coef"])
+    assert seen == sorted(seen, reverse=True) and seen[-1] == pytest.approx(0.0, abs=1e-12)
+    plain = PPO(make("reach", num_envs=4, seed=0), PPOConfig(num_steps=16), seed=0)
+    assert "ent_coef" not in plain.train_iteration()[1]  # constant: not logged
+
+
 def mean_arrivals(episodes):
     return np.mean([e["arrivals"] for e in episodes])
 

@@ -45,6 +45,9 @@ class PPOConfig:
     num_steps: int = param(128, ge=1, doc="rollout length per environment (decision steps)")
     lr: float = param(3e-4, gt=0, doc="Adam learning rate")
     anneal_lr: bool = param(False, doc="decay the learning rate linearly to 0 over the budget")
+    anneal_ent: bool = param(
+        False, doc="decay ent_coef linearly to 0 over the budget (as ML-Agents' beta schedule)"
+    )
     adam_eps: float = param(1e-5, gt=0, doc="Adam epsilon")
     gamma: float = param(0.99, ge=0, le=1, doc="discount factor")
     gae_lambda: float = param(0.95, ge=0, le=1, doc="GAE lambda")
@@ -344,10 +347,13 @@ class PPO:
         """PPO update on the last rollout; returns mean losses and diagnostics."""
         buf, cfg = self.buf, self.cfg
         adv, ret = self._advantages()
-        if cfg.anneal_lr and self.total_agent_steps:
+        frac = 1.0  # of the budget left: the annealed values' factor
+        if self.total_agent_steps:
             frac = max(0.0, 1.0 - self.agent_steps / self.total_agent_steps)
+        if cfg.anneal_lr:
             for g in self.optimizer.param_groups:
                 g["lr"] = cfg.lr * frac
+        ent_coef = cfg.ent_coef * frac if cfg.anneal_ent else cfg.ent_coef
         idx = np.flatnonzero(buf.mask)  # active samples only
         b_obs = self._tensor(buf.obs.reshape(-1, self.obs_dim)[idx])
         b_act = self._tensor(buf.actions.reshape(-1, len(self.nvec))[idx])
@@ -380,8 +386,8 @@ class PPO:
                     ).mean()
                 ent = entropy.mean()
                 loss = pg_loss + cfg.vf_coef * v_loss
-                if cfg.ent_coef:  # a zero coefficient would still cost a backward pass
-                    loss = loss - cfg.ent_coef * ent
+                if ent_coef:  # a zero coefficient would still cost a backward pass
+                    loss = loss - ent_coef * ent
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm, foreach=True)
@@ -403,6 +409,8 @@ class PPO:
             stats["explained_var"] = float(1 - (b_ret - b_val).var() / var) if var > 0 else 0.0
         stats["samples"] = float(n)
         stats["lr"] = self.optimizer.param_groups[0]["lr"]
+        if cfg.anneal_ent:
+            stats["ent_coef"] = ent_coef
         stats.update(buf.stats)
         return stats
 
