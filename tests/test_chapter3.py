@@ -21,7 +21,11 @@ def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
     assert outcome.markdown == report / "chapter3.md" and all(f.exists() for f in outcome.figures)
     rows = {r.quantity: r for r in outcome.rows}
     assert rows["STACL: final reward"].thesis == "~0.43"
-    assert rows["STACL: final reward"].verdict.startswith(("matches", "differs"))
+    # a tiny budget crosses no wall: the rows say so instead of matching by accident
+    assert rows["STACL: final reward"].verdict == (
+        "not comparable: no seed of any method crossed the target wall"
+    )
+    assert not rows["STACL: episode length"].comparable
     assert "flexibility: best method per wall height" in rows
     for name in ("curves.png", "lessons.png", "flexibility.png", "flexibility.csv",
                  "robustness.png", "robustness.csv", "summary.md", "chapter3.md",

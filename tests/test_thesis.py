@@ -23,11 +23,17 @@ PNG = bytes.fromhex(
 def test_a_number_matches_within_its_tolerance_and_says_by_how_much_otherwise():
     row = compare("Fig. 3.7", "STACL reward", 0.43, [0.40, 0.42], 0.1, 3, "~0.43")
     assert (row.thesis, row.ours) == ("~0.43", "0.410 ± 0.010")
-    assert row.verdict == "matches (-0.020, within ±0.1)"
+    assert row.verdict == "matches (-0.020, within ±10%)" and row.comparable
+    # the tolerance is a fraction of the thesis' value: 0.90 is not 0.47 within 25%
+    assert compare("§4.4", "collisions", 0.47, [0.90], 0.25).verdict.startswith("differs")
     far = compare("Fig. 3.7", "PPO reward", -1.0, [0.2, float("nan")], 0.1)
     assert far.ours == "0.20" and far.verdict == "differs by +1.20, +120%"
     assert compare("t", "q", 1.0, [float("nan")], 0.1).verdict == "no result"
     assert claim("Fig. 4.8", "fewest collisions", "3 s", "5 s", False).verdict == "differs"
+    # a number at a cap, or where nothing was learned, says so and is not counted
+    capped = compare("Fig. 3.8", "length", 350, [300.0], 0.25, 0, None, "ours at the cap")
+    assert capped.verdict == "not comparable: ours at the cap" and not capped.comparable
+    assert not claim("Fig. 5.12", "C", "C", "C 0", True, "no arrivals").comparable
 
 
 def test_reproduce_all_runs_every_registered_part_and_writes_the_thesis_report(
@@ -42,7 +48,15 @@ def test_reproduce_all_runs_every_registered_part_and_writes_the_thesis_report(
         (report / "curves.png").write_bytes(PNG)
         (report / "details.md").write_text("# details\n")
         row = compare("Table 9.1", f"{part} score", 1.0, [1.05], 0.1)
-        return Outcome(report, report / "details.md", [row], [report / "curves.png"], "tiny")
+        capped = compare("Table 9.2", f"{part} length", 9.0, [5.0], 0.1, 0, None, "at the cap")
+        return Outcome(
+            report,
+            report / "details.md",
+            [row, capped],
+            [report / "curves.png"],
+            "tiny",
+            thesis_share=0.004 if part == "a" else 0.05,
+        )
 
     monkeypatch.setitem(
         sys.modules, "fake_chapter", types.SimpleNamespace(reproduce=fake_reproduce)
@@ -55,11 +69,16 @@ def test_reproduce_all_runs_every_registered_part_and_writes_the_thesis_report(
                      ("b", tmp_path / "chapter9-b", "quick", 3)]  # fmt: skip
     text = md.read_text()
     assert md == tmp_path / "thesis.md" and "quick preset" in text and "cores" in text
-    assert "Verdicts: 2 of 2" in text and "| Table 9.1 | a score | 1 | 1.05 |" in text
+    assert "Verdicts: 2 of 2 comparable" in text and "2 of 4 are not comparable" in text
+    assert "| Table 9.1 | a score | 1 | 1.05 |" in text
+    assert "share of the thesis': chapter 9 a: 0.4%; chapter 9 b: 5%" in text
     assert "[chapter9-b/report-b/details.md](chapter9-b/report-b/details.md)" in text
     assert "![curves](chapter9-a/report-a/curves.png)" in text
     html = (tmp_path / "thesis.html").read_text()
     assert "<table>" in html and html.count('src="data:image/png;base64,') == 2
+    # self-contained: each chapter's details are in the page, the links jump to them
+    assert 'href="#details-1"' in html and '<details id="details-2">' in html
+    assert 'href="chapter9' not in html and html.count("<h1>details</h1>") == 2
 
 
 def test_cli_reproduce_names_the_allowed_experiments_parts_and_presets(capsys):

@@ -49,7 +49,8 @@ THESIS = {
 # the same as numbers (None: the thesis gives none) and when ours match them
 THESIS_VALUES = {"none": (-1.0, 5000.0), "manual": (0.36, 700.0), "random": (0.36, None),
                  "stacl": (0.43, 350.0)}  # fmt: skip
-REWARD_TOL, LENGTH_TOL = 0.1, 0.25  # reward units; a fraction of the thesis' length
+REWARD_TOL, LENGTH_TOL = 0.25, 0.25  # fractions of the thesis' reward and length
+THESIS_STEPS = 10_000_000  # agent-steps per trial (Table 3.1)
 FLEX_HEIGHTS = (3.0, 4.0, 5.0, 6.0, 7.0)
 SWARM_SIZES = (12, 18, 36, 48)  # besides the trained 24
 FAULTS = (2, 4, 8)  # robots disabled
@@ -219,7 +220,8 @@ def reproduce(part: str, req: Request) -> Outcome:
     figures = [report / f for f in ("curves.png", "lessons.png", "flexibility.png",
                                     "robustness.png")]  # fmt: skip
     return Outcome(report, report / "chapter3.md", rows, figures,
-                   describe_budget(cfgs["stacl"], seeds, f"{len(METHODS)} methods"))  # fmt: skip
+                   describe_budget(cfgs["stacl"], seeds, f"{len(METHODS)} methods"),
+                   thesis_share=cfgs["stacl"].run.total_agent_steps / THESIS_STEPS)  # fmt: skip
 
 
 def target_height(cfg) -> float:
@@ -400,18 +402,25 @@ def _solves(share: float | None) -> bool:
     return share is not None and share >= SOLVED
 
 
-def thesis_rows(fin: dict[str, dict[str, list[float]]], flex_rows: list[dict[str, Any]]
-                ) -> list[Row]:  # fmt: skip
+def thesis_rows(fin: dict[str, dict[str, list[float]]], flex_rows: list[dict[str, Any]],
+                max_steps: int) -> list[Row]:  # fmt: skip
     """The thesis' chapter-3 numbers and claims beside ours (final values per seed ``fin``
-    from :func:`final_on_target`, the flexibility rows)."""
+    from :func:`final_on_target`, the flexibility rows, the episode cap ``max_steps``).
+    Not comparable: rewards and lengths where no seed of any method crossed the target
+    wall, a length at our cap (unless the thesis' is that cap too), the flexibility claim
+    where no method crossed any wall."""
     rows = []
+    learnt = any(f > 0 for m in fin for f in fin[m]["finished"])
+    nothing = None if learnt else "no seed of any method crossed the target wall"
     for m, (reward, length) in THESIS_VALUES.items():
         rows.append(compare("§3.5, Fig. 3.7", f"{LABELS[m]}: final reward", reward,
-                            fin[m]["reward"], REWARD_TOL, 3, THESIS[m]["reward"]))  # fmt: skip
+                            fin[m]["reward"], REWARD_TOL, 3, THESIS[m]["reward"],
+                            nothing))  # fmt: skip
         if length is not None:
+            capped = np.nanmean(fin[m]["length"]) >= 0.99 * max_steps and length != max_steps
+            why = nothing or (f"ours at the episode cap ({max_steps} steps)" if capped else None)
             rows.append(compare("§3.5, Fig. 3.8", f"{LABELS[m]}: episode length", length,
-                                fin[m]["length"], LENGTH_TOL * length, 0,
-                                THESIS[m]["length"]))  # fmt: skip
+                                fin[m]["length"], LENGTH_TOL, 0, THESIS[m]["length"], why))  # fmt: skip
     share = float(np.mean(fin["stacl"]["share"]))
     rows.append(claim("§3.5, Fig. 3.9", "STACL: share of episodes on the target lesson",
                       "> 70%", f"{100 * share:.0f}%", share > 0.7))  # fmt: skip
@@ -420,9 +429,11 @@ def thesis_rows(fin: dict[str, dict[str, list[float]]], flex_rows: list[dict[str
                             if r["wall_height"] == h and r["method"] in thesis_methods})
             for h in FLEX_HEIGHTS}  # fmt: skip
     ours = ", ".join(f"{h:g} m: {LABELS[m] if m else 'tie'}" for h, m in best.items())
+    crossed = any(r["reward_mean"] > -1 + 1e-6 for r in flex_rows)
     rows.append(claim("Fig. 3.10", "flexibility: best method per wall height",
                       "STACL at every height 3-7 m", ours,
-                      all(m == "stacl" for m in best.values())))  # fmt: skip
+                      all(m == "stacl" for m in best.values()),
+                      None if crossed else "no method crossed any wall"))  # fmt: skip
     return rows
 
 
@@ -511,4 +522,4 @@ def summary_markdown(runs, fin, frozen, needed, flex_rows, robust_rows, preset, 
     lines += ["", "Figures: `curves.png` (reward, length, arrivals: all episodes, mean ± std "
               "and each seed faintly, as Figs. 3.7-3.8), `lessons.png` (Fig. 3.9), "
               f"`flexibility.png` (Fig. 3.10), `robustness.png`{clip}."]  # fmt: skip
-    return "\n".join(lines) + "\n", thesis_rows(fin, flex_rows)
+    return "\n".join(lines) + "\n", thesis_rows(fin, flex_rows, cfg.env.typed_params().max_steps)

@@ -71,7 +71,8 @@ THESIS_REWARDS = {
 }
 THESIS_OCCLUSION = "upper-left and centre cut arrivals by ~70%; other places matter less"
 MAX_ARRIVALS_TOL = 0.1  # a fraction of the thesis' max arrivals
-OCCLUSION_TOL = 20.0  # percentage points of the change of the mean arrivals
+OCCLUSION_TOL = 0.3  # a fraction of the thesis' change of the mean arrivals (-70%: ±21 points)
+THESIS_EPISODES, THESIS_STEPS = 100, 3000  # Section 5.2.5: episodes of at most 3000 steps
 
 
 def trial_config(
@@ -201,7 +202,9 @@ def reproduce(part: str, req: Request) -> Outcome:
     p = PRESETS[preset]
     budget = describe_budget(cfg, seeds, f"episodes of {p['max_steps']} steps at "
                              f"{p['image_size']} px")  # fmt: skip
-    return Outcome(report, report / f"chapter5_{part}.md", rows, figures, budget)
+    share = p["episodes"] * p["max_steps"] / (THESIS_EPISODES * THESIS_STEPS)  # env-steps
+    return Outcome(report, report / f"chapter5_{part}.md", rows, figures, budget,
+                   thesis_share=share)  # fmt: skip
 
 
 def _train(req: Request, cfgs: dict[Any, ExperimentConfig], seeds: int
@@ -253,20 +256,16 @@ def _lambda_report(cfgs: dict[float, ExperimentConfig], report: Path, preset: st
               "`reconstruction_lambda*_episode_*.png` (input above reconstruction, early and "
               "late in training: Figs. 5.7-5.10)."]  # fmt: skip
     write_text(report / "chapter5_lambda.md", "\n".join(lines) + "\n")
+    nothing = None if any(r["max_arrivals"] > 0 for r in rows) else "no arrival in any episode"
     thesis = [
-        compare(
-            "Fig. 5.6",
-            f"lambda {r['lambda']:g}: max arrivals per episode",
-            THESIS_MAX_ARRIVALS[r["lambda"]],
-            r["max_arrivals"],
-            MAX_ARRIVALS_TOL * THESIS_MAX_ARRIVALS[r["lambda"]],
-            1,
-        )
+        compare("Fig. 5.6", f"lambda {r['lambda']:g}: max arrivals per episode",
+                THESIS_MAX_ARRIVALS[r["lambda"]], r["max_arrivals"], MAX_ARRIVALS_TOL, 1,
+                not_comparable=nothing)
         for r in rows
-    ]
+    ]  # fmt: skip
     best = strict_best({r["lambda"]: r["max_arrivals"] for r in rows})
     thesis.append(claim("Fig. 5.6", "lambda with the most arrivals", "0.5",
-                        "tie" if best is None else f"{best:g}", best == 0.5))  # fmt: skip
+                        "tie" if best is None else f"{best:g}", best == 0.5, nothing))  # fmt: skip
     return thesis, [report / "arrivals.png", report / "curves.png"]
 
 
@@ -335,14 +334,18 @@ def _rewards_report(
             for k in ("arrivals", "collisions")}  # fmt: skip
     ours = {k: ", ".join(f"{s} {v[s]:.1f}" for s in SETTINGS) for k, v in mean.items()}
     a, c = mean["arrivals"], mean["collisions"]
+    twins = [f"{x} and {y}" for i, x in enumerate(SETTINGS) for y in SETTINGS[i + 1:]
+             if tests[x] == tests[y]]  # fmt: skip
+    why = (f"settings {twins[0]} played identical test episodes" if twins
+           else None if sum(a.values()) > 0 else "no setting made an arrival in the tests")  # fmt: skip
     thesis = [
         claim("Fig. 5.12", "setting with the most arrivals", "A", ours["arrivals"],
-              strict_best(a) == "A"),
+              strict_best(a) == "A", why),
         claim("Fig. 5.12", "setting with the fewest arrivals and most collisions", "B",
               f"{ours['arrivals']}; collisions {ours['collisions']}",
-              strict_best(a, highest=False) == "B" and strict_best(c) == "B"),
+              strict_best(a, highest=False) == "B" and strict_best(c) == "B", why),
         claim("Fig. 5.12", "setting with the fewest collisions", "C", ours["collisions"],
-              strict_best(c, highest=False) == "C"),
+              strict_best(c, highest=False) == "C", why),
     ]  # fmt: skip
     return thesis, [report / "tests.png", report / "gradcam_A.png", report / "swarm_A.png"]
 

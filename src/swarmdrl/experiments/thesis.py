@@ -67,7 +67,9 @@ class Request:
 @dataclass(frozen=True)
 class Row:
     """One thesis number or claim beside ours: where (``table``), what, both values as
-    text, and the verdict (``matches`` / ``differs``, and by how much)."""
+    text, and the verdict (``matches`` / ``differs``, and by how much, or ``not
+    comparable``: ours sits at a cap or nothing was learned, so agreeing would mean
+    nothing)."""
 
     table: str
     quantity: str
@@ -75,11 +77,20 @@ class Row:
     ours: str
     verdict: str
 
+    @property
+    def comparable(self) -> bool:
+        return not self.verdict.startswith(("not comparable", "no result"))
+
+
+NOT_COMPARABLE = "not comparable: "
+
 
 def compare(table: str, quantity: str, thesis: float, ours: Sequence[float] | float,
-            tol: float, digits: int = 2, thesis_text: str | None = None) -> Row:  # fmt: skip
+            rel_tol: float, digits: int = 2, thesis_text: str | None = None,
+            not_comparable: str | None = None) -> Row:  # fmt: skip
     """A numeric row: ``ours`` (one value per seed; NaN = no result) matches ``thesis``
-    when its mean is within ``tol`` (in the quantity's units) of it."""
+    when its mean is within ``rel_tol`` x ``|thesis|`` of it. ``not_comparable``: why ours
+    cannot be set against the thesis' (the verdict says so, whatever the numbers)."""
     v = np.atleast_1d(np.asarray(ours, float))
     v = v[~np.isnan(v)]
     text = thesis_text or f"{thesis:g}"
@@ -87,16 +98,23 @@ def compare(table: str, quantity: str, thesis: float, ours: Sequence[float] | fl
         return Row(table, quantity, text, "n/a", "no result")
     mean, diff = float(v.mean()), float(v.mean() - thesis)
     ours_text = f"{mean:.{digits}f}" + (f" ± {v.std():.{digits}f}" if v.size > 1 else "")
-    if abs(diff) <= tol:
-        verdict = f"matches ({diff:+.{digits}f}, within ±{tol:g})"
+    tol = rel_tol * abs(thesis)
+    if not_comparable:
+        verdict = NOT_COMPARABLE + not_comparable
+    elif abs(diff) <= tol:
+        verdict = f"matches ({diff:+.{digits}f}, within ±{100 * rel_tol:.0f}%)"
     else:
         rel = f", {100 * diff / abs(thesis):+.0f}%" if thesis else ""
         verdict = f"differs by {diff:+.{digits}f}{rel}"
     return Row(table, quantity, text, ours_text, verdict)
 
 
-def claim(table: str, quantity: str, thesis: str, ours: str, holds: bool) -> Row:
-    """A qualitative row: the thesis' claim holds for ours or not."""
+def claim(table: str, quantity: str, thesis: str, ours: str, holds: bool,
+          not_comparable: str | None = None) -> Row:  # fmt: skip
+    """A qualitative row: the thesis' claim holds for ours or not (or cannot be judged:
+    ``not_comparable`` says why)."""
+    if not_comparable:
+        return Row(table, quantity, thesis, ours, NOT_COMPARABLE + not_comparable)
     return Row(table, quantity, thesis, ours, "matches" if holds else "differs")
 
 
@@ -116,7 +134,8 @@ def plural(n: int, word: str) -> str:
 @dataclass(frozen=True)
 class Outcome:
     """What one part of a chapter produced: its report folder and Markdown, the thesis
-    comparison rows, its main figures and a one-line budget (per trial, seeds)."""
+    comparison rows, its main figures, a one-line budget (per trial, seeds) and that
+    budget as a share of the thesis' (training steps per trial; None: not stated)."""
 
     report: Path
     markdown: Path
@@ -124,6 +143,7 @@ class Outcome:
     figures: list[Path]
     budget: str
     wall_s: float = 0.0
+    thesis_share: float | None = None
 
 
 @dataclass(frozen=True)
@@ -224,6 +244,12 @@ def machine() -> str:
             f"torch {torch.__version__}")  # fmt: skip
 
 
+def _percent(share: float) -> str:
+    """``0.004`` -> ``0.4%``, ``0.05`` -> ``5%``, ``1.0`` -> ``100%``."""
+    pct = 100 * share
+    return f"{pct:.1f}%" if pct < 1 else f"{pct:.0f}%"
+
+
 def _minutes(seconds: float) -> str:
     return f"{seconds / 60:.1f} min"
 
@@ -234,7 +260,10 @@ def thesis_markdown(outcomes: dict[tuple[str, str], Outcome], request: Request,
     count, then per chapter part its budget, the thesis-beside-ours table and figures."""
     out = Path(request.out)
     rows = [r for o in outcomes.values() for r in o.rows]
-    matches = sum(r.verdict.startswith("matches") for r in rows)
+    comparable = [r for r in rows if r.comparable]
+    matches = sum(r.verdict.startswith("matches") for r in comparable)
+    shares = [f"chapter {CHAPTERS[k].number} {p}: {_percent(o.thesis_share)}"
+              for (k, p), o in outcomes.items() if o.thesis_share is not None]  # fmt: skip
     seeds = request.seeds or "each preset's"
     executor = type(request.executor or ProcessExecutor(1)).__name__
     lines = [
@@ -245,10 +274,14 @@ def thesis_markdown(outcomes: dict[tuple[str, str], Outcome], request: Request,
         f"- Wall time: {_minutes(wall_s)} in all"
         + ("" if not request.report_only else " (reporting only: the runs were trained before)")
         + ".",
-        f"- Verdicts: {matches} of {len(rows)} thesis numbers and claims match ours "
-        "(a number matches within the tolerance its row states)."
-        + (" The quick budgets are a few percent of the thesis': they check the pipeline; "
-           "its verdicts say nothing about the thesis." if request.preset == "quick" else ""),
+        *([f"- Budget per trial, as a share of the thesis': {'; '.join(shares)}."]
+          if shares else []),
+        f"- Verdicts: {matches} of {len(comparable)} comparable thesis numbers and claims "
+        "match ours (a number matches within the tolerance its row states, a fraction of "
+        f"the thesis' value); {len(rows) - len(comparable)} of {len(rows)} are not "
+        "comparable (ours at a cap, nothing learned, or no result)."
+        + (" The quick budgets check the pipeline; its verdicts say nothing about the "
+           "thesis." if request.preset == "quick" else ""),
         "",
     ]  # fmt: skip
     for (key, part), o in outcomes.items():
@@ -269,14 +302,11 @@ def thesis_markdown(outcomes: dict[tuple[str, str], Outcome], request: Request,
 
 
 _IMG = re.compile(r'<img alt="([^"]*)" src="([^"]+\.png)" />')
+_MD_LINK = re.compile(r'<a href="([^"#:]+\.md)">([^<]*)</a>')
 
 
-def to_html(markdown_text: str, folder: Path) -> str:
-    """A self-contained page: the Markdown rendered, its PNG figures (paths relative to
-    ``folder``) embedded as data URIs."""
-    import markdown
-
-    body = markdown.markdown(markdown_text, extensions=["tables"])
+def _embed_images(html: str, folder: Path) -> str:
+    """PNG ``<img>`` sources relative to ``folder`` -> data URIs."""
 
     def embed(m: re.Match[str]) -> str:
         path = folder / m.group(2)
@@ -285,10 +315,35 @@ def to_html(markdown_text: str, folder: Path) -> str:
         data = base64.b64encode(path.read_bytes()).decode()
         return f'<img alt="{m.group(1)}" src="data:image/png;base64,{data}" />'
 
-    body = _IMG.sub(embed, body)
+    return _IMG.sub(embed, html)
+
+
+def to_html(markdown_text: str, folder: Path) -> str:
+    """A self-contained page: the Markdown rendered, its PNG figures (paths relative to
+    ``folder``) embedded as data URIs, and each linked Markdown file (a chapter's
+    details) appended as a collapsible section the link jumps to, so the page works when
+    moved or opened on its own."""
+    import markdown
+
+    def render(text: str) -> str:
+        return markdown.markdown(text, extensions=["tables"])
+
+    sections: dict[str, str] = {}  # linked file -> its section's id
+
+    def to_section(m: re.Match[str]) -> str:
+        if not (folder / m.group(1)).is_file():
+            return m.group(0)
+        anchor = sections.setdefault(m.group(1), f"details-{len(sections) + 1}")
+        return f'<a href="#{anchor}">{m.group(2)}</a>'
+
+    body = _embed_images(_MD_LINK.sub(to_section, render(markdown_text)), folder)
+    for rel, anchor in sections.items():
+        path = folder / rel
+        inner = _embed_images(render(path.read_text()), path.parent)
+        body += f'\n<details id="{anchor}"><summary>{rel}</summary>\n{inner}\n</details>'
     style = ("body{font-family:sans-serif;max-width:70em;margin:2em auto;padding:0 1em}"
              "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:.2em .5em}"
-             "img{max-width:100%}")  # fmt: skip
+             "img{max-width:100%}summary{cursor:pointer;font-weight:bold;margin:1em 0}")  # fmt: skip
     return (f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>swarmdrl: the "
             f"thesis reproduced</title><style>{style}</style></head><body>\n{body}\n"
             "</body></html>\n")  # fmt: skip
