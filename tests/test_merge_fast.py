@@ -155,7 +155,11 @@ def test_fast_backend_passes_the_parallel_api_test():
     parallel_api_test(env, num_cycles=60)
 
 
-@pytest.mark.parametrize("params", [{"obs": "ttc", "safety": 3.0}, {"task": "hard"}])
+@pytest.mark.parametrize(
+    "params",
+    [{"obs": "ttc", "safety": 3.0}, {"task": "hard"},
+     {"initial_speeds": [25.0, 30.0], "ev_target_speeds": [29.0, 31.5]}],
+)  # fmt: skip
 def test_both_backends_give_the_same_episodes(params):
     envs = [make("merge", num_envs=2, seed=3, backend=b, **params) for b in ("highway", "fast")]
     rng = np.random.default_rng(0)

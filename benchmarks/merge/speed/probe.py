@@ -6,9 +6,13 @@ training episodes (as the chapter-4 report), mean ± std over seeds.
 
     taskset -c 0 python benchmarks/merge/speed/probe.py --out OUT [--seeds 2] [--report-only]
 
-Readings (``env.params.speed_reward``): ``scaled`` (ours so far: highway-env's scaled
-speed, each decision), ``faster`` (r_s for each decision whose executed action is
-"faster"), ``rose`` (r_s for each decision in which the speed rose).
+Probes: the readings of r_s (``env.params.speed_reward``): ``scaled`` (ours so far:
+highway-env's scaled speed, each decision), ``faster`` (r_s for each decision whose
+executed action is "faster"), ``rose`` (r_s for each decision in which the speed rose);
+and the traffic's speed, which the thesis does not give: ``traffic30`` (scaled r_s, every
+vehicle starting at 29-31.5 m/s and the environmental vehicles keeping it, as the main
+road's traffic of highway-env's merge-v0) against ours (start at 20-25 m/s, environmental
+vehicles' desired speeds 22-28 m/s).
 """
 
 from __future__ import annotations
@@ -24,15 +28,21 @@ from swarmdrl.experiments.report import final_values
 from swarmdrl.experiments.train import run_dir_for, train
 from swarmdrl.io import write_csv, write_text
 
-READINGS = ("scaled", "faster", "rose")
+PROBES = {
+    "scaled": ['env.params.speed_reward="scaled"'],
+    "faster": ['env.params.speed_reward="faster"'],
+    "rose": ['env.params.speed_reward="rose"'],
+    "traffic30": ["env.params.initial_speeds=[29.0, 31.5]",
+                  "env.params.ev_target_speeds=[29.0, 31.5]"],
+}  # fmt: skip
 METHODS = ("ttc", "ttc_scs")
 METRICS = ("arrivals", "collisions", "speed", "replaced")
 HERE = Path(__file__).parent
 
 
-def config(method: str, reading: str, seed: int, out: Path):
-    extra = [f'env.params.speed_reward="{reading}"', "run.tensorboard=false",
-             f'run.name="speed-{reading}-{method}"', f"run.seed={seed}"]  # fmt: skip
+def config(method: str, probe: str, seed: int, out: Path):
+    extra = [*PROBES[probe], "run.tensorboard=false", f'run.name="speed-{probe}-{method}"',
+             f"run.seed={seed}"]  # fmt: skip
     return method_config("simple", "full", method, out, extra)
 
 
@@ -41,30 +51,31 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("runs/merge-speed"))
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--report-only", action="store_true")
+    ap.add_argument("--probes", nargs="+", default=list(PROBES), choices=list(PROBES))
     args = ap.parse_args()
     torch.set_num_threads(1)
     rows = []
-    for reading in READINGS:
+    for probe in args.probes:
         for method in METHODS:
             finals = []
             for seed in range(args.seeds):
-                cfg = config(method, reading, seed, args.out)
+                cfg = config(method, probe, seed, args.out)
                 if not args.report_only:
                     train(cfg, resume=True)
                 finals.append(final_values(run_dir_for(cfg)))
-            row = {"reading": reading, "method": method, "seeds": len(finals)}
+            row = {"probe": probe, "method": method, "seeds": len(finals)}
             for m in METRICS:
                 v = np.array([f[m] for f in finals])
                 row[f"{m}_mean"], row[f"{m}_std"] = float(v.mean()), float(v.std())
             rows.append(row)
     write_csv(HERE / "results.csv", rows, list(rows[0]))
     t = THESIS["simple"]
-    lines = ["| r_s reading | method | arrivals | collisions | speed m/s | replaced | "
+    lines = ["| probe | method | arrivals | collisions | speed m/s | replaced | "
              "thesis arrivals / collisions / speed |", "|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         cells = [f"{r[f'{m}_mean']:.2f} ± {r[f'{m}_std']:.2f}" for m in METRICS]
         th = "{:g} / {:g} / {:g}".format(*t[r["method"]])
-        lines.append(f"| {r['reading']} | {r['method']} | " + " | ".join(cells) + f" | {th} |")
+        lines.append(f"| {r['probe']} | {r['method']} | " + " | ".join(cells) + f" | {th} |")
     write_text(HERE / "results.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
 

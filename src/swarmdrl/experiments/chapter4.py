@@ -73,7 +73,7 @@ THESIS = {
     "hard": {"agents": 8, "kinematic": (2.5, 3.0, 23.7), "ttc": (4.8, 3.0, 23.0),
              "ttc_scs": (6.3, 1.4, 27.1)},
 }  # fmt: skip
-TOLERANCE = {"arrivals": 0.5, "collisions": 0.5, "speed": 1.5}  # AVs per episode, m/s
+TOLERANCE = {"arrivals": 0.15, "collisions": 0.25, "speed": 0.05}  # of the thesis' value
 TASK_STEPS = {"simple": 300_000, "hard": 500_000}  # thesis section 4.3.1
 PRESETS: dict[str, dict[str, Any]] = {
     # the whole pipeline in minutes: 8 environments on the fast backend, a tiny budget
@@ -173,7 +173,8 @@ def reproduce(part: str, req: Request) -> Outcome:
     return Outcome(report, report / "chapter4.md", thesis_rows(task, finals, rows),
                    [report / "curves.png", report / "sweep.png"],
                    describe_budget(cfgs["ttc_scs"], seeds,
-                                   f"{len(methods)} methods, backend {backend}"))  # fmt: skip
+                                   f"{len(methods)} methods, backend {backend}"),
+                   thesis_share=cfgs["ttc_scs"].run.total_agent_steps / TASK_STEPS[task])  # fmt: skip
 
 
 def _episodes_job(job: tuple[str, dict[str, Any], str, int]) -> list[dict[str, float]]:
@@ -288,11 +289,14 @@ def thesis_rows(task: str, finals: dict[str, list[dict[str, float]]],
                 sweep_rows: list[dict[str, Any]]) -> list[Row]:  # fmt: skip
     """The thesis' section-4.4 numbers and Fig. 4.8's claim beside ours."""
     rows = []
+    arrived = any(f["arrivals"] > 0 for m in METHODS for f in finals[m])
+    nothing = None if arrived else "no method made an arrival"
     for m in METHODS:
         for k, metric in enumerate(METRICS):
             rows.append(compare(f"§4.4, Fig. {4.5 if task == 'simple' else 4.6}",
                                 f"{LABELS[m]}: {metric}", THESIS[task][m][k],
-                                [f[metric] for f in finals[m]], TOLERANCE[metric]))  # fmt: skip
+                                [f[metric] for f in finals[m]], TOLERANCE[metric],
+                                not_comparable=nothing))  # fmt: skip
     thesis_sweep = [r for r in sweep_rows if r["method"] == "ttc_scs"]
     fewest = strict_best({r["threshold"]: r["collisions_mean"] for r in thesis_sweep}, False)
     rows.append(claim("Fig. 4.8", "Safety Check threshold with the fewest collisions", "3 s",

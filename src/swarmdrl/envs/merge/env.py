@@ -77,6 +77,13 @@ class MergeParams:
     obstacle: bool | None = param(None, doc="static obstacle on main lane 0 (None: the task's)")
     obstacle_x: float = param(380.0, ge=0, le=X_H, doc="x of that obstacle, m")
     ev_exit_prob: float = param(0.3, ge=0, le=1, doc="chance an environmental vehicle exits")
+    initial_speeds: list[float] = param(
+        default_factory=lambda: [20.0, 25.0], ge=0, doc="range of every vehicle's start speed, m/s"
+    )
+    ev_target_speeds: list[float] = param(
+        default_factory=lambda: [22.0, 28.0], ge=0,
+        doc="range of the environmental vehicles' target (IDM desired) speeds, m/s",
+    )  # fmt: skip
     max_steps: int = param(50, ge=1, doc="decision steps before truncation")
     simulation_frequency: int = param(15, ge=1, doc="highway-env frames per second")
     policy_frequency: int = param(1, ge=1, doc="decisions per second")
@@ -109,6 +116,10 @@ class MergeParams:
             )
         if len(self.target_speeds) < 2 or sorted(self.target_speeds) != self.target_speeds:
             raise ConfigError(f"{where}.target_speeds: allowed: >= 2 increasing speeds")
+        for key in ("initial_speeds", "ev_target_speeds"):
+            lo_hi = getattr(self, key)
+            if len(lo_hi) != 2 or lo_hi[0] > lo_hi[1]:
+                raise ConfigError(f"{where}.{key}: allowed: [low, high] with low <= high, m/s")
 
 
 class MergeEnv(BatchedEnv):
@@ -140,6 +151,8 @@ class MergeEnv(BatchedEnv):
             "ev_exit_prob": p.ev_exit_prob,
             "obstacle_x": p.obstacle_x if p.obstacle else None,
             "spawn_spacing": SPAWN_SPACING,
+            "speed_range": tuple(p.initial_speeds),
+            "ev_target_speed_range": tuple(p.ev_target_speeds),
             "simulation_frequency": p.simulation_frequency,
             "policy_frequency": p.policy_frequency,
             "action": {
@@ -155,7 +168,9 @@ class MergeEnv(BatchedEnv):
                                  target_speeds=tuple(p.target_speeds),
                                  simulation_frequency=p.simulation_frequency,
                                  policy_frequency=p.policy_frequency,
-                                 ev_exit_prob=p.ev_exit_prob, spawn_spacing=SPAWN_SPACING)  # fmt: skip
+                                 ev_exit_prob=p.ev_exit_prob, spawn_spacing=SPAWN_SPACING,
+                                 speed_range=tuple(p.initial_speeds),
+                                 ev_target_speed_range=tuple(p.ev_target_speeds))  # fmt: skip
         else:
             self.sim = HighwayBatch(E, config, N, p.num_evs, self.num_obstacles)
         self.speeds = np.asarray(p.target_speeds, float)
