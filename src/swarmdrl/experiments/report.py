@@ -34,12 +34,17 @@ def find_runs(folder: Path, finished: bool = False) -> list[Path]:
 
 
 def read_episodes(run: Path) -> dict[str, np.ndarray]:
-    """Columns of a run's ``episodes.csv`` as float arrays.
+    """Columns of a run's ``episodes.csv`` as float arrays (:func:`read_columns`)."""
+    return read_columns(run / "episodes.csv")
+
+
+def read_columns(path: Path) -> dict[str, np.ndarray]:
+    """Columns of a numeric CSV file (a run's ``episodes.csv``, ``updates.csv``) as float
+    arrays; ``{}`` for a file without rows.
 
     Raises:
         ValueError: naming the file and line of a row that is short, long or not numeric.
     """
-    path = run / "episodes.csv"
     try:
         with path.open(newline="") as f:
             reader = csv.reader(f)
