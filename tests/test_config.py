@@ -1,3 +1,4 @@
+import os
 import tomllib
 
 import pytest
@@ -80,8 +81,27 @@ def test_configs_lists_each_packaged_config_with_what_it_is_for(capsys):
     from swarmdrl.cli import main
 
     assert main(["configs"]) == 0
-    lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == len(packaged_configs())
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    named = [line for line in lines if not line.startswith(" ")]
+    assert [line.split()[0] for line in named] == packaged_configs()
     reach = next(line for line in lines if line.startswith("reach_ppo "))
     assert "Shared-policy PPO on the built-in reach-v0 swarm task" in reach
     assert all(len(line) < 130 for line in lines)
+    # whole sentences, wrapped, never cut with "..." ("Fig. 5.5" does not end one)
+    assert "..." not in out and "the Fig. 5.5 network" in " ".join(out.split())
+
+
+def test_workers_default_to_the_cores_the_process_may_use_and_the_header_says_so():
+    import subprocess
+    import sys
+
+    code = ("import os; os.sched_setaffinity(0, {min(os.sched_getaffinity(0))}); "
+            "from swarmdrl.experiments.config import load_config; "
+            "from swarmdrl.experiments.thesis import Request, machine; "
+            "print(load_config('reach_ppo').run.workers, Request().workers); print(machine())")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    workers, header = out.stdout.splitlines()
+    assert workers == "1 1"  # as under `taskset -c 0`
+    if (os.cpu_count() or 1) > 1:
+        assert "(1 usable by this process)" in header

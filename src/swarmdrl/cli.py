@@ -1,4 +1,4 @@
-"""``swarmdrl``: train, evaluate, report and benchmark from the command line.
+"""swarmdrl: train, evaluate, report and benchmark from the command line.
 
 swarmdrl train CONFIG [--set key=value ...] [--seeds K] [--resume | --overwrite] [EXECUTOR]
 swarmdrl eval RUN_DIR [--episodes N] [--checkpoint final|latest] [--stochastic]
@@ -166,24 +166,25 @@ def _render(args: argparse.Namespace) -> int:
 
 def _reproduce(args: argparse.Namespace) -> int:
     from swarmdrl.experiments import thesis
+    from swarmdrl.experiments.executors import usable_cores
 
-    executor = executor_from(args, args.executor or "process", args.workers)
-    request = thesis.Request(preset=args.preset, seeds=args.seeds, workers=args.workers,
+    workers = args.workers or usable_cores()
+    executor = executor_from(args, args.executor or "process", workers)
+    request = thesis.Request(preset=args.preset, seeds=args.seeds, workers=workers,
                              extra=tuple(args.set), progress=not args.no_progress,
                              report_only=args.report_only, executor=executor)  # fmt: skip
     if args.experiment == "all":
         out = Path(args.out or f"runs/thesis-{args.preset}")
         md = thesis.reproduce_all(replace(request, out=out))
-        print(f"report: {md} (and {md.with_suffix('.html')})\n")
-        print(md.read_text())
+        verdicts = next(x for x in md.read_text().splitlines() if x.startswith("- Verdicts:"))
+        print(f"\n{verdicts.removeprefix('- ')}\nreport: {md} (and {md.with_suffix('.html')})")
         return 0
     thesis.check_choice("experiment", args.experiment, [*thesis.CHAPTERS, "all"])
     chapter = thesis.CHAPTERS[args.experiment]
     part = args.part or chapter.parts[0]
     out = args.out or f"runs/{chapter.folder_for(part)}-{args.preset}"
     outcome = thesis.reproduce(args.experiment, part, replace(request, out=Path(out)))
-    print(f"report: {outcome.report}\n")
-    print(outcome.markdown.read_text())
+    print(f"\n{thesis.verdict_counts(outcome.rows)}\nreport: {outcome.markdown}")
     return 0
 
 
@@ -217,12 +218,17 @@ def _envs(args: argparse.Namespace) -> int:
 
 
 def _configs(args: argparse.Namespace) -> int:
+    import shutil
+    import textwrap
+
     from swarmdrl.experiments.config import config_description, packaged_configs
 
     names = packaged_configs()
-    width = max(map(len, names))
-    for name in names:
-        print(f"{name:<{width}}  {config_description(name)}")
+    width = max(map(len, names)) + 2
+    columns = max(shutil.get_terminal_size().columns, width + 40)
+    for name in names:  # the whole description, wrapped beside the name
+        print(textwrap.fill(config_description(name), columns, subsequent_indent=" " * width,
+                            initial_indent=f"{name:<{width}}"))  # fmt: skip
     return 0
 
 
@@ -323,7 +329,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     x.add_argument("--seeds", type=positive_int, help="seeds per method (default: the preset's)")
     x.add_argument("--out", help="folder of the runs and the report")
-    x.add_argument("--workers", type=positive_int, default=2, help="parallel processes")
+    x.add_argument("--workers", type=positive_int,
+                   help="parallel processes (default: the cores this process may use)")  # fmt: skip
     x.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     x.add_argument("--no-progress", action="store_true")
     x.add_argument(

@@ -124,7 +124,7 @@ def evaluate_methods(
     keys = [(m, label, params) for m in chosen for label, params in conditions[m]]
     jobs = [(str(chosen[m]), params, episodes, "_" + _tag(params), ("best", "final"))
             for m, _, params in keys]  # fmt: skip
-    results = get_executor("process", workers).map(_eval_job, jobs)
+    results = get_executor("process", workers).map(_eval_job, jobs, "evaluations")
     return [
         {"method": m, "condition": label, "run": str(chosen[m]), "checkpoint": r["checkpoint"],
          "reward_mean": r["reward"]["mean"], "reward_std": r["reward"]["std"],
@@ -251,7 +251,7 @@ def frozen_solves(
     tag = "_" + _tag(wall)
     keys = [(m, i) for m in METHODS for i, x in enumerate(fin[m]["finished"]) if _solves(x)]
     jobs = [(str(runs[m][i]), wall, episodes, tag, ("final",)) for m, i in keys]
-    get_executor("process", workers).map(_eval_job, jobs)
+    get_executor("process", workers).map(_eval_job, jobs, "frozen checks")
     out: dict[str, list[float | None]] = {m: [None] * len(runs[m]) for m in METHODS}
     for m, i in keys:
         with open(runs[m][i] / f"eval_final{tag}.csv", newline="") as f:

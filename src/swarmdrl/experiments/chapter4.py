@@ -152,7 +152,7 @@ def reproduce(part: str, req: Request) -> Outcome:
     episodes = pre["sweep_episodes"]
     points = [(m, t) for m in swept for t in THRESHOLDS]
     sweep_jobs = [(str(controller(m, t)), t, episodes) for m, t in points]
-    results = get_executor("process", req.workers).map(_sweep_job, sweep_jobs)
+    results = get_executor("process", req.workers).map(_sweep_job, sweep_jobs, "threshold sweep")
     rows = [{"method": m, "threshold": t, "run": r["run"], "episodes": episodes,
              **{f"{k}_{s}": r[k][s] for k in (*METRICS, "replaced") for s in ("mean", "std")}}
             for (m, t), r in zip(points, results, strict=True)]  # fmt: skip
@@ -207,7 +207,7 @@ def _evaluate_all(runs: dict[str, list[Path]], settings: dict[str, tuple[dict[st
     """Every run's final controller under each setting (name -> env params, tag): the
     episodes of all of a method's seeds, per method and setting."""
     jobs = [(str(r), *settings[k], episodes) for m in runs for r in runs[m] for k in settings]
-    results = iter(get_executor("process", workers).map(_episodes_job, jobs))
+    results = iter(get_executor("process", workers).map(_episodes_job, jobs, "evaluations"))
     eps = {m: {k: [] for k in settings} for m in runs}
     for m in runs:
         for _ in runs[m]:

@@ -299,7 +299,13 @@ def _rewards_report(
     p = PRESETS[preset]
     best = {s: best_model(c) for s, c in cfgs.items()}
     jobs = [(str(best[s]), None, p["test_episodes"], 10_000) for s in SETTINGS]
-    tests = dict(zip(SETTINGS, get_executor("process", workers).map(_test_job, jobs), strict=True))
+    tests = dict(
+        zip(
+            SETTINGS,
+            get_executor("process", workers).map(_test_job, jobs, "test episodes"),
+            strict=True,
+        )
+    )
     keys = ("arrivals", "collisions", "near_steps")
     rows = [{"setting": s, "episode": i, **{k: r[k] for k in keys}}
             for s in SETTINGS for i, r in enumerate(tests[s])]  # fmt: skip
@@ -411,7 +417,7 @@ def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers:
     run = best_model(cfg)
     places: list[str | None] = [None, *PLACES]
     jobs = [(str(run), place, p["occlusion_episodes"], 30_000) for place in places]
-    results = get_executor("process", workers).map(_test_job, jobs)
+    results = get_executor("process", workers).map(_test_job, jobs, "occlusion tests")
     report.mkdir(parents=True, exist_ok=True)
     rows = []
     for place, eps in zip(places, results, strict=True):

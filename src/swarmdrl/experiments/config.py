@@ -32,7 +32,7 @@ from swarmdrl.algos.dqn import DQNConfig
 from swarmdrl.algos.ppo import PPOConfig
 from swarmdrl.curriculum import CurriculumConfig
 from swarmdrl.envs import env_class, resolve
-from swarmdrl.experiments.executors import EXECUTORS
+from swarmdrl.experiments.executors import EXECUTORS, usable_cores
 from swarmdrl.validation import ConfigError, build, param
 
 
@@ -44,7 +44,10 @@ class RunConfig:
     out_dir: str = param("runs", doc="root folder of run directories")
     seed: int = param(0, ge=0, doc="seed of the first run; seed runs use seed, seed+1, ...")
     seeds: int = param(1, ge=1, doc="number of seeds to run")
-    workers: int = param(2, ge=1, doc="parallel processes for seed runs")
+    workers: int = param(
+        default_factory=usable_cores, ge=1,
+        doc="parallel processes for seed runs (default: the cores this process may use)",
+    )  # fmt: skip
     executor: str = param("process", doc="trial executor: 'process', 'serial' or 'ray'")
     total_agent_steps: int = param(100_000, ge=1, doc="training budget in active agent-steps")
     device: str = param("cpu", doc="torch device: 'cpu', 'cuda' or 'cuda:N'")
@@ -150,18 +153,15 @@ def packaged_configs() -> list[str]:
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
-def config_description(name: str, width: int = 100) -> str:
-    """The first sentence of a packaged config's leading comment (what it is for),
-    shortened to ``width`` characters."""
-    import textwrap
-
+def config_description(name: str) -> str:
+    """The first sentence of a packaged config's leading comment (what it is for)."""
     block = []
     for line in find_config(name).read_text().splitlines():
         if not line.startswith("#"):
             break
         block.append(line.lstrip("#").strip())
-    sentence = " ".join(block).split(". ")[0].rstrip(".")
-    return textwrap.shorten(sentence, width, placeholder=" ...")
+    # a sentence ends at a full stop before a capital ("Fig. 5.5" does not end one)
+    return re.split(r"\.\s+(?=[A-Z])", " ".join(block))[0].rstrip(".")
 
 
 def find_config(path_or_name: str) -> Path:

@@ -26,14 +26,38 @@ EXECUTORS = ("process", "serial", "ray")
 
 
 class Executor(Protocol):
-    def map(self, fn: Callable[[T], R], items: Sequence[T]) -> list[R]: ...
+    def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None
+            ) -> list[R]: ...  # fmt: skip
+
+
+def _bar(desc: str | None, total: int) -> Any:
+    """A progress bar over finished items, labelled ``desc`` (None: no bar); shown on a
+    terminal only, so logs and CI stay clean."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="job", disable=None if desc else True, leave=False)
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity: ``taskset``, a container's
+    limit), not the machine's count."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # no affinity on this platform
+        return os.cpu_count() or 1
 
 
 class SerialExecutor:
     """Runs items one after another in this process (debugging, tests)."""
 
-    def map(self, fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
-        return [fn(x) for x in items]
+    def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None
+            ) -> list[R]:  # fmt: skip
+        with _bar(desc, len(items)) as bar:
+            out = []
+            for x in items:
+                out.append(fn(x))
+                bar.update()
+        return out
 
 
 class ProcessExecutor:
@@ -46,9 +70,10 @@ class ProcessExecutor:
     def __init__(self, workers: int):
         self.workers = workers
 
-    def map(self, fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
+    def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None
+            ) -> list[R]:  # fmt: skip
         if len(items) <= 1 or self.workers <= 1:
-            return SerialExecutor().map(fn, items)
+            return SerialExecutor().map(fn, items, desc)
         ctx = multiprocessing.get_context("spawn")
         flag = ctx.Event()
         with (
@@ -58,7 +83,10 @@ class ProcessExecutor:
         ):  # fmt: skip
             futures = [pool.submit(fn, x) for x in items]
             try:
-                return [f.result() for f in futures]
+                with _bar(desc, len(futures)) as bar:
+                    for f in futures:
+                        f.add_done_callback(lambda _: bar.update())
+                    return [f.result() for f in futures]
             except KeyboardInterrupt:  # in the driver only: the workers ignore SIGINT
                 flag.set()
                 for f in futures:
@@ -116,7 +144,9 @@ class RayExecutor:
         self.resources = {"cpu": cpus_per_trial, "gpu": gpus_per_trial}
         self.storage_path, self.max_failures = storage_path, max_failures
 
-    def map(self, fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
+    def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None
+            ) -> list[R]:  # fmt: skip
+        """``desc`` is ignored: Tune reports its trials itself."""
         if not items:
             return []
         import ray

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from swarmdrl.experiments.executors import Executor, ProcessExecutor
+from swarmdrl.experiments.executors import Executor, ProcessExecutor, usable_cores
 from swarmdrl.io import write_text
 from swarmdrl.validation import ConfigError
 
@@ -44,7 +44,7 @@ class Request:
     preset: str = "quick"
     out: Path = Path("runs")
     seeds: int | None = None
-    workers: int = 2
+    workers: int = field(default_factory=usable_cores)
     extra: tuple[str, ...] = ()
     progress: bool = True
     report_only: bool = False
@@ -240,8 +240,21 @@ def machine() -> str:
         memory = f", {mem:.0f} GiB"
     except (OSError, ValueError):
         memory = ""
-    return (f"{cpu}, {os.cpu_count()} cores{memory}; Python {platform.python_version()}, "
+    cores, usable = os.cpu_count(), usable_cores()
+    mine = "" if usable == cores else f" ({usable} usable by this process)"
+    return (f"{cpu}, {cores} cores{mine}{memory}; Python {platform.python_version()}, "
             f"torch {torch.__version__}")  # fmt: skip
+
+
+def verdict_counts(rows: Sequence[Row]) -> str:
+    """``Verdicts: M of C comparable thesis numbers and claims match ours ...; K of N are
+    not comparable ...``: the headline of a report, counting comparable rows only."""
+    comparable = [r for r in rows if r.comparable]
+    matches = sum(r.verdict.startswith("matches") for r in comparable)
+    return (f"Verdicts: {matches} of {len(comparable)} comparable thesis numbers and claims "
+            "match ours (a number matches within the tolerance its row states, a fraction of "
+            f"the thesis' value); {len(rows) - len(comparable)} of {len(rows)} are not "
+            "comparable (ours at a cap, nothing learned, or no result).")  # fmt: skip
 
 
 def _percent(share: float) -> str:
@@ -260,8 +273,6 @@ def thesis_markdown(outcomes: dict[tuple[str, str], Outcome], request: Request,
     count, then per chapter part its budget, the thesis-beside-ours table and figures."""
     out = Path(request.out)
     rows = [r for o in outcomes.values() for r in o.rows]
-    comparable = [r for r in rows if r.comparable]
-    matches = sum(r.verdict.startswith("matches") for r in comparable)
     shares = [f"chapter {CHAPTERS[k].number} {p}: {_percent(o.thesis_share)}"
               for (k, p), o in outcomes.items() if o.thesis_share is not None]  # fmt: skip
     seeds = request.seeds or "each preset's"
@@ -276,10 +287,7 @@ def thesis_markdown(outcomes: dict[tuple[str, str], Outcome], request: Request,
         + ".",
         *([f"- Budget per trial, as a share of the thesis': {'; '.join(shares)}."]
           if shares else []),
-        f"- Verdicts: {matches} of {len(comparable)} comparable thesis numbers and claims "
-        "match ours (a number matches within the tolerance its row states, a fraction of "
-        f"the thesis' value); {len(rows) - len(comparable)} of {len(rows)} are not "
-        "comparable (ours at a cap, nothing learned, or no result)."
+        f"- {verdict_counts(rows)}"
         + (" The quick budgets check the pipeline; its verdicts say nothing about the "
            "thesis." if request.preset == "quick" else ""),
         "",
