@@ -76,7 +76,7 @@ def evaluate_run(
     if reuse:
         saved = saved_evaluation(run_dir, checkpoint, tag, episodes, deterministic, env_params)
         if saved is not None:
-            return saved
+            return {"run_dir": str(run_dir), **saved}
     cfg = load_run_config(run_dir)
     if num_envs is not None:
         cfg.env.num_envs = num_envs
@@ -93,7 +93,6 @@ def evaluate_run(
     rows = evaluate(policy, env, episodes, seed)
     env.close()
     result = {
-        "run_dir": str(run_dir),
         "checkpoint": checkpoint,
         "agent_steps": state[cfg.algo]["agent_steps"],
         "episodes": len(rows),
@@ -102,8 +101,8 @@ def evaluate_run(
     }
     result["env_params"] = env_params or {}
     write_csv(run_dir / f"eval_{checkpoint}{tag}.csv", rows, list(rows[0]))
-    write_json(run_dir / f"eval_{checkpoint}{tag}.json", result)
-    return result
+    write_json(run_dir / f"eval_{checkpoint}{tag}.json", result)  # no path: folders move
+    return {"run_dir": str(run_dir), **result}
 
 
 def saved_evaluation(
