@@ -151,7 +151,7 @@ class Reactive:
     :class:`Navigator` (which turns to the freer side and dithers in front of obstacles):
     a robot slides along an obstacle kept on its other side, and two robots meeting
     head-on both turn the same way and pass. Its parameters were chosen by a small sweep
-    (``benchmarks/roundtrip_rewards/results.md``)."""
+    (``benchmarks/roundtrip_rewards/reactive_sweep.py``)."""
 
     WATCH = {"right": [0, 1, 2], "left": [0, 7, 6]}  # ahead, and 45 / 90 degrees away
 
