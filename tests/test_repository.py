@@ -8,9 +8,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 TEXT = (".md", ".toml", ".json", ".csv", ".txt", ".html", ".yml", ".yaml")
-# an absolute path: a slash starting a line, a quoted string, an assignment or a word,
-# then at least two path components (URLs' "//host/..." do not match)
-ABSOLUTE = re.compile(r"""(?:^|["'= (])(/[A-Za-z][\w.+-]*/[\w.+-]+)""", re.M)
+# an absolute path: a slash starting a line, a quoted string, an assignment, a CSV field
+# or a word, then at least two path components (URLs' "//host/..." do not match)
+ABSOLUTE = re.compile(r"""(?:^|["'=(, ])(/[A-Za-z][\w.+-]*/[\w.+-]+)""", re.M)
 
 
 def committed_files() -> list[Path]:

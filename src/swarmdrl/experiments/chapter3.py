@@ -21,7 +21,7 @@ import numpy as np
 from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.executors import get_executor
-from swarmdrl.experiments.report import find_runs, read_episodes, write_report
+from swarmdrl.experiments.report import find_runs, read_episodes, relative_runs, write_report
 from swarmdrl.experiments.stats import bootstrap_diff_ci, permutation_p
 from swarmdrl.experiments.thesis import (
     Outcome,
@@ -199,7 +199,7 @@ def reproduce(part: str, req: Request) -> Outcome:
     flex = evaluate_methods(chosen, dict.fromkeys(METHODS, flex_conditions), episodes, workers)
     for r in flex:
         r["height"] = r["wall_height"]
-    write_csv(report / "flexibility.csv", _relative(flex, out), list(flex[0]))
+    write_csv(report / "flexibility.csv", relative_runs(flex, out), list(flex[0]))
     fig_flexibility(flex, report)
     target_wall = {"wall_height": target_height(cfgs["stacl"]), "max_steps": max_steps}
     half = {r["method"]: max(1, round(r["length_mean"] / 2))
@@ -209,7 +209,7 @@ def reproduce(part: str, req: Request) -> Outcome:
         for m in METHODS
     }
     robust = evaluate_methods(chosen, robust_conditions, episodes, workers)
-    write_csv(report / "robustness.csv", _relative(robust, out), _union_fields(robust))
+    write_csv(report / "robustness.csv", relative_runs(robust, out), _union_fields(robust))
     fig_robustness(robust, flex, target_wall["wall_height"], report)
     fault_clip(flex, target_wall, report)
     needed = arrivals_needed(cfgs["stacl"])
@@ -290,12 +290,6 @@ def fault_clip(flex: list[dict[str, Any]], wall: dict[str, Any], report: Path) -
                 params={**wall, "faults": CLIP_FAULTS, "fault_step": 0},
                 checkpoint=best["checkpoint"])  # fmt: skip
     return out
-
-
-def _relative(rows: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
-    """``rows`` with each ``run`` relative to the study folder ``out`` (a committed CSV
-    then names the same runs on every machine)."""
-    return [{**r, "run": str(Path(r["run"]).resolve().relative_to(out.resolve()))} for r in rows]
 
 
 def _union_fields(rows: list[dict[str, Any]]) -> list[str]:

@@ -25,7 +25,7 @@ import numpy as np
 
 from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.executors import get_executor
-from swarmdrl.experiments.report import final_values, find_runs, write_report
+from swarmdrl.experiments.report import final_values, find_runs, relative_runs, write_report
 from swarmdrl.experiments.thesis import (
     Outcome,
     Request,
@@ -156,7 +156,7 @@ def reproduce(part: str, req: Request) -> Outcome:
     rows = [{"method": m, "threshold": t, "run": r["run"], "episodes": episodes,
              **{f"{k}_{s}": r[k][s] for k in (*METRICS, "replaced") for s in ("mean", "std")}}
             for (m, t), r in zip(points, results, strict=True)]  # fmt: skip
-    write_csv(report / "sweep.csv", rows, list(rows[0]))
+    write_csv(report / "sweep.csv", relative_runs(rows, out), list(rows[0]))
     fig_sweep(rows, report)
     runs = {m: find_runs(groups[m]) for m in methods}
     finals = {m: [final_values(r) for r in runs[m]] for m in methods}
@@ -322,11 +322,11 @@ def fig_sweep(rows: list[dict[str, Any]], report: Path) -> None:
         ax.set_xticks(x, [f"{t:g} s" for t in THRESHOLDS])
         ax.set_title(f"{key} per episode ({rows[0]['episodes']} episodes each)")
         ax.set_xlabel("Safety Check threshold")
-    if len(methods) > 1:
-        fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=1,
-                   fontsize=7, frameon=False)  # fmt: skip
-        fig.subplots_adjust(bottom=0.3)
     fig.tight_layout()
+    if len(methods) > 1:  # below the axes' labels
+        fig.subplots_adjust(bottom=0.2 + 0.06 * len(methods))
+        fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=1,
+                   fontsize=8, frameon=False)  # fmt: skip
     atomic_write(report / "sweep.png", lambda f: fig.savefig(f, format="png", dpi=110))
     plt.close(fig)
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -31,6 +32,12 @@ def find_runs(folder: Path, finished: bool = False) -> list[Path]:
         what = "finished run (summary.json)" if finished else "episodes.csv"
         raise FileNotFoundError(f"{folder}: no {what} in it or in its sub-folders")
     return runs
+
+
+def relative_runs(rows: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
+    """``rows`` with each ``run`` relative to the study folder ``out`` (a committed CSV
+    then names the same runs on every machine)."""
+    return [{**r, "run": str(Path(r["run"]).resolve().relative_to(out.resolve()))} for r in rows]
 
 
 def read_episodes(run: Path) -> dict[str, np.ndarray]:
