@@ -20,7 +20,7 @@ from swarmdrl.experiments.evaluate import evaluate_run
 from swarmdrl.experiments.report import write_report
 from swarmdrl.experiments.seeds import run_seeds
 from swarmdrl.experiments.stop import Interrupted
-from swarmdrl.experiments.train import FINAL, LATEST, RunExistsError, train
+from swarmdrl.experiments.train import BEST, FINAL, LATEST, RunExistsError, train
 
 SMALL = [
     "env.num_envs=4",
@@ -174,6 +174,10 @@ def test_cli_entry_point_is_installed():
     assert out.returncode == 0 and "train" in out.stdout
 
 
+def summary_steps(run: Path) -> int:
+    return json.loads((run / "summary.json").read_text())["agent_steps"]
+
+
 def tensorboard_points(run: Path) -> dict[str, list[tuple[int, float]]]:
     """Every scalar tag's (step, value) points as TensorBoard shows them (purges applied)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -187,7 +191,8 @@ def test_a_run_crashed_and_resumed_several_times_reproduces_every_file(tmp_path)
     """What the README promises of a resumed run, file by file: CSV files byte for byte but
     the timing column, summary.json and config.toml equal but for timing, checkpoints equal
     in content but for wall_s, every TensorBoard tag one point per update with the
-    uninterrupted run's values (the timing tag's steps only)."""
+    uninterrupted run's values (the timing tag's steps only), the same files, and
+    progress.json only a progress view."""
     crash_after = {5, 9, 14}  # updates; checkpoints every 2, so each loses logged updates
 
     def crash(learner, run_dir, episodes):
@@ -203,8 +208,14 @@ def test_a_run_crashed_and_resumed_several_times_reproduces_every_file(tmp_path)
     run_b = Path(train(cfg_b, progress=False)["run_dir"])
     updates = len(rows(run_b / "updates.csv"))
     assert updates > 14
+    files = {p.relative_to(run_b).as_posix() for p in run_b.rglob("*") if p.is_file()}
+    assert {p.relative_to(run_a).as_posix() for p in run_a.rglob("*") if p.is_file()
+            if not p.name.startswith("events.")} == {f for f in files if "events." not in f}  # fmt: skip
     assert comparable(run_a) == comparable(run_b)  # CSV, summary, config
-    for name in (FINAL, LATEST):
+    # progress.json is a progress view, written at most once a second: only its budget
+    pa, pb = (json.loads((r / "progress.json").read_text()) for r in (run_a, run_b))
+    assert pa["total"] == pb["total"] and 0 < pa["agent_steps"] <= summary_steps(run_a)
+    for name in (FINAL, LATEST, BEST):
         ca, cb = (load_checkpoint(r / name) for r in (run_a, run_b))
         assert ca.pop("wall_s") > 0 and cb.pop("wall_s") > 0
         # tensors print their values; the config names its out_dir
