@@ -56,7 +56,8 @@ def seed_row(run: Path, target: int, needed: int, lessons: int) -> dict[str, flo
         vals = np.asarray(u[key], float)
         at = np.asarray(u["agent_step"], float)
         for step in AT:
-            row[f"{key}@{step // 1_000_000}M"] = float(vals[np.searchsorted(at, step)])
+            i = np.searchsorted(at, step)  # NaN for a run that has not got there
+            row[f"{key}@{step // 1_000_000}M"] = float(vals[i]) if i < len(vals) else np.nan
         row[f"{key}@end"] = float(vals[-10:].mean())
     return row
 
