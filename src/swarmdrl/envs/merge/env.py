@@ -223,7 +223,8 @@ class MergeEnv(BatchedEnv):
         p, E, N = self.p, self.num_envs, self.num_agents
         chosen = self.check_actions(actions)[..., 0]
         act = self._active.copy()
-        speed_before = self.traffic.v[:, :N].copy()
+        # the speeds before the step, for the 'rose' reading of r_s only (a hot path)
+        speed_before = self.traffic.v[:, :N].copy() if p.speed_reward == "rose" else None
         executed, replaced = chosen, np.zeros((E, N), bool)
         if p.safety is not None:
             res = safety_check(self.traffic, chosen, act, *self.options, ACTION_OPTIONS,
@@ -272,7 +273,7 @@ class MergeEnv(BatchedEnv):
         return obs, reward, left & act, truncated, wrap_step_info(info, done, final_obs, metrics)
 
     def _speed_term(
-        self, speed: np.ndarray, before: np.ndarray, executed: np.ndarray
+        self, speed: np.ndarray, before: np.ndarray | None, executed: np.ndarray
     ) -> np.ndarray:
         """What ``high_speed_reward`` multiplies, ``[E, N]``, under :attr:`speed_reward`."""
         if self.p.speed_reward == "faster":
