@@ -20,7 +20,8 @@ from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.envs import make
 from swarmdrl.experiments.config import config_from_dict
 from swarmdrl.experiments.evaluate import evaluate_run
-from swarmdrl.experiments.train import FINAL, LATEST, train
+from swarmdrl.experiments.rundir import FINAL, LATEST
+from swarmdrl.experiments.train import train
 
 
 def test_bellman_targets_bootstrap_only_non_terminal_transitions():

@@ -15,7 +15,8 @@ from swarmdrl.checkpoint import CheckpointError, load_checkpoint, save_checkpoin
 from swarmdrl.cli import main
 from swarmdrl.envs import make
 from swarmdrl.experiments.config import load_config
-from swarmdrl.experiments.train import FINAL, LATEST, RunExistsError, train
+from swarmdrl.experiments.rundir import FINAL, LATEST, RunExistsError
+from swarmdrl.experiments.train import train
 from swarmdrl.validation import ConfigError
 from tests.test_runs import comparable
 

@@ -12,8 +12,9 @@ import pytest
 from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.cli import main
 from swarmdrl.experiments.executors import RayExecutor
+from swarmdrl.experiments.rundir import LATEST
 from swarmdrl.experiments.seeds import SeedJob, run_job, run_seeds
-from swarmdrl.experiments.train import LATEST, train
+from swarmdrl.experiments.train import train
 from tests.test_runs import SMALL, comparable, small_cfg
 
 ROOT = Path(__file__).resolve().parents[1]

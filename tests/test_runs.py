@@ -18,9 +18,10 @@ from swarmdrl.cli import main
 from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.evaluate import evaluate_run
 from swarmdrl.experiments.report import write_report
+from swarmdrl.experiments.rundir import BEST, FINAL, LATEST, RunExistsError
 from swarmdrl.experiments.seeds import run_seeds
 from swarmdrl.experiments.stop import Interrupted
-from swarmdrl.experiments.train import BEST, FINAL, LATEST, RunExistsError, train
+from swarmdrl.experiments.train import train
 
 SMALL = [
     "env.num_envs=4",

@@ -19,7 +19,7 @@ from swarmdrl.experiments.chapter3 import (
     arrivals_needed,
     final_on_target,
 )
-from swarmdrl.experiments.train import load_run_config
+from swarmdrl.experiments.rundir import load_run_config
 
 root = Path(sys.argv[1])
 runs = {}

@@ -11,7 +11,7 @@ import torch
 
 from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.experiments.evaluate import Policy, policy_for
-from swarmdrl.experiments.train import FINAL, load_run_config, make_env
+from swarmdrl.experiments.rundir import FINAL, load_run_config, make_env
 
 
 def parse_args(doc: str) -> argparse.Namespace:

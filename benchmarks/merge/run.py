@@ -38,7 +38,7 @@ from swarmdrl.envs.merge.env import TASKS
 from swarmdrl.envs.merge.highway import MultiAgentMerge
 from swarmdrl.experiments.bench import bench_env
 from swarmdrl.experiments.config import load_config
-from swarmdrl.experiments.train import make_env
+from swarmdrl.experiments.rundir import make_env
 from swarmdrl.io import write_text
 
 HERE = Path(__file__).parent

@@ -25,7 +25,7 @@ import torch
 
 from swarmdrl.algos.ppo import PPO
 from swarmdrl.experiments.config import load_config
-from swarmdrl.experiments.train import make_env
+from swarmdrl.experiments.rundir import make_env
 
 
 def network_flops(obs_dim: int, hidden: list[int], outputs: int) -> dict[str, float]:

@@ -20,7 +20,7 @@ import numpy as np
 
 from swarmdrl.experiments.chapter3 import LABELS, METHODS, SOLVED, arrivals_needed, final_on_target
 from swarmdrl.experiments.report import read_columns, read_episodes
-from swarmdrl.experiments.train import load_run_config
+from swarmdrl.experiments.rundir import load_run_config
 from swarmdrl.io import write_csv, write_text
 
 HERE = Path(__file__).parent

@@ -25,7 +25,8 @@ import torch
 
 from swarmdrl.experiments.chapter4 import THESIS, method_config
 from swarmdrl.experiments.report import final_values
-from swarmdrl.experiments.train import run_dir_for, train
+from swarmdrl.experiments.rundir import run_dir_for
+from swarmdrl.experiments.train import train
 from swarmdrl.io import write_csv, write_text
 
 PROBES = {

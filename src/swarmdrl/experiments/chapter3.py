@@ -22,6 +22,7 @@ from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, relative_runs, write_report
+from swarmdrl.experiments.rundir import BEST, FINAL, run_dir_for
 from swarmdrl.experiments.stats import bootstrap_diff_ci, permutation_p
 from swarmdrl.experiments.thesis import (
     Outcome,
@@ -32,7 +33,6 @@ from swarmdrl.experiments.thesis import (
     describe_budget,
     strict_best,
 )
-from swarmdrl.experiments.train import BEST, FINAL, run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
 
 METHODS = ("none", "manual", "random", "stacl", "stacl_share")
@@ -275,8 +275,8 @@ def fault_clip(flex: list[dict[str, Any]], wall: dict[str, Any], report: Path) -
     start (drawn red), seen from above, a frame every 20 decisions; None (an earlier
     clip kept) where the run's checkpoint is not here (committed runs keep none). A clip
     newer than its checkpoint is kept: rebuilding a report does not render it again."""
-    from swarmdrl.experiments.evaluate import checkpoint_path
     from swarmdrl.experiments.render import render_clip
+    from swarmdrl.experiments.rundir import checkpoint_path
 
     best = best_on_wall(flex, wall["wall_height"])
     try:

@@ -26,6 +26,7 @@ import numpy as np
 from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import final_values, find_runs, relative_runs, write_report
+from swarmdrl.experiments.rundir import run_dir_for
 from swarmdrl.experiments.thesis import (
     Outcome,
     Request,
@@ -35,7 +36,6 @@ from swarmdrl.experiments.thesis import (
     describe_budget,
     strict_best,
 )
-from swarmdrl.experiments.train import run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
 
 METHODS = ("kinematic", "ttc", "ttc_scs")  # the thesis' ablation

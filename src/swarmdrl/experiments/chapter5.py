@@ -26,6 +26,7 @@ import numpy as np
 from swarmdrl.experiments.config import ExperimentConfig, load_config
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, write_report
+from swarmdrl.experiments.rundir import BEST, FINAL, run_dir_for
 from swarmdrl.experiments.thesis import (
     Outcome,
     Request,
@@ -35,7 +36,6 @@ from swarmdrl.experiments.thesis import (
     describe_budget,
     strict_best,
 )
-from swarmdrl.experiments.train import BEST, FINAL, run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
 
 LAMBDAS = (1.0, 0.5, 0.1)
@@ -144,7 +144,7 @@ def _agent(run: Path, env: Any):
     """A DQN on ``env`` holding the run's trained Q-network (best, else final)."""
     from swarmdrl.algos.dqn import DQN
     from swarmdrl.checkpoint import load_checkpoint
-    from swarmdrl.experiments.train import load_run_config
+    from swarmdrl.experiments.rundir import load_run_config
 
     cfg = load_run_config(run)
     agent = DQN(env, cfg.dqn, seed=cfg.run.seed)
@@ -159,7 +159,7 @@ def evaluate_model(run: Path, episodes: int, seed: int, place: str | None = None
     final), its cameras occluded at ``place`` (or not), acting epsilon-greedily with
     ``eps`` (default: the run's ``dqn.eval_epsilon``)."""
     from swarmdrl.experiments.evaluate import evaluate
-    from swarmdrl.experiments.train import load_run_config, make_env
+    from swarmdrl.experiments.rundir import load_run_config, make_env
     from swarmdrl.explain.occlusion import Occluded
 
     cfg = load_run_config(run)
@@ -362,7 +362,7 @@ def _explain_model(run: Path, setting: str, report: Path, steps: int = 120) -> N
     from PIL import Image
 
     from swarmdrl.algos.dqn import vector_of
-    from swarmdrl.experiments.train import load_run_config, make_env
+    from swarmdrl.experiments.rundir import load_run_config, make_env
     from swarmdrl.explain.gradcam import ImagePolicy, gradcam, save_gallery
 
     cfg = load_run_config(run)
@@ -450,7 +450,7 @@ def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers:
                      f"{r['median']:.1f} | {r['std']:.1f} | {text} | {r['reward']:.0f} | "
                      f"{rchange} | {r['collisions']:.0f} |")  # fmt: skip
     # one frame: how much covering each place lowers the chosen action's Q-value
-    from swarmdrl.experiments.train import load_run_config, make_env
+    from swarmdrl.experiments.rundir import load_run_config, make_env
     from swarmdrl.explain.gradcam import ImagePolicy
 
     env = make_env(load_run_config(run), 40_000)

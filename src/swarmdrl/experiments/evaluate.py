@@ -14,7 +14,7 @@ from swarmdrl.algos.dqn import DQN
 from swarmdrl.algos.ppo import ActorCritic
 from swarmdrl.checkpoint import load_checkpoint, require
 from swarmdrl.envs.core import BatchedEnv, finished_episodes
-from swarmdrl.experiments.train import BEST, FINAL, LATEST, load_run_config, make_env
+from swarmdrl.experiments.rundir import checkpoint_path, load_run_config, make_env
 from swarmdrl.io import write_csv, write_json
 
 Policy = Callable[[Any], np.ndarray]  # batched observations -> actions [E, N, B]
@@ -124,19 +124,6 @@ def saved_evaluation(
     if not same or (env_params is not None and res["env_params"] != env_params):
         return None
     return res
-
-
-def checkpoint_path(run_dir: Path, checkpoint: str) -> Path:
-    """The file of a run's ``checkpoint`` (``final``, ``latest`` or ``best``); it must exist."""
-    ckpt = {"final": FINAL, "latest": LATEST, "best": BEST}.get(checkpoint)
-    if ckpt is None:
-        raise ValueError(f"checkpoint: got {checkpoint!r}, allowed: 'final', 'latest', 'best'")
-    path = run_dir / ckpt
-    if not path.exists():
-        raise FileNotFoundError(
-            f"{path} not found: has the run finished? (try --checkpoint latest)"
-        )
-    return path
 
 
 def policy_for(

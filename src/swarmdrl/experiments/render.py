@@ -38,8 +38,14 @@ def run_policy(run: Path, seed: int, params: dict[str, Any], checkpoint: str | N
     curriculum off) and the run's stochastic policy (``checkpoint``: ``final``,
     ``latest`` or ``best``; None: final, else latest)."""
     from swarmdrl.checkpoint import load_checkpoint, require
-    from swarmdrl.experiments.evaluate import checkpoint_path, policy_for
-    from swarmdrl.experiments.train import FINAL, LATEST, load_run_config, make_env
+    from swarmdrl.experiments.evaluate import policy_for
+    from swarmdrl.experiments.rundir import (
+        FINAL,
+        LATEST,
+        checkpoint_path,
+        load_run_config,
+        make_env,
+    )
 
     if not (run / "config.toml").exists():
         raise FileNotFoundError(

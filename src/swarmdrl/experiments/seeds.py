@@ -17,7 +17,8 @@ from tqdm import tqdm
 from swarmdrl.experiments.config import ExperimentConfig
 from swarmdrl.experiments.executors import Executor, get_executor
 from swarmdrl.experiments.report import write_report
-from swarmdrl.experiments.train import LATEST, PROGRESS, run_dir_for, train, with_seed
+from swarmdrl.experiments.rundir import LATEST, PROGRESS, run_dir_for, with_seed
+from swarmdrl.experiments.train import train
 
 
 @dataclass

@@ -1,23 +1,12 @@
 """One training run: environment + PPO (or DQN) + recording + checkpoints, resumable.
 
-Run folder layout (``out_dir/name/seed_K``)::
-
-    config.toml          the resolved configuration of this run
-    episodes.csv         one row per finished episode (update, agent_step, env, metrics)
-    updates.csv          one row per PPO update / DQN iteration (losses, samples/s, ...)
-    tb/                  TensorBoard events
-    checkpoints/latest.pt, final.pt, best.pt (best mean reward of the last 50 episodes
-                         on the target lesson, judged at each checkpoint)
-    summary.json         final numbers, written when the run completes
-    progress.json        agent-steps so far and the budget, after every iteration (what
-                         a group of trials' progress view reads)
+What the run writes into its folder, and how it is found and loaded again:
+:mod:`swarmdrl.experiments.rundir`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import random
-import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -31,66 +20,26 @@ from swarmdrl.algos.dqn import DQN
 from swarmdrl.algos.learner import Learner
 from swarmdrl.algos.ppo import PPO
 from swarmdrl.checkpoint import load_checkpoint, require, save_checkpoint
-from swarmdrl.curriculum import CurriculumWrapper, NoCurriculum, make_teacher
-from swarmdrl.envs import make
 from swarmdrl.experiments import stop
-from swarmdrl.experiments.config import ExperimentConfig, config_from_dict, to_toml
+from swarmdrl.experiments.config import ExperimentConfig, to_toml
 from swarmdrl.experiments.recorder import Recorder
+from swarmdrl.experiments.rundir import (
+    BEST,
+    FINAL,
+    LATEST,
+    PROGRESS,
+    make_env,
+    prepare_run_dir,
+    read_summary,
+    run_dir_for,
+)
 from swarmdrl.io import write_json, write_text
 from swarmdrl.validation import ConfigError
 
-LATEST = "checkpoints/latest.pt"
-FINAL = "checkpoints/final.pt"
-BEST = "checkpoints/best.pt"
-#: What a run writes into its folder; ``--overwrite`` removes these and nothing else.
-RUN_FILES = ("config.toml", "episodes.csv", "updates.csv", "summary.json", "progress.json",
-             "checkpoints", "tb")  # fmt: skip
-PROGRESS, PROGRESS_EVERY_S = "progress.json", 1.0
+PROGRESS_EVERY_S = 1.0
 #: Learner state that only a resume needs: left out of best.pt and final.pt (a DQN's
 #: replay of camera images is most of a checkpoint: 53 MB at 32 px).
 RESUME_ONLY = ("replay", "optimizer", "env_state", "obs")
-#: Keys a resumed run may change: they decide where and how runs execute, not results
-#: (``run.out_dir``: the run's folder moved, or reached by another path).
-RESUMABLE_CHANGES = ("run.seeds", "run.workers", "run.executor", "run.tensorboard", "run.out_dir")
-
-
-class RunExistsError(FileExistsError):
-    """The run folder already holds results and neither resume nor overwrite was asked."""
-
-
-def run_dir_for(cfg: ExperimentConfig, seed: int | None = None) -> Path:
-    """``out_dir/name/seed_K``, resolved (no ``..`` or symbolic link left in it)."""
-    seed = cfg.run.seed if seed is None else seed
-    return Path(cfg.run.out_dir).resolve() / cfg.run.name / f"seed_{seed}"
-
-
-def load_run_config(run_dir: Path) -> ExperimentConfig:
-    import tomllib
-
-    return config_from_dict(tomllib.loads((run_dir / "config.toml").read_text()))
-
-
-def make_env(cfg: ExperimentConfig, seed: int, env_params: dict[str, Any] | None = None):
-    """The run's batched environment, under its curriculum if it has one.
-
-    With ``env_params`` (evaluation, flexibility tests) every episode runs with the run's
-    parameters updated by them and no teacher acts; a STACL run keeps its vote branch so
-    that its policy's actions fit (the votes are ignored).
-    """
-    params = {**cfg.env.params, **(env_params or {})}
-    env = make(cfg.env.name, num_envs=cfg.env.num_envs, seed=seed, **params)
-    cur = cfg.curriculum
-    if cur is None:
-        return env
-    if env_params is None:
-        return CurriculumWrapper(
-            env, make_teacher(cur, cfg.run.total_agent_steps, seed), cur.lessons
-        )
-    if not make_teacher(cur, 1).vote_branch:
-        return env
-    teacher = NoCurriculum(1, 0)
-    teacher.vote_branch = len(cur.lessons)  # keep the policy's action layout
-    return CurriculumWrapper(env, teacher, [{}])  # one lesson: the env as made
 
 
 class BestTracker:
@@ -137,79 +86,6 @@ def check_device(device: str) -> None:
             raise ConfigError(
                 f"run.device: got {device!r}, allowed: cuda:0 .. cuda:{torch.cuda.device_count() - 1}"
             )
-
-
-def prepare_run_dir(
-    cfg: ExperimentConfig, run_dir: Path, resume: bool, overwrite: bool
-) -> tuple[Path, bool]:
-    """Check and make ready the run folder; returns it resolved, and True when an earlier
-    run is resumed.
-
-    The folder is resolved before any check, must lie inside ``run.out_dir`` when it is
-    the default ``out_dir/name/seed_K`` (a symbolic link cannot lead elsewhere), and
-    ``overwrite`` removes only what a run writes (:data:`RUN_FILES`) from it. Temporary
-    files left by a killed checkpoint write are removed.
-    """
-    if resume and overwrite:
-        raise ConfigError("--resume and --overwrite: choose one (continue the run, or restart it)")
-    out_dir = Path(cfg.run.out_dir).resolve()
-    if out_dir.exists() and not out_dir.is_dir():
-        raise ConfigError(f"run.out_dir: {out_dir} is a file, allowed: a folder")
-    real = run_dir.resolve()
-    if Path(run_dir) == run_dir_for(cfg) and not real.is_relative_to(out_dir):
-        raise ConfigError(f"run folder {run_dir} leads outside run.out_dir ({out_dir} -> {real})")
-    if real.exists() and not real.is_dir():
-        raise ConfigError(f"run folder {real} is a file, allowed: a folder")
-    has_results = (real / "episodes.csv").exists() or (real / LATEST).exists()
-    if has_results and not (resume or overwrite):
-        raise RunExistsError(
-            f"{real} already holds a run: pass --resume to continue it or --overwrite "
-            "to start again (or choose another run.name)"
-        )
-    if has_results and overwrite:
-        for name in RUN_FILES:
-            target = real / name
-            if target.is_dir() and not target.is_symlink():
-                shutil.rmtree(target)
-            elif target.exists() or target.is_symlink():
-                target.unlink()
-    for folder in (real, real / "checkpoints"):
-        for tmp in folder.glob(".*.tmp") if folder.is_dir() else ():
-            tmp.unlink()  # a write killed before its rename (see io.atomic_write)
-    if resume and has_results:
-        check_resume_config(real, cfg)
-    return real, resume and (real / LATEST).exists()
-
-
-def check_resume_config(run_dir: Path, cfg: ExperimentConfig) -> None:
-    """Refuse to resume ``run_dir`` with a config that would change its results."""
-    path = run_dir / "config.toml"
-    if not path.exists():
-        return
-    old, new = _flatten(load_run_config(run_dir).to_dict()), _flatten(cfg.to_dict())
-    changed = [
-        k
-        for k in sorted(set(old) | set(new))
-        if old.get(k) != new.get(k) and k not in RESUMABLE_CHANGES
-    ]
-    if changed:
-        diffs = ", ".join(f"{k} ({old.get(k)!r} -> {new.get(k)!r})" for k in changed)
-        raise ConfigError(
-            f"--resume {run_dir}: the config differs from the run's in {diffs}; resume with "
-            "the run's own config (its config.toml), or start a new run (--overwrite or "
-            f"another run.name). Only {', '.join(RESUMABLE_CHANGES)} may change."
-        )
-
-
-def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict) and key != "env.params":
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
 
 
 class RunState:
@@ -319,7 +195,7 @@ def train(
     given = Path(run_dir) if run_dir is not None else run_dir_for(cfg)
     run_dir, resuming = prepare_run_dir(cfg, given, resume, overwrite)
     if resume and (run_dir / "summary.json").exists():
-        return {"run_dir": str(run_dir), **_read_summary(run_dir)}
+        return {"run_dir": str(run_dir), **read_summary(run_dir)}
     torch.set_num_threads(cfg.run.threads)
     seed_everything(cfg.run.seed)
     env = make_env(cfg, cfg.run.seed)
@@ -396,13 +272,3 @@ def _loop(cfg, learner: Learner, run: RunState, rec: Recorder, run_dir: Path, pr
     finally:
         bar.close()
     return time.perf_counter() - run.clock, learner.agent_steps - start_steps
-
-
-def _read_summary(run_dir: Path) -> dict[str, Any]:
-    import json
-
-    return json.loads((run_dir / "summary.json").read_text())
-
-
-def with_seed(cfg: ExperimentConfig, seed: int) -> ExperimentConfig:
-    return dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, seed=seed))
