@@ -5,9 +5,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from swarmdrl.experiments.chapter3 import METHODS
 from swarmdrl.experiments.report import read_episodes
-from swarmdrl.experiments.thesis import Request, reproduce
+from swarmdrl.thesis.base import Request
+from swarmdrl.thesis.chapter3 import METHODS
+from swarmdrl.thesis.registry import reproduce
 
 TINY = ["run.total_agent_steps=4000", "env.num_envs=2", "env.params.max_steps=12",
         "ppo.num_steps=12", "ppo.minibatch_size=256", "ppo.hidden=[32, 32]",
@@ -84,8 +85,8 @@ def test_seed_statistics_separate_clear_differences_from_noise():
 def test_frozen_solves_scores_only_the_seeds_that_solve_in_training(tmp_path):
     """A seed's frozen share comes from its final checkpoint's saved evaluation; seeds
     that do not solve the wall in training are not evaluated (None)."""
-    from swarmdrl.experiments.chapter3 import frozen_solves
     from swarmdrl.io import write_csv, write_json
+    from swarmdrl.thesis.chapter3 import frozen_solves
 
     wall = {"max_steps": 5000, "wall_height": 5.0}
     runs = {m: [tmp_path / m / f"seed_{i}" for i in range(2)] for m in METHODS}

@@ -2,9 +2,10 @@
 
 import csv
 
-from swarmdrl.experiments.chapter4 import METHODS, THRESHOLDS
 from swarmdrl.experiments.report import read_episodes
-from swarmdrl.experiments.thesis import Request, reproduce
+from swarmdrl.thesis.base import Request
+from swarmdrl.thesis.chapter4 import METHODS, THRESHOLDS
+from swarmdrl.thesis.registry import reproduce
 
 TINY = ["run.total_agent_steps=160", "env.num_envs=2", "env.params.max_steps=8",
         "ppo.hidden=[32, 32]", "run.tensorboard=false"]  # fmt: skip
@@ -54,7 +55,7 @@ def test_reproduce_merge_writes_curves_sweep_and_thesis_table(tmp_path):
 
 
 def test_each_swept_method_trains_a_controller_per_threshold_with_its_own_rules(tmp_path):
-    from swarmdrl.experiments.chapter4 import method_config, sweep_name
+    from swarmdrl.thesis.chapter4 import method_config, sweep_name
 
     assert sweep_name("ttc_scs", 3.0) == "ttc_scs" and sweep_name("ttc_scs", 5.0) == "scs_5"
     both = method_config("simple", "full", sweep_name("ttc_scs_both", 7.0), tmp_path, [])

@@ -3,7 +3,8 @@
 from dataclasses import replace
 
 from swarmdrl.experiments.render import render_clip
-from swarmdrl.experiments.thesis import Request, reproduce
+from swarmdrl.thesis.base import Request
+from swarmdrl.thesis.registry import reproduce
 
 TINY = ["env.params.num_agents=9", "env.params.image_size=24", "env.params.max_steps=30",
         "dqn.episode_steps=30", "dqn.learning_starts=30", "dqn.iteration_steps=10",
@@ -66,7 +67,7 @@ def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path
     import pytest
 
     from swarmdrl.algos.dqn import epsilon
-    from swarmdrl.experiments.chapter5 import PRESETS, trial_config
+    from swarmdrl.thesis.chapter5 import PRESETS, trial_config
 
     long = trial_config("long", 0.5, "A", tmp_path, [])
     thesis = trial_config("thesis", 0.5, "A", tmp_path, [])  # one environment, 3000 steps
@@ -86,7 +87,7 @@ def test_snapshots_are_named_after_the_episodes_finished_in_every_environment(tm
     import numpy as np
 
     from swarmdrl.algos.dqn import CameraQNet, DQNConfig
-    from swarmdrl.experiments.chapter5 import snapshot_callback
+    from swarmdrl.thesis.chapter5 import snapshot_callback
 
     images = np.zeros((4, 5, 6, 24, 24), np.uint8)  # 4 environments x 5 robots, two frames
     learner = SimpleNamespace(

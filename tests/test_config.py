@@ -98,7 +98,7 @@ def test_workers_default_to_the_cores_the_process_may_use_and_the_header_says_so
 
     code = ("import os; os.sched_setaffinity(0, {min(os.sched_getaffinity(0))}); "
             "from swarmdrl.experiments.config import load_config; "
-            "from swarmdrl.experiments.thesis import Request, machine; "
+            "from swarmdrl.thesis.base import Request; from swarmdrl.thesis.registry import machine; "
             "print(load_config('reach_ppo').run.workers, Request().workers); print(machine())")  # fmt: skip
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     workers, header = out.stdout.splitlines()

@@ -8,11 +8,12 @@ import types
 import pytest
 
 from swarmdrl.cli import main
-from swarmdrl.experiments import thesis
 from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.executors import SerialExecutor
 from swarmdrl.experiments.seeds import TrialsView, train_trials
-from swarmdrl.experiments.thesis import Chapter, Outcome, Request, claim, compare
+from swarmdrl.thesis import registry
+from swarmdrl.thesis.base import Outcome, Request, claim, compare
+from swarmdrl.thesis.registry import Chapter
 
 PNG = bytes.fromhex(
     "89504e470d0a1a0a0000000d4948445200000001000000010806000000"
@@ -63,8 +64,8 @@ def test_reproduce_all_runs_every_registered_part_and_writes_the_thesis_report(
     )
     chapter = Chapter(9, "A fake chapter", ("a", "b"), ("quick", "full"), "fake_chapter",
                       "chapter9-{part}", {"a": "part a", "b": "part b"})  # fmt: skip
-    monkeypatch.setattr(thesis, "CHAPTERS", {"fake": chapter})
-    md = thesis.reproduce_all(Request("quick", tmp_path, seeds=3, progress=False))
+    monkeypatch.setattr(registry, "CHAPTERS", {"fake": chapter})
+    md = registry.reproduce_all(Request("quick", tmp_path, seeds=3, progress=False))
     assert calls == [("a", tmp_path / "chapter9-a", "quick", 3),
                      ("b", tmp_path / "chapter9-b", "quick", 3)]  # fmt: skip
     text = md.read_text()
@@ -129,7 +130,7 @@ def test_a_group_of_trials_shows_one_view_that_ends_with_all_done(tmp_path, caps
 
 
 def test_a_best_method_claim_needs_a_single_best():
-    from swarmdrl.experiments.thesis import strict_best
+    from swarmdrl.thesis.base import strict_best
 
     assert strict_best({"A": 3.0, "B": 1.0}) == "A"
     assert strict_best({"A": 3.0, "B": 1.0}, highest=False) == "B"
@@ -139,5 +140,5 @@ def test_a_best_method_claim_needs_a_single_best():
 def test_the_registry_names_each_chapters_own_presets():
     import importlib
 
-    for chapter in thesis.CHAPTERS.values():
+    for chapter in registry.CHAPTERS.values():
         assert tuple(importlib.import_module(chapter.module).PRESETS) == chapter.presets

@@ -12,14 +12,14 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from swarmdrl.experiments.chapter3 import (
+from swarmdrl.experiments.rundir import load_run_config
+from swarmdrl.thesis.chapter3 import (
     LABELS,
     METHODS,
     SOLVED,
     arrivals_needed,
     final_on_target,
 )
-from swarmdrl.experiments.rundir import load_run_config
 
 root = Path(sys.argv[1])
 runs = {}

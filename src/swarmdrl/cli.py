@@ -24,7 +24,7 @@ from pathlib import Path
 
 from swarmdrl.experiments.executors import EXECUTORS, Executor, get_executor
 from swarmdrl.experiments.stop import Interrupted
-from swarmdrl.experiments.thesis import ANY_PRESETS
+from swarmdrl.thesis.registry import ANY_PRESETS
 from swarmdrl.validation import ConfigError
 
 
@@ -165,26 +165,27 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from swarmdrl.experiments import thesis
     from swarmdrl.experiments.executors import usable_cores
+    from swarmdrl.thesis import registry
+    from swarmdrl.thesis.base import Request, check_choice, verdict_counts
 
     workers = args.workers or usable_cores()
     executor = executor_from(args, args.executor or "process", workers)
-    request = thesis.Request(preset=args.preset, seeds=args.seeds, workers=workers,
+    request = Request(preset=args.preset, seeds=args.seeds, workers=workers,
                              extra=tuple(args.set), progress=not args.no_progress,
                              report_only=args.report_only, executor=executor)  # fmt: skip
     if args.experiment == "all":
         out = Path(args.out or f"runs/thesis-{args.preset}")
-        md = thesis.reproduce_all(replace(request, out=out))
+        md = registry.reproduce_all(replace(request, out=out))
         verdicts = next(x for x in md.read_text().splitlines() if x.startswith("- Verdicts:"))
         print(f"\n{verdicts.removeprefix('- ')}\nreport: {md} (and {md.with_suffix('.html')})")
         return 0
-    thesis.check_choice("experiment", args.experiment, [*thesis.CHAPTERS, "all"])
-    chapter = thesis.CHAPTERS[args.experiment]
+    check_choice("experiment", args.experiment, [*registry.CHAPTERS, "all"])
+    chapter = registry.CHAPTERS[args.experiment]
     part = args.part or chapter.parts[0]
     out = args.out or f"runs/{chapter.folder_for(part)}-{args.preset}"
-    outcome = thesis.reproduce(args.experiment, part, replace(request, out=Path(out)))
-    print(f"\n{thesis.verdict_counts(outcome.rows)}\nreport: {outcome.markdown}")
+    outcome = registry.reproduce(args.experiment, part, replace(request, out=Path(out)))
+    print(f"\n{verdict_counts(outcome.rows)}\nreport: {outcome.markdown}")
     return 0
 
 

@@ -18,8 +18,8 @@ from pathlib import Path
 import torch
 
 from swarmdrl.experiments import stop
-from swarmdrl.experiments.chapter3 import method_config
 from swarmdrl.experiments.train import train
+from swarmdrl.thesis.chapter3 import method_config
 
 
 def main() -> None:

@@ -18,9 +18,9 @@ HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE.parent / "diagnosis"))
 from diagnose import seed_row  # noqa: E402
 
-from swarmdrl.experiments.chapter3 import arrivals_needed  # noqa: E402
 from swarmdrl.experiments.report import read_episodes  # noqa: E402
 from swarmdrl.experiments.rundir import load_run_config  # noqa: E402
+from swarmdrl.thesis.chapter3 import arrivals_needed  # noqa: E402
 
 KEYS = ([f"first_met_l{k}_M" for k in range(4)] + [f"arrivals_early_l{k}" for k in range(3)]
         + ["entropy@1M", "entropy@3M", "explained_var@1M", "explained_var@3M"])  # fmt: skip

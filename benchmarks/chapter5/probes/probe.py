@@ -16,8 +16,8 @@ from pathlib import Path
 
 import torch
 
-from swarmdrl.experiments.chapter5 import trial_config
 from swarmdrl.experiments.train import train
+from swarmdrl.thesis.chapter5 import trial_config
 
 
 def main() -> None:

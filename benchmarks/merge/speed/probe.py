@@ -23,11 +23,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from swarmdrl.experiments.chapter4 import THESIS, method_config
 from swarmdrl.experiments.report import final_values
 from swarmdrl.experiments.rundir import run_dir_for
 from swarmdrl.experiments.train import train
 from swarmdrl.io import write_csv, write_text
+from swarmdrl.thesis.chapter4 import THESIS, method_config
 
 PROBES = {
     "scaled": ['env.params.speed_reward="scaled"'],

@@ -15,135 +15,17 @@ import os
 import platform
 import re
 import time
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from swarmdrl.experiments.executors import Executor, ProcessExecutor, usable_cores
+from swarmdrl.experiments.executors import ProcessExecutor, usable_cores
 from swarmdrl.io import write_text
-from swarmdrl.validation import ConfigError
 
 if TYPE_CHECKING:  # the CLI imports this module: no torch at start-up
-    from swarmdrl.experiments.config import ExperimentConfig
+    pass
 
-
-@dataclass(frozen=True)
-class Request:
-    """What every chapter's ``reproduce`` takes.
-
-    preset: the budget (``quick``: minutes on 2 cores; ``full``: the thesis' budget, or
-        what one machine affords where the chapter says so). seeds: per method (None: the
-        preset's). out: the folder of the runs and reports. workers: local processes for
-        trials (without ``executor``) and for evaluations. extra: ``key=value`` config
-        overrides for every trial. report_only: train nothing, report the finished runs.
-    """
-
-    preset: str = "quick"
-    out: Path = Path("runs")
-    seeds: int | None = None
-    workers: int = field(default_factory=usable_cores)
-    extra: tuple[str, ...] = ()
-    progress: bool = True
-    report_only: bool = False
-    executor: Executor | None = None
-
-    def train(
-        self,
-        trials: list[tuple[ExperimentConfig, int]],
-        callback: Callable[..., None] | None = None,
-    ) -> None:
-        """Train ``(config, seed offset)`` trials on the executor, resuming unfinished and
-        reusing finished runs; nothing with ``report_only``."""
-        from swarmdrl.experiments.seeds import train_trials
-
-        if not self.report_only:
-            executor = self.executor or ProcessExecutor(self.workers)
-            train_trials(trials, executor, self.progress, callback)
-
-
-@dataclass(frozen=True)
-class Row:
-    """One thesis number or claim beside ours: where (``table``), what, both values as
-    text, and the verdict (``matches`` / ``differs``, and by how much, or ``not
-    comparable``: ours sits at a cap or nothing was learned, so agreeing would mean
-    nothing)."""
-
-    table: str
-    quantity: str
-    thesis: str
-    ours: str
-    verdict: str
-
-    @property
-    def comparable(self) -> bool:
-        return not self.verdict.startswith(("not comparable", "no result"))
-
-
-NOT_COMPARABLE = "not comparable: "
-
-
-def compare(table: str, quantity: str, thesis: float, ours: Sequence[float] | float,
-            rel_tol: float, digits: int = 2, thesis_text: str | None = None,
-            not_comparable: str | None = None) -> Row:  # fmt: skip
-    """A numeric row: ``ours`` (one value per seed; NaN = no result) matches ``thesis``
-    when its mean is within ``rel_tol`` x ``|thesis|`` of it. ``not_comparable``: why ours
-    cannot be set against the thesis' (the verdict says so, whatever the numbers)."""
-    v = np.atleast_1d(np.asarray(ours, float))
-    v = v[~np.isnan(v)]
-    text = thesis_text or f"{thesis:g}"
-    if not v.size:
-        return Row(table, quantity, text, "n/a", "no result")
-    mean, diff = float(v.mean()), float(v.mean() - thesis)
-    ours_text = f"{mean:.{digits}f}" + (f" ± {v.std():.{digits}f}" if v.size > 1 else "")
-    tol = rel_tol * abs(thesis)
-    if not_comparable:
-        verdict = NOT_COMPARABLE + not_comparable
-    elif abs(diff) <= tol:
-        verdict = f"matches ({diff:+.{digits}f}, within ±{100 * rel_tol:.0f}%)"
-    else:
-        rel = f", {100 * diff / abs(thesis):+.0f}%" if thesis else ""
-        verdict = f"differs by {diff:+.{digits}f}{rel}"
-    return Row(table, quantity, text, ours_text, verdict)
-
-
-def claim(table: str, quantity: str, thesis: str, ours: str, holds: bool,
-          not_comparable: str | None = None) -> Row:  # fmt: skip
-    """A qualitative row: the thesis' claim holds for ours or not (or cannot be judged:
-    ``not_comparable`` says why)."""
-    if not_comparable:
-        return Row(table, quantity, thesis, ours, NOT_COMPARABLE + not_comparable)
-    return Row(table, quantity, thesis, ours, "matches" if holds else "differs")
-
-
-def strict_best(values: dict[Any, float], highest: bool = True) -> Any:
-    """The key of the single highest (lowest) value; None on a tie: a claim that one
-    method is best does not hold when several share the best value."""
-    sign = 1 if highest else -1
-    best = max(sign * v for v in values.values())
-    keys = [k for k, v in values.items() if sign * v == best]
-    return keys[0] if len(keys) == 1 else None
-
-
-def plural(n: int, word: str) -> str:
-    return f"{n} {word}{'s' * (n != 1)}"
-
-
-@dataclass(frozen=True)
-class Outcome:
-    """What one part of a chapter produced: its report folder and Markdown, the thesis
-    comparison rows, its main figures, a one-line budget (per trial, seeds) and that
-    budget as a share of the thesis' (training steps per trial; None: not stated)."""
-
-    report: Path
-    markdown: Path
-    rows: list[Row]
-    figures: list[Path]
-    budget: str
-    wall_s: float = 0.0
-    thesis_share: float | None = None
+from swarmdrl.thesis.base import Outcome, Request, check_choice, plural, verdict_counts
 
 
 @dataclass(frozen=True)
@@ -167,31 +49,30 @@ class Chapter:
 CHAPTERS: dict[str, Chapter] = {
     "walljump": Chapter(
         3, "STACL: a self-teaching curriculum for collective wall jumping", ("curricula",),
-        ("quick", "full"), "swarmdrl.experiments.chapter3", "chapter3",
+        ("quick", "full"), "swarmdrl.thesis.chapter3", "chapter3",
         {"curricula": "none, manual, random and STACL curricula"},
     ),
     "merge": Chapter(
         4, "Time-to-collision features and the Safety Check on the highway merge",
-        ("simple", "hard"), ("quick", "full"), "swarmdrl.experiments.chapter4",
+        ("simple", "hard"), ("quick", "full"), "swarmdrl.thesis.chapter4",
         "chapter4-{part}", {"simple": "simple task (4 AVs)", "hard": "hard task (8 AVs)"},
     ),
     "roundtrip": Chapter(
         5, "Explainable DQN for a camera-driven swarm on the round trip",
         ("lambda", "rewards", "occlusion"), ("quick", "full", "long", "long32", "thesis"),
-        "swarmdrl.experiments.chapter5", "chapter5",
+        "swarmdrl.thesis.chapter5", "chapter5",
         {"lambda": "the deconvnet loss weight", "rewards": "reward settings A, B, C",
          "occlusion": "occlusion test"},
     ),
 }  # fmt: skip
+
+
 # the presets every chapter has (``reproduce all``), and those any chapter has (the CLI)
 ALL_PRESETS = tuple(p for p in CHAPTERS["walljump"].presets
                     if all(p in c.presets for c in CHAPTERS.values()))  # fmt: skip
+
+
 ANY_PRESETS = tuple(dict.fromkeys(p for c in CHAPTERS.values() for p in c.presets))
-
-
-def check_choice(name: str, value: str, allowed: Sequence[str]) -> None:
-    if value not in allowed:
-        raise ConfigError(f"{name}: got {value!r}, allowed: {', '.join(allowed)}")
 
 
 def reproduce(key: str, part: str | None, request: Request) -> Outcome:
@@ -244,17 +125,6 @@ def machine() -> str:
     mine = "" if usable == cores else f" ({usable} usable by this process)"
     return (f"{cpu}, {cores} cores{mine}{memory}; Python {platform.python_version()}, "
             f"torch {torch.__version__}")  # fmt: skip
-
-
-def verdict_counts(rows: Sequence[Row]) -> str:
-    """``Verdicts: M of C comparable thesis numbers and claims match ours ...; K of N are
-    not comparable ...``: the headline of a report, counting comparable rows only."""
-    comparable = [r for r in rows if r.comparable]
-    matches = sum(r.verdict.startswith("matches") for r in comparable)
-    return (f"Verdicts: {matches} of {len(comparable)} comparable thesis numbers and claims "
-            "match ours (a number matches within the tolerance its row states, a fraction of "
-            f"the thesis' value); {len(rows) - len(comparable)} of {len(rows)} are not "
-            "comparable (ours at a cap, nothing learned, or no result).")  # fmt: skip
 
 
 def _percent(share: float) -> str:
@@ -310,6 +180,8 @@ def thesis_markdown(outcomes: dict[tuple[str, str], Outcome], request: Request,
 
 
 _IMG = re.compile(r'<img alt="([^"]*)" src="([^"]+\.png)" />')
+
+
 _MD_LINK = re.compile(r'<a href="([^"#:]+\.md)">([^<]*)</a>')
 
 
@@ -355,10 +227,3 @@ def to_html(markdown_text: str, folder: Path) -> str:
     return (f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>swarmdrl: the "
             f"thesis reproduced</title><style>{style}</style></head><body>\n{body}\n"
             "</body></html>\n")  # fmt: skip
-
-
-def describe_budget(cfg: ExperimentConfig, seeds: int, extra: str = "") -> str:
-    """``"480,000 agent-steps per trial, 8 environments, 1 seed per method"``."""
-    text = (f"{cfg.run.total_agent_steps:,} agent-steps per trial, "
-            f"{plural(cfg.env.num_envs, 'environment')}, {plural(seeds, 'seed')} per method")  # fmt: skip
-    return text + (f", {extra}" if extra else "")

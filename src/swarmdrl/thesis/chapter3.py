@@ -24,7 +24,8 @@ from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, relative_runs, write_report
 from swarmdrl.experiments.rundir import BEST, FINAL, run_dir_for
 from swarmdrl.experiments.stats import bootstrap_diff_ci, permutation_p
-from swarmdrl.experiments.thesis import (
+from swarmdrl.io import atomic_write, write_csv, write_text
+from swarmdrl.thesis.base import (
     Outcome,
     Request,
     Row,
@@ -33,7 +34,6 @@ from swarmdrl.experiments.thesis import (
     describe_budget,
     strict_best,
 )
-from swarmdrl.io import atomic_write, write_csv, write_text
 
 METHODS = ("none", "manual", "random", "stacl", "stacl_share")
 LABELS = {"none": "PPO (no curriculum)", "manual": "manual CL", "random": "random CL",

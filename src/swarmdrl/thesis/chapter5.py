@@ -27,7 +27,8 @@ from swarmdrl.experiments.config import ExperimentConfig, load_config
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, write_report
 from swarmdrl.experiments.rundir import BEST, FINAL, run_dir_for
-from swarmdrl.experiments.thesis import (
+from swarmdrl.io import atomic_write, write_csv, write_text
+from swarmdrl.thesis.base import (
     Outcome,
     Request,
     Row,
@@ -36,7 +37,6 @@ from swarmdrl.experiments.thesis import (
     describe_budget,
     strict_best,
 )
-from swarmdrl.io import atomic_write, write_csv, write_text
 
 LAMBDAS = (1.0, 0.5, 0.1)
 SETTINGS = ("A", "B", "C")

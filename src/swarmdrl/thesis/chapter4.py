@@ -27,7 +27,8 @@ from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import final_values, find_runs, relative_runs, write_report
 from swarmdrl.experiments.rundir import run_dir_for
-from swarmdrl.experiments.thesis import (
+from swarmdrl.io import atomic_write, write_csv, write_text
+from swarmdrl.thesis.base import (
     Outcome,
     Request,
     Row,
@@ -36,7 +37,6 @@ from swarmdrl.experiments.thesis import (
     describe_budget,
     strict_best,
 )
-from swarmdrl.io import atomic_write, write_csv, write_text
 
 METHODS = ("kinematic", "ttc", "ttc_scs")  # the thesis' ablation
 # Beyond the thesis: under Algorithm 4 PPO learns from the executed action, so a proposal
