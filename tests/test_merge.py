@@ -10,7 +10,8 @@ from pettingzoo.test import parallel_api_test
 
 from swarmdrl.cli import main
 from swarmdrl.envs import check_batched_env, make, make_pettingzoo
-from swarmdrl.envs.merge.highway import PatientIDMVehicle, Placement
+from swarmdrl.envs.merge.highway import PatientIDMVehicle
+from swarmdrl.envs.merge.road import Placement
 
 LEFT, IDLE, RIGHT, FASTER, SLOWER = range(5)
 

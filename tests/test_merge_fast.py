@@ -6,7 +6,8 @@ from pettingzoo.test import parallel_api_test
 
 from swarmdrl.envs import check_batched_env, make, make_pettingzoo
 from swarmdrl.envs.merge import fast as F
-from swarmdrl.envs.merge.highway import MultiAgentMerge, Placement
+from swarmdrl.envs.merge.highway import MultiAgentMerge
+from swarmdrl.envs.merge.road import Placement
 
 LEFT, IDLE, RIGHT, FASTER, SLOWER = range(5)
 TOL = np.array([0.05, 0.01, 0.05])  # m, rad, m/s per frame (issue 11)

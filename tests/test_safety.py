@@ -3,12 +3,11 @@
 import numpy as np
 import pytest
 
-from swarmdrl.safety import (
+from swarmdrl.envs.merge.safety import SafetyResult, safety_check
+from swarmdrl.envs.merge.ttc import (
     MotionModel,
-    SafetyResult,
     Traffic,
     option_ttc,
-    safety_check,
     ttc,
     ttc_one_hot,
 )

@@ -13,8 +13,9 @@ several vehicles). Decisions are 1 s of 15 simulation frames; episodes at most 5
 decisions. Then PPO training (``merge_ch4``: 32 environments, TTC + Safety Check 3 s, one
 torch thread) on both backends: a few iterations after a warm-up one.
 
-``--before REV`` also times the fast backend's TTC rows with ``src/swarmdrl/safety.py``
-as it was at git revision ``REV`` (a speed-up's "before", measured in the same run).
+``--before REV`` also times the fast backend's TTC rows with the TTC module
+(``src/swarmdrl/envs/merge/ttc.py``, before it ``src/swarmdrl/safety.py``) as it was at
+git revision ``REV`` (a speed-up's "before", measured in the same run).
 """
 
 from __future__ import annotations
@@ -49,9 +50,15 @@ TRAIN_ITERATIONS = {"highway": 3, "fast": 15}  # timed PPO iterations (8 steps x
 
 
 def safety_at(rev: str) -> types.ModuleType:
-    """``swarmdrl.safety`` as it was at git revision ``rev`` (a module of its own)."""
-    src = subprocess.run(["git", "show", f"{rev}:src/swarmdrl/safety.py"], cwd=HERE,
-                         check=True, capture_output=True, text=True).stdout  # fmt: skip
+    """The TTC module as it was at git revision ``rev`` (a module of its own)."""
+    for path in ("src/swarmdrl/envs/merge/ttc.py", "src/swarmdrl/safety.py"):  # moved
+        shown = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=HERE, capture_output=True,
+                               text=True)  # fmt: skip
+        if shown.returncode == 0:
+            src = shown.stdout
+            break
+    else:
+        raise SystemExit(f"--before {rev}: no TTC module at that revision")
     module = types.ModuleType(f"safety_{rev}")
     sys.modules[module.__name__] = module  # dataclasses look their module up
     exec(compile(src, f"{rev}:safety.py", "exec"), module.__dict__)

@@ -8,9 +8,9 @@
   same as highway-env's from the same state (``tests/test_merge_fast.py``), and the same
   random scenes from the same seed.
 
-Either backend's scene is an ``[E, K]`` :class:`~swarmdrl.envs.merge.fast.Scene`; the
+Either backend's scene is an ``[E, K]`` :class:`~swarmdrl.envs.merge.road.Scene`; the
 observations, rewards and the Safety Check are computed on it at once
-(:mod:`swarmdrl.safety`).
+(:mod:`~swarmdrl.envs.merge.ttc`, :mod:`~swarmdrl.envs.merge.safety`).
 
 Per decision step (1 s, 15 simulation frames by default) each AV picks one of
 highway-env's meta-actions (0 lane left, 1 idle, 2 lane right, 3 faster, 4 slower; target
@@ -38,9 +38,11 @@ import numpy as np
 from gymnasium import spaces
 
 from swarmdrl.envs.core import BatchedEnv, Info, wrap_step_info
-from swarmdrl.envs.merge.fast import FastMerge, lane_options
-from swarmdrl.envs.merge.highway import X_H, HighwayBatch, Placement, start_slots
-from swarmdrl.safety import MotionModel, Traffic, option_ttc, safety_check, ttc_one_hot
+from swarmdrl.envs.merge.fast import FastMerge
+from swarmdrl.envs.merge.highway import HighwayBatch
+from swarmdrl.envs.merge.road import X_H, Placement, lane_options, start_slots
+from swarmdrl.envs.merge.safety import safety_check
+from swarmdrl.envs.merge.ttc import MotionModel, Traffic, option_ttc, ttc_one_hot
 from swarmdrl.validation import ConfigError, build, param
 
 TASKS = {  # thesis section 4.3.1

@@ -26,7 +26,6 @@ changes decided before it in the same frame).
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
@@ -36,68 +35,40 @@ from highway_env.vehicle.controller import ControlledVehicle
 from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import RoadObject
 
-from swarmdrl.envs.merge.highway import (
-    AMPLITUDE,
+from swarmdrl.envs.merge.highway import PatientIDMVehicle
+from swarmdrl.envs.merge.road import (
     END_MARGIN,
+    EXIT_ROW,
+    GOAL_ROAD,
+    LANE_AMP,
+    LANE_FORBIDDEN,
+    LANE_ID,
+    LANE_INDEX,
+    LANE_LEN,
+    LANE_PHASE,
+    LANE_PULS,
+    LANE_ROAD,
+    LANE_ROW,
+    LANE_SLOT,
+    LANE_X0,
+    LANE_Y0,
+    LANES,
+    MAIN_END_ROAD,
     RAMP_Y,
+    ROAD_END_NODE,
+    ROAD_FIRST_LANE,
+    ROAD_N_LANES,
+    ROAD_NEXT,
+    ROAD_START_NODE,
+    ROADS,
     SPEED_LIMIT,
     WIDTH,
-    X_B,
     X_C,
-    X_D,
-    X_E,
-    X_F,
-    X_G,
     X_H,
-    X_K,
-    PatientIDMVehicle,
     Placement,
+    Scene,
     start_slots,
 )
-
-# -- road -------------------------------------------------------------------------------
-#: roads (from node, to node); a road id is its position here
-ROADS = (("a", "b"), ("b", "c"), ("c", "d"), ("d", "e"), ("e", "h"),
-         ("j", "k"), ("k", "b"), ("e", "f"), ("f", "g"))  # fmt: skip
-_MID = 2 * WIDTH + AMPLITUDE  # centre line of the two sine lanes, m
-_XS = {"a": 0.0, "b": X_B, "c": X_C, "d": X_D, "e": X_E, "h": X_H}
-#: lanes as in highway-env's network order: (road, id, x0, y0, length, amplitude,
-#: pulsation, phase, forbidden); all lanes run along +x (straight: amplitude 0)
-_LANE_ROWS = (
-    # main lanes 0, 1 on every main road; lane 2 beside them on b-c (the merge lane, which
-    # one may not change into, as in highway-env) and d-e (the exit lane)
-    [(r, j, _XS[a], j * WIDTH, _XS[b] - _XS[a], 0.0, 0.0, 0.0, float((a, b, j) == ("b", "c", 2)))
-     for r, (a, b) in enumerate(ROADS[:5]) for j in range(3 if (a, b) in (("b", "c"), ("d", "e")) else 2)]
-    # the ramps: on-ramp, its sine down to lane 2, the off-ramp's sine, the off-ramp
-    + [(5, 0, 0.0, RAMP_Y, X_K, 0.0, 0.0, 0.0, 1.0),
-       (6, 0, X_K, _MID, X_B - X_K, AMPLITUDE, np.pi / (X_B - X_K), np.pi / 2, 1.0),
-       (7, 0, X_E, _MID, X_F - X_E, AMPLITUDE, np.pi / (X_F - X_E), -np.pi / 2, 1.0),
-       (8, 0, X_F, RAMP_Y, X_G - X_F, 0.0, 0.0, 0.0, 1.0)]
-)  # fmt: skip
-# highway-env orders lanes by the network's dict: e's roads are e-h (added first), e-f
-_LANE_ROWS.sort(key=lambda row: [0, 1, 2, 3, 4, 6, 7, 5, 8][row[0]] * 10 + row[1])
-LANES = np.array([row[2:] for row in _LANE_ROWS])  # [L, 7] float
-LANE_X0, LANE_Y0, LANE_LEN, LANE_AMP, LANE_PULS, LANE_PHASE, LANE_FORBIDDEN = range(7)
-LANE_ROAD = np.array([row[0] for row in _LANE_ROWS])
-LANE_ID = np.array([row[1] for row in _LANE_ROWS])
-#: highway-env lane index (from, to, id) of each lane row
-LANE_INDEX = [(*ROADS[r], j) for r, j in zip(LANE_ROAD, LANE_ID, strict=True)]
-ROAD_N_LANES = np.bincount(LANE_ROAD, minlength=len(ROADS))
-ROAD_FIRST_LANE = np.array([int(np.flatnonzero(r == LANE_ROAD)[0]) for r in range(len(ROADS))])
-#: roads leaving each road's end node, in highway-env's order (-1: none)
-ROAD_NEXT = np.full((len(ROADS), 2), -1)
-for _r, (_, _to) in enumerate(ROADS):
-    _nxt = sorted({LANE_ROAD[k] for k in range(len(LANES)) if ROADS[LANE_ROAD[k]][0] == _to},
-                  key=lambda q: int(np.flatnonzero(q == LANE_ROAD)[0]))  # fmt: skip
-    ROAD_NEXT[_r, : len(_nxt)] = _nxt
-_NODES = sorted({n for road in ROADS for n in road})
-ROAD_START_NODE = np.array([_NODES.index(a) for a, _ in ROADS])
-ROAD_END_NODE = np.array([_NODES.index(b) for _, b in ROADS])
-#: the lateral slot of each lane (0, 1 main lanes; 2 ramps, merge and exit lanes)
-LANE_SLOT = np.where(np.isin(LANE_ROAD, [5, 6, 7, 8]), 2, LANE_ID)
-EXIT_LANE = LANE_INDEX.index(("d", "e", 2))
-MERGE_LANE = LANE_INDEX.index(("b", "c", 2))
-GOAL_ROAD, MAIN_END_ROAD = ROADS.index(("f", "g")), ROADS.index(("e", "h"))
 
 # -- state columns ------------------------------------------------------------------------
 X, Y, HEADING, SPEED, STEER, ACC, TARGET_SPEED, TIMER, IMPACT_X, IMPACT_Y, LENGTH, VWIDTH = range(
@@ -586,8 +557,6 @@ def _run(f, i, route, actions, speeds, frames: int, dt: float, events) -> None:
 
 
 # -- batched simulator (Python side) ----------------------------------------------------------
-#: lane row of each highway-env lane index
-LANE_ROW = {index: n for n, index in enumerate(LANE_INDEX)}
 _ROAD_OF = {road: n for n, road in enumerate(ROADS)}
 
 
@@ -599,31 +568,8 @@ def _route(start_road: int, exits: bool) -> list[tuple[int, int]]:
     while ROAD_NEXT[r, 0] >= 0:  # main line first; at e the off-ramp if exiting
         r = ROAD_NEXT[r, 1] if exits and ROAD_NEXT[r, 1] >= 0 else ROAD_NEXT[r, 0]
         roads.append(int(r))
-    wish = _ROAD_OF[LANE_INDEX[EXIT_LANE][:2]]
-    return [(q, LANE_ID[EXIT_LANE] if exits and q == wish else -1) for q in roads]
-
-
-def lane_options(lane: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """For lane rows ``lane [...]``: lanes on their road, their id there, and whether a
-    lane to the right exists and may be changed into (not forbidden)."""
-    n, j = ROAD_N_LANES[LANE_ROAD[lane]], LANE_ID[lane]
-    right = np.minimum(lane + 1, len(LANES) - 1)
-    return n, j, (j + 1 < n) & (LANES[right, LANE_FORBIDDEN] == 0)
-
-
-@dataclass
-class Scene:
-    """What the environment reads after a step, arrays ``[E, K]`` (K: all rows)."""
-
-    x: np.ndarray  # m
-    y: np.ndarray  # m
-    vx: np.ndarray  # m/s
-    vy: np.ndarray  # m/s
-    slot: np.ndarray  # int lateral slot of the current lane
-    length: np.ndarray  # m
-    present: np.ndarray  # bool
-    lane: np.ndarray  # int lane row (:data:`LANES`)
-    target_speed: np.ndarray  # m/s
+    wish = _ROAD_OF[LANE_INDEX[EXIT_ROW][:2]]
+    return [(q, LANE_ID[EXIT_ROW] if exits and q == wish else -1) for q in roads]
 
 
 class FastMerge:
@@ -727,7 +673,7 @@ class FastMerge:
                 r = _route(LANE_ROAD[i[k, LANE]], p.exits)
                 route[k, : len(r)] = r
                 i[k, ROUTE_LEN] = len(r)
-                i[k, AVOID] = -1 if p.exits else EXIT_LANE
+                i[k, AVOID] = -1 if p.exits else EXIT_ROW
         for n, (x, y) in enumerate(self.obstacles):
             k = self.n_av + self.n_ev + n
             f[k, [X, Y, LENGTH, VWIDTH]] = x, y, OBSTACLE_LENGTH, OBSTACLE_WIDTH

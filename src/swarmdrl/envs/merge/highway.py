@@ -13,13 +13,7 @@ merge. :class:`MultiAgentMerge` subclasses it with
   environmental vehicles at the end of their road leave the road, so that neither
   wrecks nor finished vehicles block anyone.
 
-Road (x along the road, y to the right; lanes 4 m wide; node names in brackets)::
-
-    y=0   main lane 0  [a]----------------[b]-------[c]--------------[d]-------[e]------------[h]
-    y=4   main lane 1  [a]----------------[b]-------[c]--------------[d]-------[e]------------[h]
-    y=8   merge lane 2                    [b]-------[c]x   aux lane 2 [d]-------[e]
-    y=14.5 on-ramp   [j]--------[k]~~~~~~/  (x: merge-lane end)          off-ramp \\~~~~~[f]---[g]
-    x:    0          150        230     310              460       560    640   740    760
+The road itself (geometry, lanes, start slots): :mod:`~swarmdrl.envs.merge.road`.
 
 It is also a (slow) highway-env environment in its own right, stepped with a tuple of
 ``DiscreteMetaAction`` indices and observed with highway-env's own observation types:
@@ -28,47 +22,37 @@ the "plain highway-env" baseline of ``benchmarks/merge``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from highway_env import utils
 from highway_env.envs.merge_env import MergeEnv
-from highway_env.road.lane import AbstractLane, LineType, SineLane, StraightLane
+from highway_env.road.lane import LineType, SineLane, StraightLane
 from highway_env.road.road import LaneIndex, Road, RoadNetwork
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.objects import Obstacle
 
-# x of the nodes along the main road, m
-X_B, X_C, X_D, X_E, X_H = 230.0, 310.0, 460.0, 560.0, 760.0
-X_K, X_F, X_G = 150.0, 640.0, 740.0
-WIDTH = AbstractLane.DEFAULT_WIDTH
-RAMP_Y = 14.5  # lateral position of the on- and off-ramp, m
-AMPLITUDE = (RAMP_Y - 2 * WIDTH) / 2  # of the sine lanes joining ramps and lane 2
-SPEED_LIMIT = 30.0  # m/s, on every lane (highway-env's default of 20 would cap the IDM)
-END_MARGIN = 5.0  # a vehicle this close to the end of a last lane has left it, m
-MAIN_ROADS = (("a", "b"), ("b", "c"), ("c", "d"), ("d", "e"), ("e", "h"))
-RAMP_ROADS = (("j", "k"), ("k", "b"), ("e", "f"), ("f", "g"))
-EXIT_LANE: LaneIndex = ("d", "e", 2)
-GOAL_LANE: LaneIndex = ("f", "g", 0)
-SPAWN_LANES: tuple[LaneIndex, ...] = (("a", "b", 0), ("a", "b", 1), ("j", "k", 0))
-
-
-def start_slots(spacing: float) -> list[tuple[LaneIndex, float]]:
-    """Random starts are drawn from these (lane, x) slots, ``spacing`` m apart on the two
-    main lanes before the merge and on the on-ramp's straight part."""
-    return [(lane, float(x)) for lane in SPAWN_LANES
-            for x in np.arange(spacing / 2, (X_K if lane[0] == "j" else X_B) - spacing, spacing)]  # fmt: skip
-
-
-@dataclass
-class Placement:
-    """One vehicle of a hand-made scene: ``lane`` index, position ``x`` along it (m),
-    ``speed`` (m/s) and, for environmental vehicles, whether it takes the exit."""
-
-    lane: LaneIndex
-    x: float
-    speed: float
-    exits: bool = False
+from swarmdrl.envs.merge.road import (
+    AMPLITUDE,
+    END_MARGIN,
+    EXIT_LANE,
+    GOAL_LANE,
+    LANE_ROW,
+    LANE_SLOT,
+    MAIN_ROADS,
+    RAMP_Y,
+    SPEED_LIMIT,
+    WIDTH,
+    X_B,
+    X_C,
+    X_D,
+    X_E,
+    X_F,
+    X_G,
+    X_H,
+    X_K,
+    Placement,
+    Scene,
+    start_slots,
+)
 
 
 class PatientIDMVehicle(IDMVehicle):
@@ -331,9 +315,7 @@ class HighwayBatch:
         return events
 
     def scene(self):
-        """The simulations gathered into a :class:`~swarmdrl.envs.merge.fast.Scene`."""
-        from swarmdrl.envs.merge.fast import LANE_ROW, LANE_SLOT, Scene  # (fast imports us)
-
+        """The simulations gathered into a :class:`~swarmdrl.envs.merge.road.Scene`."""
         E, N, K = self.E, self.n_av, self.K
         x, y, vx, vy, length, target = (np.zeros((E, K)) for _ in range(6))
         lane = np.zeros((E, K), np.int64)

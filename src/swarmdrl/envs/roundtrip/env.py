@@ -33,7 +33,9 @@ from gymnasium import spaces
 
 from swarmdrl.envs.core import BatchedEnv, Info, check_memory, check_state, wrap_step_info
 from swarmdrl.envs.roundtrip import kernels as K
+from swarmdrl.envs.roundtrip.camera import render_camera, sense
 from swarmdrl.envs.roundtrip.paths import path_distance
+from swarmdrl.envs.roundtrip.scripted import Navigator
 from swarmdrl.validation import ConfigError, param
 
 #: (r_d, r_l, r_f, r_p) of thesis Tables 5.3-5.5: arrival, destination landmark seen
@@ -349,8 +351,6 @@ class RoundTripEnv(BatchedEnv):
 
     def scripted_policy(self):
         """The compass + IR navigator with memory (:mod:`.scripted`), for demo clips."""
-        from swarmdrl.envs.roundtrip.scripted import Navigator
-
         return Navigator(memory=True)
 
     def camera(self, env: int = 0, robot: int = 0, size: int | None = None) -> np.ndarray:
@@ -359,7 +359,7 @@ class RoundTripEnv(BatchedEnv):
         size = size or self.p.image_size
         img = np.zeros((3, size, size), np.uint8)
         fov = math.radians(self.p.fov)
-        K.render_camera(self.scene, self.pos, self.heading, self.dest, env, robot, fov, fov, img)
+        render_camera(self.scene, self.pos, self.heading, self.dest, env, robot, fov, fov, img)
         return img.transpose(1, 2, 0)
 
     def render(self, env: int = 0, view: str | None = "top", robot: int = 0) -> np.ndarray:
@@ -430,12 +430,12 @@ class RoundTripEnv(BatchedEnv):
 
     def _sense_kernel(self, fov: float, shift: bool, ids: np.ndarray | None) -> None:
         if ids is None or len(ids) == self.num_envs:
-            K.sense(self.scene, self.pos, self.heading, self.dest, fov, fov, self.images,
+            sense(self.scene, self.pos, self.heading, self.dest, fov, fov, self.images,
                     shift, self.ir, self.land_px, self.led_px)  # fmt: skip
             return
         sub = [np.ascontiguousarray(a[ids]) for a in (self.images, self.ir, self.land_px,
                                                        self.led_px)]  # fmt: skip
-        K.sense(self.scene, self.pos[ids], self.heading[ids], self.dest[ids], fov, fov,
+        sense(self.scene, self.pos[ids], self.heading[ids], self.dest[ids], fov, fov,
                 sub[0], shift, sub[1], sub[2], sub[3])  # fmt: skip
         self.images[ids], self.ir[ids], self.land_px[ids], self.led_px[ids] = sub
 

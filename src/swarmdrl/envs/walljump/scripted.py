@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from swarmdrl.envs.walljump.env import WallJumpEnv
+if TYPE_CHECKING:  # the environment calls these: no import at run time
+    from swarmdrl.envs.walljump.env import WallJumpEnv
 
 FORWARD_JUMP = (2, 1, 1, 1)  # forward, no side step, no turn, jump
 IDLE = (1, 1, 1, 0)
