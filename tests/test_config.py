@@ -105,3 +105,18 @@ def test_workers_default_to_the_cores_the_process_may_use_and_the_header_says_so
     assert workers == "1 1"  # as under `taskset -c 0`
     if (os.cpu_count() or 1) > 1:
         assert "(1 usable by this process)" in header
+
+
+def test_env_config_keeps_its_typed_params_and_make_takes_them():
+    from swarmdrl.envs import make
+
+    cfg = load_config("merge_ch4", ['env.params.task="hard"'])
+    typed = cfg.env.typed
+    assert typed is cfg.env.typed  # built once, at validation
+    assert (typed.num_agents, typed.obstacle) == (8, True)  # the task's, filled in
+    env = make(cfg.env.name, 2, 0, typed=typed)
+    assert (env.num_envs, env.num_agents) == (2, 8)
+    cfg.env.params["num_agents"] = 6  # changed since: built (and checked) again
+    assert cfg.env.typed.num_agents == 6
+    with pytest.raises(ConfigError, match="typed: got MergeParams and \\['safety'\\]"):
+        make(cfg.env.name, 1, 0, typed=typed, safety=3.0)

@@ -19,6 +19,9 @@ class Learner(Protocol):
     updates: int
     #: actions the environment replaced (``info["action_replaced"]``) so far
     replaced: int
+    #: the observations the next iteration acts on (the environment's, as it returned
+    #: them: ``[E, N, ...]`` arrays, or a dict of them); callbacks may read them
+    obs: Any
 
     def train_iteration(self) -> tuple[list[dict[str, Any]], dict[str, float]]:
         """Collect experience and learn from it once; returns the episodes that ended

@@ -64,7 +64,9 @@ def env_class(name: str) -> type[BatchedEnv]:
     return getattr(importlib.import_module(module), cls)
 
 
-def make(name: str, num_envs: int = 1, seed: int | None = None, **params: Any) -> BatchedEnv:
+def make(
+    name: str, num_envs: int = 1, seed: int | None = None, *, typed: Any = None, **params: Any
+) -> BatchedEnv:
     """Make ``num_envs`` environments of ``name`` batched in one object.
 
     Args:
@@ -72,18 +74,28 @@ def make(name: str, num_envs: int = 1, seed: int | None = None, **params: Any) -
             ``"gym:ID"`` for a discrete-action Gymnasium environment (one agent each).
         num_envs: ``E``, the number of environments simulated together.
         seed: seeds the whole batch; the same seed gives the same trajectories.
+        typed: the environment's ``Params``, already built and checked (as
+            :attr:`EnvConfig.typed <swarmdrl.experiments.config.EnvConfig.typed>` keeps
+            them), instead of ``**params``.
         **params: environment parameters; unknown names raise a
             :class:`~swarmdrl.validation.ConfigError` listing the valid ones.
     """
     if not isinstance(num_envs, int) or isinstance(num_envs, bool) or num_envs < 1:
         raise ConfigError(f"num_envs: got {num_envs!r}, allowed: an integer >= 1")
     if name.startswith("gym:"):
-        from swarmdrl.envs.gym import GymnasiumEnv
+        from swarmdrl.envs.gym import GymnasiumEnv  # gymnasium only for gym: ids
 
         return GymnasiumEnv(name[4:], num_envs=num_envs, seed=seed, **params)
     env_id = resolve(name)
     cls = env_class(env_id)
-    return cls(num_envs=num_envs, seed=seed, params=build(cls.Params, params, f"{env_id} params"))
+    if typed is None:
+        typed = build(cls.Params, params, f"{env_id} params")
+    elif params or not isinstance(typed, cls.Params):
+        raise ConfigError(
+            f"typed: got {type(typed).__name__} and {sorted(params)}, allowed: a "
+            f"{env_id} Params alone (or keyword parameters without typed)"
+        )
+    return cls(num_envs=num_envs, seed=seed, params=typed)
 
 
 def make_pettingzoo(

@@ -20,6 +20,7 @@ ranges name the field and what is allowed) before anything runs.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import re
 import tomllib
@@ -80,12 +81,25 @@ class EnvConfig:
 
     def validate(self, where: str) -> None:
         if self.name.startswith("gym:"):
-            from swarmdrl.envs.gym import check_gym_params
+            from swarmdrl.envs.gym import check_gym_params  # gymnasium only for gym: ids
 
             check_gym_params(self.name[4:], self.params, f"{where}.params")
             return
         self.name = resolve(self.name)
-        self.typed_params(where=f"{where}.params")
+        self._typed = (copy.deepcopy(self.params), self.typed_params(where=f"{where}.params"))
+
+    @property
+    def typed(self) -> Any:
+        """The environment's ``Params``, as :meth:`validate` built and checked them from
+        ``params`` (built again if ``params`` changed since); what
+        :func:`~swarmdrl.envs.make` takes and what a chapter reads its facts from."""
+        if self.name.startswith("gym:"):
+            raise ConfigError(f"env.name: {self.name!r} has no typed Params (a gym: id)")
+        source, typed = getattr(self, "_typed", (None, None))
+        if source != self.params:
+            self.validate("env")
+            source, typed = self._typed
+        return typed
 
     def typed_params(self, overrides: dict | None = None, where: str = "env.params") -> Any:
         """The environment's ``Params`` dataclass built from ``params`` (and ``overrides``,

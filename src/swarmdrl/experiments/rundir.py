@@ -71,8 +71,11 @@ def make_env(cfg: ExperimentConfig, seed: int, env_params: dict[str, Any] | None
     parameters updated by them and no teacher acts; a STACL run keeps its vote branch so
     that its policy's actions fit (the votes are ignored).
     """
-    params = {**cfg.env.params, **(env_params or {})}
-    env = make(cfg.env.name, num_envs=cfg.env.num_envs, seed=seed, **params)
+    if cfg.env.name.startswith("gym:"):
+        env = make(cfg.env.name, cfg.env.num_envs, seed, **cfg.env.params, **(env_params or {}))
+    else:
+        typed = cfg.env.typed if env_params is None else cfg.env.typed_params(env_params)
+        env = make(cfg.env.name, cfg.env.num_envs, seed, typed=typed)
     cur = cfg.curriculum
     if cur is None:
         return env

@@ -192,7 +192,7 @@ def reproduce(part: str, req: Request) -> Outcome:
 
     # flexibility (thesis Fig. 3.10), then robustness: each method's best seed
     episodes, workers = PRESETS[preset]["flex_episodes"], req.workers
-    max_steps = cfgs["none"].env.params.get("max_steps", 5000)
+    max_steps = cfgs["none"].env.typed.max_steps
     chosen = {m: best_run(runs[m]) for m in METHODS}
     flex_conditions = [(f"{h:g} m", {"wall_height": h, "max_steps": max_steps})
                        for h in FLEX_HEIGHTS]  # fmt: skip
@@ -210,7 +210,8 @@ def reproduce(part: str, req: Request) -> Outcome:
     }
     robust = evaluate_methods(chosen, robust_conditions, episodes, workers)
     write_csv(report / "robustness.csv", relative_runs(robust, out), _union_fields(robust))
-    fig_robustness(robust, flex, target_wall["wall_height"], report)
+    fig_robustness(robust, flex, target_wall["wall_height"], cfgs["none"].env.typed.num_agents,
+                   report)  # fmt: skip
     fault_clip(flex, target_wall, report)
     needed = arrivals_needed(cfgs["stacl"])
     fin = {m: final_on_target(runs[m], target, needed) for m in METHODS}
@@ -227,7 +228,7 @@ def reproduce(part: str, req: Request) -> Outcome:
 def target_height(cfg) -> float:
     """The wall height of the curriculum's target lesson, m."""
     cur = cfg.curriculum
-    return cur.lessons[cur.target_index].get("wall_height", 5.0)
+    return cfg.env.typed_params(cur.lessons[cur.target_index]).wall_height
 
 
 def arrivals_needed(cfg) -> int:
@@ -342,19 +343,20 @@ def fig_flexibility(rows: list[dict[str, Any]], report: Path) -> None:
 
 
 def fig_robustness(robust: list[dict[str, Any]], flex: list[dict[str, Any]], height: float,
-                   report: Path) -> None:  # fmt: skip
+                   robots: int, report: Path) -> None:  # fmt: skip
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     base = {r["method"]: r for r in flex if r["wall_height"] == height}
-    labels = ["24 robots (trained)"] + list(dict.fromkeys(r["condition"]
+    trained = f"{robots} robots (trained)"
+    labels = [trained] + list(dict.fromkeys(r["condition"]
                                                           for r in robust))  # fmt: skip
     fig, ax = plt.subplots(figsize=(12, 3.8))
     width = 0.8 / len(METHODS)
     for i, m in enumerate(METHODS):
-        by_label = {"24 robots (trained)": base[m],
+        by_label = {trained: base[m],
                     **{r["condition"]: r for r in robust if r["method"] == m}}  # fmt: skip
         x = np.arange(len(labels)) + (i - (len(METHODS) - 1) / 2) * width
         ax.bar(x, [by_label[k]["reward_mean"] for k in labels], width,
@@ -441,8 +443,8 @@ def summary_markdown(runs, fin, frozen, needed, flex_rows, robust_rows, preset, 
         f"# Chapter 3 reproduction ({preset} preset, {seeds} seed(s) per method)",
         "",
         f"Finished seeds: {counts}. Budget {cfg.run.total_agent_steps:,} agent-steps per "
-        f"trial, {cfg.env.num_envs} environments x 24 robots, episodes of at most "
-        f"{cfg.env.params.get('max_steps', 5000)} steps. Ours: the last 10% of each seed's "
+        f"trial, {cfg.env.num_envs} environments x {cfg.env.typed.num_agents} robots, episodes "
+        f"of at most {cfg.env.typed.max_steps} steps. Ours: the last 10% of each seed's "
         "episodes on the target lesson (5 m wall), mean ± std over seeds. A seed *solves* "
         f"the wall when >= {SOLVED:.0%} of those episodes end with {needed} robots across; "
         f"*frozen*, when its final checkpoint also does so in >= {SOLVED:.0%} of "

@@ -68,9 +68,9 @@ EXTRA_METRICS = ("missed", "replaced")  # ours only: missed exits, replaced acti
 THRESHOLDS = (1.0, 3.0, 5.0, 7.0, 9.0)
 # Thesis section 4.4 (10 trials): converged arrivals, collisions (AVs per episode), speed m/s.
 THESIS = {
-    "simple": {"agents": 4, "kinematic": (2.31, 1.22, 23.9), "ttc": (2.33, 1.41, 28.1),
+    "simple": {"kinematic": (2.31, 1.22, 23.9), "ttc": (2.33, 1.41, 28.1),
                "ttc_scs": (3.1, 0.47, 27.8)},
-    "hard": {"agents": 8, "kinematic": (2.5, 3.0, 23.7), "ttc": (4.8, 3.0, 23.0),
+    "hard": {"kinematic": (2.5, 3.0, 23.7), "ttc": (4.8, 3.0, 23.0),
              "ttc_scs": (6.3, 1.4, 27.1)},
 }  # fmt: skip
 TOLERANCE = {"arrivals": 0.15, "collisions": 0.25, "speed": 0.05}  # of the thesis' value
@@ -161,7 +161,7 @@ def reproduce(part: str, req: Request) -> Outcome:
     runs = {m: find_runs(groups[m]) for m in methods}
     finals = {m: [final_values(r) for r in runs[m]] for m in methods}
     md = summary_markdown(task, preset, seeds, finals, rows, cfgs, bool(sweep))
-    backend = cfgs["ttc_scs"].env.params.get("backend", "fast")
+    backend = cfgs["ttc_scs"].env.typed.backend
     if backend != "highway":
         reference = reference_check(runs, pre["reference_episodes"], req.workers)
         write_csv(report / "reference.csv", reference, list(reference[0]))
@@ -336,7 +336,7 @@ def summary_markdown(task, preset, seeds, finals, sweep_rows, cfgs, retrained) -
     lines = [
         f"# Chapter 4 reproduction: {task} task ({preset} preset, {seeds} seed(s) per method)",
         "",
-        f"{thesis['agents']} AVs, budget {cfg.run.total_agent_steps:,} agent-steps per trial, "
+        f"{cfg.env.typed.num_agents} AVs, budget {cfg.run.total_agent_steps:,} agent-steps per trial, "
         f"{cfg.env.num_envs} environments. Ours: the last 10% of each seed's training "
         "episodes, mean ± std over seeds; thesis: converged values of 10 trials.",
         "",
