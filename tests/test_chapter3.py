@@ -10,9 +10,15 @@ from swarmdrl.thesis.base import Request
 from swarmdrl.thesis.chapter3 import METHODS
 from swarmdrl.thesis.registry import reproduce
 
-TINY = ["run.total_agent_steps=4000", "env.num_envs=2", "env.params.max_steps=12",
-        "ppo.num_steps=12", "ppo.minibatch_size=256", "ppo.hidden=[32, 32]",
-        "run.tensorboard=false"]  # fmt: skip
+TINY = [
+    "run.total_agent_steps=4000",
+    "env.num_envs=2",
+    "env.params.max_steps=12",
+    "ppo.num_steps=12",
+    "ppo.minibatch_size=256",
+    "ppo.hidden=[32, 32]",
+    "run.tensorboard=false",
+]
 
 
 def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
@@ -28,9 +34,17 @@ def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
     )
     assert not rows["STACL: episode length"].comparable
     assert "flexibility: best method per wall height" in rows
-    for name in ("curves.png", "lessons.png", "flexibility.png", "flexibility.csv",
-                 "robustness.png", "robustness.csv", "summary.md", "chapter3.md",
-                 "faults4.gif"):  # fmt: skip
+    for name in (
+        "curves.png",
+        "lessons.png",
+        "flexibility.png",
+        "flexibility.csv",
+        "robustness.png",
+        "robustness.csv",
+        "summary.md",
+        "chapter3.md",
+        "faults4.gif",
+    ):
         assert (report / name).stat().st_size > 0, name
     md = (report / "chapter3.md").read_text()
     assert "| STACL |" in md and "~0.43" in md and "7 m" in md and "| STACL, vote shares |" in md
@@ -38,8 +52,11 @@ def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
     assert "| STACL, vote shares | 1 |" in (report / "summary.md").read_text()  # method names
     assert "48 robots" in md and "8 disabled halfway" in md and "ray noise 10%" in md
     assert "best checkpoint, the best on the 5 m wall, with 4 robots disabled" in md
-    robust = {r["condition"]: r for r in csv.DictReader((report / "robustness.csv").open())
-              if r["method"] == "stacl"}  # fmt: skip
+    robust = {
+        r["condition"]: r
+        for r in csv.DictReader((report / "robustness.csv").open())
+        if r["method"] == "stacl"
+    }
     assert (
         robust["36 robots"]["num_agents"] == "36" and robust["2 disabled at start"]["faults"] == "2"
     )
@@ -51,8 +68,14 @@ def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
     # a trained STACL policy (with its vote branch) renders on a fixed wall
     from swarmdrl.experiments.render import render_clip
 
-    clip = render_clip("walljump", str(tmp_path / "ch3-quick-stacl" / "seed_0"), tmp_path / "s.gif",
-                       steps=2, every=1, params={"wall_height": 6.0})  # fmt: skip
+    clip = render_clip(
+        "walljump",
+        str(tmp_path / "ch3-quick-stacl" / "seed_0"),
+        tmp_path / "s.gif",
+        steps=2,
+        every=1,
+        params={"wall_height": 6.0},
+    )
     assert clip["frames"] == 3
     # running it again reuses the finished runs and their saved evaluations
     before = (report / "chapter3.md").read_text()
@@ -92,8 +115,10 @@ def test_frozen_solves_scores_only_the_seeds_that_solve_in_training(tmp_path):
     runs = {m: [tmp_path / m / f"seed_{i}" for i in range(2)] for m in METHODS}
     saved = runs["stacl"][0] / "eval_final_max_steps5000_wall_height5"  # 3 of 4 across
     write_csv(saved.with_suffix(".csv"), [{"arrivals": a} for a in (12, 12, 9, 13)], ["arrivals"])
-    write_json(saved.with_suffix(".json"),
-               {"episodes": 4, "deterministic": False, "env_params": wall, "metrics": {}})  # fmt: skip
+    write_json(
+        saved.with_suffix(".json"),
+        {"episodes": 4, "deterministic": False, "env_params": wall, "metrics": {}},
+    )
     fin = {m: {"finished": [1.0 if m == "stacl" else 0.0, 0.5]} for m in METHODS}
     frozen = frozen_solves(runs, fin, wall, needed=12, episodes=4, workers=1)
     assert frozen["stacl"] == [0.75, None]

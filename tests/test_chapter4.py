@@ -7,8 +7,13 @@ from swarmdrl.thesis.base import Request
 from swarmdrl.thesis.chapter4 import METHODS, THRESHOLDS
 from swarmdrl.thesis.registry import reproduce
 
-TINY = ["run.total_agent_steps=160", "env.num_envs=2", "env.params.max_steps=8",
-        "ppo.hidden=[32, 32]", "run.tensorboard=false"]  # fmt: skip
+TINY = [
+    "run.total_agent_steps=160",
+    "env.num_envs=2",
+    "env.params.max_steps=8",
+    "ppo.hidden=[32, 32]",
+    "run.tensorboard=false",
+]
 
 
 def test_reproduce_merge_writes_curves_sweep_and_thesis_table(tmp_path):
@@ -19,8 +24,7 @@ def test_reproduce_merge_writes_curves_sweep_and_thesis_table(tmp_path):
     assert rows["TTC + Safety Check: collisions"].thesis == "0.47"
     assert rows["Safety Check threshold with the fewest collisions"].thesis == "3 s"
     assert "backend fast" in outcome.budget  # the quick preset runs on the fast backend
-    for name in ("curves.png", "curves.csv", "summary.md", "sweep.png", "sweep.csv",
-                 "chapter4.md"):  # fmt: skip
+    for name in ("curves.png", "curves.csv", "summary.md", "sweep.png", "sweep.csv", "chapter4.md"):
         assert (report / name).stat().st_size > 0, name
     md = (report / "chapter4.md").read_text()
     assert "| TTC + Safety Check |" in md and "| 3.1 |" in md and "| 9 s |" in md

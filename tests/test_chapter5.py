@@ -6,9 +6,16 @@ from swarmdrl.experiments.render import render_clip
 from swarmdrl.thesis.base import Request
 from swarmdrl.thesis.registry import reproduce
 
-TINY = ["env.params.num_agents=9", "env.params.image_size=24", "env.params.max_steps=30",
-        "dqn.episode_steps=30", "dqn.learning_starts=30", "dqn.iteration_steps=10",
-        "run.total_agent_steps=1080", "run.tensorboard=false"]  # fmt: skip
+TINY = [
+    "env.params.num_agents=9",
+    "env.params.image_size=24",
+    "env.params.max_steps=30",
+    "dqn.episode_steps=30",
+    "dqn.learning_starts=30",
+    "dqn.iteration_steps=10",
+    "run.total_agent_steps=1080",
+    "run.tensorboard=false",
+]
 
 
 def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
@@ -16,9 +23,14 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     outcome = reproduce("roundtrip", "lambda", req)
     lam = outcome.report
     assert [r.thesis for r in outcome.rows] == ["74", "81", "69", "0.5"]
-    for name in ("curves.png", "arrivals.png", "lambda.csv", "chapter5_lambda.md",
-                 "reconstruction_lambda0.5_episode_000.png",
-                 "reconstruction_lambda0.5_episode_003.png"):  # fmt: skip
+    for name in (
+        "curves.png",
+        "arrivals.png",
+        "lambda.csv",
+        "chapter5_lambda.md",
+        "reconstruction_lambda0.5_episode_000.png",
+        "reconstruction_lambda0.5_episode_003.png",
+    ):
         assert (lam / name).stat().st_size > 0, name
     md = (lam / "chapter5_lambda.md").read_text()
     assert "| 0.5 | 1 |" in md and "| 81 |" in md

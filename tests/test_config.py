@@ -50,9 +50,15 @@ def test_bad_configs_fail_with_a_message_naming_the_field(tmp_path, text, messag
 def test_overrides_are_parsed_as_toml_values(tmp_path):
     cfg = load_config(
         write(tmp_path, "[run]\nname = 'x'\n"),
-        ["ppo.lr=1e-3", "ppo.hidden=[32, 32]", "env.params.num_agents=4", "run.name=y",
-         "run.total_agent_steps=2e5", "ppo.norm_adv=false"],
-    )  # fmt: skip
+        [
+            "ppo.lr=1e-3",
+            "ppo.hidden=[32, 32]",
+            "env.params.num_agents=4",
+            "run.name=y",
+            "run.total_agent_steps=2e5",
+            "ppo.norm_adv=false",
+        ],
+    )
     assert cfg.ppo.lr == 1e-3 and cfg.ppo.hidden == [32, 32] and cfg.ppo.norm_adv is False
     assert cfg.env.params == {"num_agents": 4} and cfg.run.name == "y"
     assert cfg.run.total_agent_steps == 200_000 and isinstance(cfg.run.total_agent_steps, int)
@@ -96,10 +102,12 @@ def test_workers_default_to_the_cores_the_process_may_use_and_the_header_says_so
     import subprocess
     import sys
 
-    code = ("import os; os.sched_setaffinity(0, {min(os.sched_getaffinity(0))}); "
-            "from swarmdrl.experiments.config import load_config; "
-            "from swarmdrl.thesis.base import Request; from swarmdrl.thesis.registry import machine; "
-            "print(load_config('reach_ppo').run.workers, Request().workers); print(machine())")  # fmt: skip
+    code = (
+        "import os; os.sched_setaffinity(0, {min(os.sched_getaffinity(0))}); "
+        "from swarmdrl.experiments.config import load_config; "
+        "from swarmdrl.thesis.base import Request; from swarmdrl.thesis.registry import machine; "
+        "print(load_config('reach_ppo').run.workers, Request().workers); print(machine())"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     workers, header = out.stdout.splitlines()
     assert workers == "1 1"  # as under `taskset -c 0`

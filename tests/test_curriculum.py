@@ -78,8 +78,10 @@ def run(wrapper, steps):
         _, reward, _, _, info = wrapper.step(actions)
         if "_episode" in info:
             for e in np.flatnonzero(info["_episode"]):
-                episodes.append({k: v[e] for k, v in info["episode_metrics"].items()}
-                                | {"step_reward": reward[e, 0], "at": wrapper.progress.agent_steps})  # fmt: skip
+                episodes.append(
+                    {k: v[e] for k, v in info["episode_metrics"].items()}
+                    | {"step_reward": reward[e, 0], "at": wrapper.progress.agent_steps}
+                )
     return episodes
 
 
@@ -176,8 +178,14 @@ def test_curriculum_config_is_validated():
     from swarmdrl.validation import ConfigError
 
     with pytest.raises(ConfigError, match=r"curriculum.lessons\[1\]: unknown key 'wall_hieght'"):
-        load_config("walljump_ch3", ["curriculum.lessons=[{wall_height=1.0},{wall_hieght=2.0}]",
-                                     "curriculum.teacher=\"random\"", "curriculum.target=-1"])  # fmt: skip
+        load_config(
+            "walljump_ch3",
+            [
+                "curriculum.lessons=[{wall_height=1.0},{wall_hieght=2.0}]",
+                'curriculum.teacher="random"',
+                "curriculum.target=-1",
+            ],
+        )
     with pytest.raises(ConfigError, match="curriculum.teacher: got 'smart'"):
         load_config("walljump_ch3", ['curriculum.teacher="smart"'])
     with pytest.raises(ConfigError, match="manual_steps"):

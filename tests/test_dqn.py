@@ -103,8 +103,13 @@ def test_acting_never_runs_the_decoder():
 
 def test_one_update_of_each_variant_on_camera_observations():
     env = make("roundtrip", num_envs=1, seed=0, image_size=32, num_agents=4)
-    variants = ({}, {"double": True}, {"dueling": True}, {"prioritized": True},
-                {"precision": "bfloat16", "channels_last": True})  # fmt: skip
+    variants = (
+        {},
+        {"double": True},
+        {"dueling": True},
+        {"prioritized": True},
+        {"precision": "bfloat16", "channels_last": True},
+    )
     for kw in variants:
         cfg = DQNConfig(learning_starts=2, iteration_steps=4, batch_size=8, recon_lambda=0.5, **kw)
         agent = DQN(env, cfg)
@@ -164,15 +169,32 @@ def test_resume_from_a_state_dict_continues_exactly():
 @pytest.mark.parametrize("precision", ["float32", "bfloat16"])
 def test_dqn_learns_the_reach_task_in_seconds(tmp_path, precision):
     torch.set_num_threads(1)
-    cfg = config_from_dict({
-        "run": {"name": "dqn-reach", "out_dir": str(tmp_path), "total_agent_steps": 60_000,
-                "tensorboard": False},
-        "env": {"name": "reach-v0", "num_envs": 8, "params": {"num_agents": 4}},
-        "dqn": {"lr": 1e-3, "gamma": 0.9, "buffer_size": 20_000, "batch_size": 128,
-                "learning_starts": 100, "target_update": 100, "episode_steps": 50,
-                "explore_episodes": 0, "decay_episodes": 20, "eps_end": 0.05,
-                "iteration_steps": 50, "hidden": [64, 64], "precision": precision},
-    })  # fmt: skip
+    cfg = config_from_dict(
+        {
+            "run": {
+                "name": "dqn-reach",
+                "out_dir": str(tmp_path),
+                "total_agent_steps": 60_000,
+                "tensorboard": False,
+            },
+            "env": {"name": "reach-v0", "num_envs": 8, "params": {"num_agents": 4}},
+            "dqn": {
+                "lr": 1e-3,
+                "gamma": 0.9,
+                "buffer_size": 20_000,
+                "batch_size": 128,
+                "learning_starts": 100,
+                "target_update": 100,
+                "episode_steps": 50,
+                "explore_episodes": 0,
+                "decay_episodes": 20,
+                "eps_end": 0.05,
+                "iteration_steps": 50,
+                "hidden": [64, 64],
+                "precision": precision,
+            },
+        }
+    )
     summary = train(cfg, progress=False)
     assert summary["final"]["arrivals"] >= 3.5  # of 4; random actions reach about 1
     run = Path(summary["run_dir"])

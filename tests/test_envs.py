@@ -9,8 +9,14 @@ from swarmdrl.validation import ConfigError
 
 @pytest.mark.parametrize("num_envs,num_agents", [(1, 1), (3, 2), (8, 16)])
 def test_reach_follows_batched_protocol(num_envs, num_agents):
-    env = make("reach-v0", num_envs=num_envs, seed=0, num_agents=num_agents,
-               neighbours=min(2, num_agents - 1), max_steps=20)  # fmt: skip
+    env = make(
+        "reach-v0",
+        num_envs=num_envs,
+        seed=0,
+        num_agents=num_agents,
+        neighbours=min(2, num_agents - 1),
+        max_steps=20,
+    )
     check_batched_env(env, steps=100)
 
 
@@ -32,8 +38,9 @@ def test_gymnasium_episode_returns_match_gymnasium():
             _, _, _, _, info = env.step(env.sample_actions(rng))
             if "_episode" in info:
                 done = info["_episode"]
-                np.testing.assert_array_equal(info["episode_metrics"]["reward"][done],
-                                              info["episode_metrics"]["length"][done])  # fmt: skip
+                np.testing.assert_array_equal(
+                    info["episode_metrics"]["reward"][done], info["episode_metrics"]["length"][done]
+                )
                 seen += done.sum()
         assert seen > 10
 
@@ -150,13 +157,23 @@ class UnevenEnv(BatchedEnv):
         done = self.t >= np.arange(self.num_envs) * 5 + 1
         info = {}
         if done.any():
-            info = {"_episode": done, "final_obs": np.zeros((self.num_envs, 1, 1), np.float32),
-                    "episode_metrics": {"reward": np.arange(self.num_envs, dtype=float),
-                                "length": self.t.copy()}}  # fmt: skip
+            info = {
+                "_episode": done,
+                "final_obs": np.zeros((self.num_envs, 1, 1), np.float32),
+                "episode_metrics": {
+                    "reward": np.arange(self.num_envs, dtype=float),
+                    "length": self.t.copy(),
+                },
+            }
             self.t[done] = 0
         zeros = np.zeros((self.num_envs, 1), bool)
-        return (np.zeros((self.num_envs, 1, 1), np.float32), np.zeros((self.num_envs, 1), np.float32),
-                zeros, done[:, None].copy(), info)  # fmt: skip
+        return (
+            np.zeros((self.num_envs, 1, 1), np.float32),
+            np.zeros((self.num_envs, 1), np.float32),
+            zeros,
+            done[:, None].copy(),
+            info,
+        )
 
 
 def test_evaluation_takes_episodes_round_by_round_not_the_shortest_first():

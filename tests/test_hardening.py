@@ -83,9 +83,14 @@ def test_a_malicious_checkpoint_runs_no_code(trained, tmp_path, capsys, command)
     argv = {
         "eval": ["eval", run, "--episodes", 1],
         "render": ["render", "reach", "--policy", run, "--out", tmp_path / "c.gif"],
-        "resume": ["train", "reach_ppo", *sets(*SMALL, f'run.out_dir="{tmp_path / "out"}"'),
-                   "--resume", "--no-progress"],
-    }[command]  # fmt: skip
+        "resume": [
+            "train",
+            "reach_ppo",
+            *sets(*SMALL, f'run.out_dir="{tmp_path / "out"}"'),
+            "--resume",
+            "--no-progress",
+        ],
+    }[command]
     code, err = cli(capsys, *argv)
     assert code == 2 and "not a readable swarmdrl checkpoint" in err and "weights-only" in err
     assert str(run) in err
@@ -95,8 +100,13 @@ def test_a_malicious_checkpoint_runs_no_code(trained, tmp_path, capsys, command)
 def test_checkpoints_load_weights_only_and_round_trip_numpy_state(tmp_path):
     import numpy as np
 
-    state = {"a": np.arange(6, dtype=np.uint32).reshape(2, 3), "rng": np.random.get_state(),  # noqa: NPY002
-             "x": np.float32(1.5), "t": torch.ones(2), "nested": [(1, None, "s")]}  # fmt: skip
+    state = {
+        "a": np.arange(6, dtype=np.uint32).reshape(2, 3),
+        "rng": np.random.get_state(),  # noqa: NPY002
+        "x": np.float32(1.5),
+        "t": torch.ones(2),
+        "nested": [(1, None, "s")],
+    }
     save_checkpoint(tmp_path / "c.pt", state)
     torch.load(tmp_path / "c.pt", weights_only=True)  # loadable by torch itself, weights only
     back = load_checkpoint(tmp_path / "c.pt")
@@ -214,8 +224,9 @@ def test_bad_values_fail_at_once_naming_the_field(tmp_path, capsys, override, me
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="this torch has CUDA")
 def test_cuda_on_a_cpu_torch_is_refused(tmp_path, capsys):
-    code, err = cli(capsys, "train", "reach_ppo", "--device", "cuda",
-                    *sets(f'run.out_dir="{tmp_path}"'))  # fmt: skip
+    code, err = cli(
+        capsys, "train", "reach_ppo", "--device", "cuda", *sets(f'run.out_dir="{tmp_path}"')
+    )
     assert code == 2 and "run.device: got 'cuda'" in err and "allowed here: 'cpu'" in err
 
 
@@ -232,8 +243,11 @@ def test_bad_config_files_are_named(tmp_path, capsys, content, message):
     path = tmp_path / "bad.toml"
     path.write_bytes(content)
     code, err = cli(capsys, "train", path)
-    assert code == 2 and message in err and (message == "both [ppo] and [dqn] tables" or
-                                             str(path) in err), err  # fmt: skip
+    assert (
+        code == 2
+        and message in err
+        and (message == "both [ppo] and [dqn] tables" or str(path) in err)
+    ), err
 
 
 def test_resume_and_overwrite_together_are_refused(capsys):
@@ -252,8 +266,9 @@ def test_a_read_only_folder_is_named(tmp_path, capsys, monkeypatch):
         raise PermissionError(errno.EACCES, "Permission denied", str(dir))
 
     monkeypatch.setattr(swarm_io.tempfile, "mkstemp", refuse)
-    code, err = cli(capsys, "train", "reach_ppo", *sets(*SMALL, f'run.out_dir="{tmp_path}"'),
-                    "--no-progress")  # fmt: skip
+    code, err = cli(
+        capsys, "train", "reach_ppo", *sets(*SMALL, f'run.out_dir="{tmp_path}"'), "--no-progress"
+    )
     assert code == 2 and "permission denied" in err and str(tmp_path) in err
 
 
@@ -327,9 +342,13 @@ def test_set_state_refuses_a_foreign_state():
 # -- resume keeps its promise --------------------------------------------------------------
 @pytest.mark.parametrize(
     "change,key",
-    [("ppo.lr=0.01", "ppo.lr"), ("env.num_envs=1", "env.num_envs"),
-     ("ppo.hidden=[32]", "ppo.hidden"), ("env.params.speed=2.0", "env.params")],
-)  # fmt: skip
+    [
+        ("ppo.lr=0.01", "ppo.lr"),
+        ("env.num_envs=1", "env.num_envs"),
+        ("ppo.hidden=[32]", "ppo.hidden"),
+        ("env.params.speed=2.0", "env.params"),
+    ],
+)
 def test_resume_refuses_a_changed_config_listing_the_keys(tmp_path, trained, change, key):
     run = copy_run(trained, tmp_path / "reach-ppo" / "seed_0")
     (run / "summary.json").unlink()

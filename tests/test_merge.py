@@ -23,9 +23,13 @@ def idle(env):
 @pytest.mark.parametrize("backend", ["fast", "highway"])
 @pytest.mark.parametrize(
     "params",
-    [{"obs": "kinematic"}, {"obs": "ttc", "safety": 3.0}, {"task": "hard", "obs": "ttc"},
-     {"task": "hard", "obs": "ttc", "safety": 3.0, "safety_undecided": "current"}],
-)  # fmt: skip
+    [
+        {"obs": "kinematic"},
+        {"obs": "ttc", "safety": 3.0},
+        {"task": "hard", "obs": "ttc"},
+        {"task": "hard", "obs": "ttc", "safety": 3.0, "safety_undecided": "current"},
+    ],
+)
 def test_merge_follows_the_batched_protocol(params, backend):
     env = make("merge", num_envs=2, seed=0, backend=backend, **params)
     n = 8 if params.get("task") == "hard" else 4
@@ -58,9 +62,15 @@ def test_same_seed_same_episodes():
 
 def test_each_av_crashes_arrives_or_misses_the_exit_on_its_own():
     env = make("merge", num_envs=1, seed=0, backend="highway", num_agents=3, num_evs=0)
-    env.place(0, [Placement(("d", "e", 2), 20.0, 25.0),  # on the exit lane: arrives
-                  Placement(("b", "c", 2), 40.0, 25.0),  # merge lane, 36 m from its end
-                  Placement(("c", "d", 0), 100.0, 25.0)], [])  # fmt: skip
+    env.place(
+        0,
+        [
+            Placement(("d", "e", 2), 20.0, 25.0),  # on the exit lane: arrives
+            Placement(("b", "c", 2), 40.0, 25.0),  # merge lane, 36 m from its end
+            Placement(("c", "d", 0), 100.0, 25.0),
+        ],
+        [],
+    )
     sim = env.sim.sims[0]
     ret, ended, episode = np.zeros(3), {}, None
     for t in range(30):
@@ -89,9 +99,14 @@ def test_each_av_crashes_arrives_or_misses_the_exit_on_its_own():
 
 def test_environmental_vehicles_stay_on_the_highway_or_take_the_off_ramp_as_routed():
     env = make("merge", num_envs=1, seed=0, backend="highway", num_agents=1, num_evs=2)
-    env.place(0, [Placement(("a", "b", 0), 0.0, 20.0)],
-              [Placement(("c", "d", 0), 20.0, 25.0, exits=True),
-               Placement(("c", "d", 1), 60.0, 25.0, exits=False)])  # fmt: skip
+    env.place(
+        0,
+        [Placement(("a", "b", 0), 0.0, 20.0)],
+        [
+            Placement(("c", "d", 0), 20.0, 25.0, exits=True),
+            Placement(("c", "d", 1), 60.0, 25.0, exits=False),
+        ],
+    )
     sim = env.sim.sims[0]
     leaver, stayer = sim.road.vehicles[1:]
     roads = {id(leaver): set(), id(stayer): set()}
@@ -112,9 +127,14 @@ def test_a_stopped_car_gets_around_the_obstacles_where_highway_env_idm_dead_lock
         )
         # the AV far behind; two cars stopped at IDM's jam distance behind the hard task's
         # obstacle (x = 380, main lane 0) and the merge lane's end (x = 310)
-        env.place(0, [Placement(("a", "b", 0), 0.0, 20.0)],
-                  [Placement(("c", "d", 0), 380.0 - 310.0 - 10.0, 0.0),
-                   Placement(("b", "c", 2), 80.0 - 10.0, 0.0)])  # fmt: skip
+        env.place(
+            0,
+            [Placement(("a", "b", 0), 0.0, 20.0)],
+            [
+                Placement(("c", "d", 0), 380.0 - 310.0 - 10.0, 0.0),
+                Placement(("b", "c", 2), 80.0 - 10.0, 0.0),
+            ],
+        )
         cars = env.sim.sims[0].road.vehicles[1:]
         for _ in range(12):
             env.step(idle(env))
@@ -150,8 +170,24 @@ def test_ttc_observation_sees_the_static_obstacle_and_the_safety_check_avoids_it
 
 
 def test_bench_merge_command_prints_json(capsys):
-    assert main(["bench", "merge", "--envs", "1", "--steps", "3", "--json",
-                 "--set", 'obs="ttc"', "--set", "safety=3.0"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "bench",
+                "merge",
+                "--envs",
+                "1",
+                "--steps",
+                "3",
+                "--json",
+                "--set",
+                'obs="ttc"',
+                "--set",
+                "safety=3.0",
+            ]
+        )
+        == 0
+    )
     result = json.loads(capsys.readouterr().out)
     assert result["env"] == "merge-v0" and result["env_steps_per_s"] > 0
     assert result["params"] == {"obs": "ttc", "safety": 3.0}
@@ -176,8 +212,15 @@ def test_bad_parameters_name_the_field():
 @pytest.mark.parametrize("reading", ["scaled", "faster", "rose"])
 def test_speed_reward_readings(reading):
     """Table 4.2's r_s under each reading: one AV alone at 20 m/s on the main road."""
-    env = make("merge", num_envs=1, seed=0, num_agents=1, num_evs=0, speed_reward=reading,
-               lane_change_reward=0.0)  # fmt: skip
+    env = make(
+        "merge",
+        num_envs=1,
+        seed=0,
+        num_agents=1,
+        num_evs=0,
+        speed_reward=reading,
+        lane_change_reward=0.0,
+    )
     env.place(0, [Placement(("a", "b", 0), 20.0, 20.0)], [])
     rewards = [float(env.step(np.full((1, 1, 1), a))[1][0, 0]) for a in (IDLE, FASTER, IDLE)]
     # idle at 20 m/s; faster (speed rises towards 25 m/s); idle again (holds 25 m/s)

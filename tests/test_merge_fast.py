@@ -14,8 +14,12 @@ TOL = np.array([0.05, 0.01, 0.05])  # m, rad, m/s per frame (issue 11)
 
 
 def highway_sim(obstacle_x=None, n_av=1, n_ev=0):
-    config = {"controlled_vehicles": n_av, "ev_count": n_ev, "obstacle_x": obstacle_x,
-              "observation": {"type": "Kinematics"}}  # fmt: skip
+    config = {
+        "controlled_vehicles": n_av,
+        "ev_count": n_ev,
+        "obstacle_x": obstacle_x,
+        "observation": {"type": "Kinematics"},
+    }
     sim = MultiAgentMerge(config=config)
     sim.reset(seed=0)
     return sim
@@ -38,15 +42,22 @@ def run_both(sim, actions):
             sim._retire()
             ev = fm.advance(np.asarray(act)[None] if frame == 0 else None, frames=1)[0]
             events[0].update({(t, i): e for i, e in sim.events.items()})
-            events[1].update({(t, int(k)): ("", "crashed", "arrived", "missed")[ev[k]]
-                              for k in np.flatnonzero(ev[: fm.n_av])})  # fmt: skip
+            events[1].update(
+                {
+                    (t, int(k)): ("", "crashed", "arrived", "missed")[ev[k]]
+                    for k in np.flatnonzero(ev[: fm.n_av])
+                }
+            )
             on_road = {id(v) for v in sim.road.vehicles}
             for k, v in enumerate(rows):
                 assert (id(v) in on_road) == bool(fm.i[0, k, F.PRESENT]), (t, frame, k)
                 if id(v) in on_road:
                     f = fm.f[0, k]
-                    d = [np.hypot(*(v.position - f[[F.X, F.Y]])), abs(v.heading - f[F.HEADING]),
-                         abs(v.speed - f[F.SPEED])]  # fmt: skip
+                    d = [
+                        np.hypot(*(v.position - f[[F.X, F.Y]])),
+                        abs(v.heading - f[F.HEADING]),
+                        abs(v.speed - f[F.SPEED]),
+                    ]
                     worst = np.maximum(worst, d)
                     assert (np.array(d) < TOL).all(), (t, frame, k, d)
     return worst, events
@@ -64,8 +75,12 @@ def test_road_table_is_highway_envs_network():
             assert F._local(row, x, y) == pytest.approx(lane.local_coordinates(np.array([x, y])))
             assert F._lane_heading(row, s) == pytest.approx(lane.heading_at(s))
     rng = np.random.default_rng(0)
-    for x, y, h in zip(rng.uniform(-10, 770, 300), rng.uniform(-3, 17, 300),
-                       rng.uniform(-0.3, 0.3, 300), strict=True):  # fmt: skip
+    for x, y, h in zip(
+        rng.uniform(-10, 770, 300),
+        rng.uniform(-3, 17, 300),
+        rng.uniform(-0.3, 0.3, 300),
+        strict=True,
+    ):
         assert F.LANE_INDEX[F._closest_lane(x, y, h)] == net.get_closest_lane_index(
             np.array([x, y]), h
         )
@@ -73,8 +88,10 @@ def test_road_table_is_highway_envs_network():
 
 @pytest.mark.parametrize("task", ["simple", "hard"])
 def test_same_seed_same_scenes_on_both_backends(task):
-    scenes = [make("merge", num_envs=3, seed=5, task=task, backend=b).sim.scene()
-              for b in ("highway", "fast")]  # fmt: skip
+    scenes = [
+        make("merge", num_envs=3, seed=5, task=task, backend=b).sim.scene()
+        for b in ("highway", "fast")
+    ]
     for key in ("x", "y", "vx", "present", "lane", "target_speed"):
         np.testing.assert_allclose(getattr(scenes[0], key), getattr(scenes[1], key), atol=1e-12)
 
@@ -104,8 +121,10 @@ def test_single_av_lane_change_is_highway_envs():
 
 
 def test_merge_from_the_on_ramp_is_highway_envs():
-    sim = scene_sim([Placement(("a", "b", 0), 100.0, 25.0), Placement(("a", "b", 1), 120.0, 22.0)],
-                    [Placement(("j", "k", 0), 100.0, 22.0), Placement(("j", "k", 0), 70.0, 24.0)])  # fmt: skip
+    sim = scene_sim(
+        [Placement(("a", "b", 0), 100.0, 25.0), Placement(("a", "b", 1), 120.0, 22.0)],
+        [Placement(("j", "k", 0), 100.0, 22.0), Placement(("j", "k", 0), 70.0, 24.0)],
+    )
     cars = sim.road.vehicles[2:]
     # the second car merges at once; the first slows on the merge lane and goes last
     run_both(sim, [[IDLE, IDLE]] * 6 + [[RIGHT, SLOWER]] * 2 + [[IDLE, IDLE]] * 6)
@@ -129,9 +148,14 @@ def test_braking_behind_the_obstacle_is_highway_envs():
 
 def test_av_crash_is_highway_envs():
     # an AV on the merge lane, 36 m before its end, and two AVs side by side that collide
-    sim = scene_sim([Placement(("b", "c", 2), 40.0, 25.0), Placement(("a", "b", 0), 100.0, 25.0),
-                     Placement(("a", "b", 1), 100.0, 25.0)],
-                    [Placement(("a", "b", 0), 30.0, 24.0)])  # fmt: skip
+    sim = scene_sim(
+        [
+            Placement(("b", "c", 2), 40.0, 25.0),
+            Placement(("a", "b", 0), 100.0, 25.0),
+            Placement(("a", "b", 1), 100.0, 25.0),
+        ],
+        [Placement(("a", "b", 0), 30.0, 24.0)],
+    )
     _, (hw, fast) = run_both(sim, [[IDLE, RIGHT, IDLE]] + [[IDLE, IDLE, IDLE]] * 10)
     assert hw == fast and list(hw.values()).count("crashed") == 3
 
@@ -144,8 +168,7 @@ def test_random_hard_scenes_under_random_actions_are_highway_envs(seed):
 
 
 @pytest.mark.parametrize(
-    "params",
-    [{"obs": "kinematic"}, {"obs": "ttc", "safety": 3.0}, {"task": "hard", "obs": "ttc"}],
+    "params", [{"obs": "kinematic"}, {"obs": "ttc", "safety": 3.0}, {"task": "hard", "obs": "ttc"}]
 )
 def test_fast_backend_follows_the_batched_protocol(params):
     check_batched_env(make("merge", num_envs=3, seed=0, backend="fast", **params), steps=60)
@@ -158,9 +181,12 @@ def test_fast_backend_passes_the_parallel_api_test():
 
 @pytest.mark.parametrize(
     "params",
-    [{"obs": "ttc", "safety": 3.0}, {"task": "hard"},
-     {"initial_speeds": [25.0, 30.0], "ev_target_speeds": [29.0, 31.5]}],
-)  # fmt: skip
+    [
+        {"obs": "ttc", "safety": 3.0},
+        {"task": "hard"},
+        {"initial_speeds": [25.0, 30.0], "ev_target_speeds": [29.0, 31.5]},
+    ],
+)
 def test_both_backends_give_the_same_episodes(params):
     envs = [make("merge", num_envs=2, seed=3, backend=b, **params) for b in ("highway", "fast")]
     rng = np.random.default_rng(0)

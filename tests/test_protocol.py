@@ -84,8 +84,11 @@ class SilentReplacer(BatchedWrapper):
 
     def step(self, actions):
         obs, rew, term, trunc, info = self.env.step(np.ones_like(actions))
-        info = {**info, "executed_action": np.ones_like(actions),
-                "action_replaced": np.zeros(actions.shape[:2], bool)}  # fmt: skip
+        info = {
+            **info,
+            "executed_action": np.ones_like(actions),
+            "action_replaced": np.zeros(actions.shape[:2], bool),
+        }
         return obs, rew, term, trunc, info
 
 
@@ -125,8 +128,9 @@ def test_a_curriculum_runs_on_the_dict_observations_of_roundtrip():
             assert set(info["episode_metrics"]["lesson"].tolist()) <= {0, 1}
     assert ended == 2 and obs["image"].shape == (2, 3, 6, 16, 16)
     one = make("roundtrip", num_envs=1, seed=0, **SMALL["roundtrip-v0"])
-    parallel_api_test(PettingZooEnv(CurriculumWrapper(one, STACL(2, 1, seed=0), [{}, {}])),
-                      num_cycles=25)  # fmt: skip
+    parallel_api_test(
+        PettingZooEnv(CurriculumWrapper(one, STACL(2, 1, seed=0), [{}, {}])), num_cycles=25
+    )
 
 
 # -- PettingZoo adapter parts for vectorised trainers -----------------------------------------
@@ -146,8 +150,9 @@ def test_keep_departed_zeroes_agents_that_left_until_the_episode_ends():
 
 
 def test_discrete_actions_flatten_the_branches_first_branch_slowest():
-    pz = make_pettingzoo("walljump", num_agents=2, arrivals_to_finish=1, max_steps=20,
-                         discrete_actions=True)  # fmt: skip
+    pz = make_pettingzoo(
+        "walljump", num_agents=2, arrivals_to_finish=1, max_steps=20, discrete_actions=True
+    )
     assert pz.action_space("agent_0").n == 3 * 3 * 3 * 2
     parallel_api_test(pz, num_cycles=30)
     assert tuple(pz._branches(np.int64(2 * 18 + 1 * 6 + 1 * 2 + 1))) == (2, 1, 1, 1)

@@ -46,8 +46,21 @@ def test_ray_trials_give_the_numbers_of_local_processes(tmp_path, local_ray, cap
     sets = [*SMALL, "run.tensorboard=false", "run.seeds=2"]
     run_seeds(small_cfg(tmp_path / "process", *sets), progress=False)
     args = [x for a in [*sets, f'run.out_dir="{tmp_path / "ray"}"'] for x in ("--set", a)]
-    assert main(["train", "reach_ppo", *args, "--executor", "ray", "--cpus-per-trial", "1",
-                 "--no-progress"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "train",
+                "reach_ppo",
+                *args,
+                "--executor",
+                "ray",
+                "--cpus-per-trial",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     assert "report:" in capsys.readouterr().out
     for seed in (0, 1):
         a, b = (tmp_path / ex / "reach-ppo" / f"seed_{seed}" for ex in ("process", "ray"))
@@ -74,8 +87,13 @@ def record_pid(learner, run_dir: Path, episodes) -> None:
 
 
 def test_a_killed_ray_trial_resumes_from_its_checkpoint(tmp_path, local_ray):
-    cfg = small_cfg(tmp_path / "a", "env.num_envs=16", "run.total_agent_steps=40000",
-                    "run.checkpoint_every=3", "run.tensorboard=false")  # fmt: skip
+    cfg = small_cfg(
+        tmp_path / "a",
+        "env.num_envs=16",
+        "run.total_agent_steps=40000",
+        "run.checkpoint_every=3",
+        "run.tensorboard=false",
+    )
     run = tmp_path / "a" / "reach-ppo" / "seed_0"
     killed: list[int] = []
 
@@ -96,16 +114,24 @@ def test_a_killed_ray_trial_resumes_from_its_checkpoint(tmp_path, local_ray):
 
     killer = threading.Thread(target=kill_past_checkpoint)
     killer.start()
-    job = SeedJob(cfg, resume=False, overwrite=False, position=0, progress=False,
-                  callback=record_pid)  # fmt: skip
+    job = SeedJob(
+        cfg, resume=False, overwrite=False, position=0, progress=False, callback=record_pid
+    )
     [summary] = RayExecutor(max_failures=1).map(run_job, [job])
     killer.join()
     assert killed and 0 < killed[0] < 40_000, "the trial finished before it was killed"
     assert len((run / "pids").read_text().split()) == 2  # a second worker finished it
     assert summary["agent_steps"] >= 40_000
-    uninterrupted = train(small_cfg(tmp_path / "b", "env.num_envs=16",
-                                    "run.total_agent_steps=40000", "run.checkpoint_every=3",
-                                    "run.tensorboard=false"), progress=False)  # fmt: skip
+    uninterrupted = train(
+        small_cfg(
+            tmp_path / "b",
+            "env.num_envs=16",
+            "run.total_agent_steps=40000",
+            "run.checkpoint_every=3",
+            "run.tensorboard=false",
+        ),
+        progress=False,
+    )
     b = Path(uninterrupted["run_dir"])
     assert (run / "episodes.csv").read_bytes() == (b / "episodes.csv").read_bytes()
     assert comparable(run) == comparable(b)

@@ -15,8 +15,9 @@ ABSOLUTE = re.compile(r"""(?:^|["'=(, ])(/[A-Za-z][\w.+-]*/[\w.+-]+)""", re.M)
 
 def committed_files() -> list[Path]:
     try:
-        out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
-                             check=True).stdout  # fmt: skip
+        out = subprocess.run(
+            ["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout
     except (OSError, subprocess.CalledProcessError):
         pytest.skip("not a git checkout")
     return [ROOT / f for f in out.splitlines()]

@@ -71,8 +71,7 @@ def test_a_nearer_object_occludes_a_farther_one():
 
 def test_a_robots_led_shows_its_colour_at_the_right_height():
     # the robot ahead heads for yellow, so its LED is blue; the LED band is 0.5-0.7 m
-    env, obs = scene([[0.0, 0.0], [-3.0, 0.0]], heading=[math.pi, 0.0], dest=[1, 0],
-                     image_size=128)  # fmt: skip
+    env, obs = scene([[0.0, 0.0], [-3.0, 0.0]], heading=[math.pi, 0.0], dest=[1, 0], image_size=128)
     col = frame(obs)[:, 64]
     depth = 2.5  # centre to centre 3 m, minus the radius
     led_rows = range(row_of_height(env, 0.68, depth), row_of_height(env, 0.52, depth) + 1)
@@ -179,8 +178,9 @@ def test_path_distance_goes_round_the_obstacles():
 
 def test_progress_reward_pays_path_distance_gained_and_not_the_next_leg():
     hx, R, g = 20.0, 10.0, 2.0
-    env, _ = scene([[0.0, 0.0]], heading=0.0, dest=1, progress_reward=g,
-                   reward_mode="shaped", max_steps=50)  # fmt: skip
+    env, _ = scene(
+        [[0.0, 0.0]], heading=0.0, dest=1, progress_reward=g, reward_mode="shaped", max_steps=50
+    )
     for _ in range(5):
         step(env, [FORWARD])  # 1 m/s for 0.5 s towards blue
     assert env.ep_terms[0, 0, 4] == pytest.approx(g * 0.5, rel=1e-6)
@@ -312,8 +312,16 @@ def shaped_returns(mode, steps=600, **params):
 
     out = {}
     for name in ("navigator_memory", "turn", "spread_turn", "alternate", "still", "random"):
-        env = make("roundtrip", num_envs=2, seed=0, image_size=32, max_steps=steps,
-                   reward_mode=mode, threads=1, **params)  # fmt: skip
+        env = make(
+            "roundtrip",
+            num_envs=2,
+            seed=0,
+            image_size=32,
+            max_steps=steps,
+            reward_mode=mode,
+            threads=1,
+            **params,
+        )
         obs, _ = env.reset(seed=0)
         policy = POLICIES[name](env)
         for _ in range(steps):

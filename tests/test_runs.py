@@ -79,13 +79,28 @@ def test_a_run_writes_its_results_and_refuses_to_overwrite_them(tmp_path):
 
 
 def test_killed_run_resumes_to_the_same_result_as_an_uninterrupted_one(tmp_path):
-    args = [*SMALL, "env.num_envs=16", "run.total_agent_steps=100000", "run.checkpoint_every=3",
-            "run.tensorboard=false"]  # fmt: skip
+    args = [
+        *SMALL,
+        "env.num_envs=16",
+        "run.total_agent_steps=100000",
+        "run.checkpoint_every=3",
+        "run.tensorboard=false",
+    ]
     sets = [x for a in args for x in ("--set", a)]
 
     def cli(out, *extra):
-        cmd = [sys.executable, "-m", "swarmdrl.cli", "train", "reach_ppo", *sets,
-               "--set", f'run.out_dir="{out}"', "--no-progress", *extra]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "swarmdrl.cli",
+            "train",
+            "reach_ppo",
+            *sets,
+            "--set",
+            f'run.out_dir="{out}"',
+            "--no-progress",
+            *extra,
+        ]
         return cmd
 
     run_a = tmp_path / "a" / "reach-ppo" / "seed_0"
@@ -210,8 +225,12 @@ def test_a_run_crashed_and_resumed_several_times_reproduces_every_file(tmp_path)
     updates = len(rows(run_b / "updates.csv"))
     assert updates > 14
     files = {p.relative_to(run_b).as_posix() for p in run_b.rglob("*") if p.is_file()}
-    assert {p.relative_to(run_a).as_posix() for p in run_a.rglob("*") if p.is_file()
-            if not p.name.startswith("events.")} == {f for f in files if "events." not in f}  # fmt: skip
+    assert {
+        p.relative_to(run_a).as_posix()
+        for p in run_a.rglob("*")
+        if p.is_file()
+        if not p.name.startswith("events.")
+    } == {f for f in files if "events." not in f}
     assert comparable(run_a) == comparable(run_b)  # CSV, summary, config
     # progress.json is a progress view, written at most once a second: only its budget
     pa, pb = (json.loads((r / "progress.json").read_text()) for r in (run_a, run_b))
@@ -264,13 +283,27 @@ def test_a_stop_signal_stops_the_seed_runner_and_nothing_new_starts(tmp_path, si
     """One SIGINT (Ctrl-C) or SIGTERM (`kill PID`) to `swarmdrl train --seeds 3` over two
     worker processes: both running seeds save a checkpoint, the third never starts, no
     worker outlives the driver, and the printed command resumes."""
-    args = [*SMALL, "env.num_envs=8", "run.total_agent_steps=16000", "run.checkpoint_every=3",
-            "run.tensorboard=false", "run.workers=2", f'run.out_dir="{tmp_path}"']  # fmt: skip
-    argv = ["train", "reach_ppo", *[x for a in args for x in ("--set", a)], "--seeds", "3",
-            "--no-progress"]  # fmt: skip
+    args = [
+        *SMALL,
+        "env.num_envs=8",
+        "run.total_agent_steps=16000",
+        "run.checkpoint_every=3",
+        "run.tensorboard=false",
+        "run.workers=2",
+        f'run.out_dir="{tmp_path}"',
+    ]
+    argv = [
+        "train",
+        "reach_ppo",
+        *[x for a in args for x in ("--set", a)],
+        "--seeds",
+        "3",
+        "--no-progress",
+    ]
     cmd = [sys.executable, "-m", "swarmdrl.cli"]
-    proc = subprocess.Popen([*cmd, *argv], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [*cmd, *argv], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     runs = [tmp_path / "reach-ppo" / f"seed_{s}" for s in range(3)]
 
     def both_past_a_checkpoint():
@@ -308,10 +341,23 @@ def test_a_run_started_in_the_background_stops_cleanly_on_a_signal(tmp_path, how
     """`cmd &` in a script (or under nohup) inherits SIGINT ignored: the run must not take
     itself for a worker. `kill PID` / `kill -INT PID` stop it with a checkpoint, the
     resume hint, and exit code 130."""
-    args = [*SMALL, "run.total_agent_steps=200000", "run.tensorboard=false",
-            f'run.out_dir="{tmp_path}"']  # fmt: skip
-    cmd = shlex.join([sys.executable, "-m", "swarmdrl.cli", "train", "reach_ppo",
-                      *[x for a in args for x in ("--set", a)], "--no-progress"])  # fmt: skip
+    args = [
+        *SMALL,
+        "run.total_agent_steps=200000",
+        "run.tensorboard=false",
+        f'run.out_dir="{tmp_path}"',
+    ]
+    cmd = shlex.join(
+        [
+            sys.executable,
+            "-m",
+            "swarmdrl.cli",
+            "train",
+            "reach_ppo",
+            *[x for a in args for x in ("--set", a)],
+            "--no-progress",
+        ]
+    )
     log = tmp_path / "log.txt"
     prefix = "nohup " if how == "nohup" else ""
     script = f"{prefix}{cmd} > {log} 2>&1 & echo $!; wait $!; echo rc=$? >> {log}"

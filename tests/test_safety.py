@@ -4,13 +4,7 @@ import numpy as np
 import pytest
 
 from swarmdrl.envs.merge.safety import SafetyResult, safety_check
-from swarmdrl.envs.merge.ttc import (
-    MotionModel,
-    Traffic,
-    option_ttc,
-    ttc,
-    ttc_one_hot,
-)
+from swarmdrl.envs.merge.ttc import MotionModel, Traffic, option_ttc, ttc, ttc_one_hot
 
 LEFT, IDLE, RIGHT, FASTER, SLOWER = range(5)
 ACTIONS = np.array([[1, 0], [1, 1], [1, 2], [2, 1], [0, 1]])  # (speed, lane) option
@@ -20,8 +14,9 @@ MODEL = MotionModel()  # accel 3, decel 5 m/s^2, change time 1 s
 def traffic(rows):
     """One scene from rows (x m, v m/s, lane, length m); the first rows are the AVs."""
     a = np.array(rows, float)[None]
-    return Traffic(a[..., 0], a[..., 1], a[..., 2].astype(int), a[..., 3],
-                   np.ones(a.shape[:2], bool))  # fmt: skip
+    return Traffic(
+        a[..., 0], a[..., 1], a[..., 2].astype(int), a[..., 3], np.ones(a.shape[:2], bool)
+    )
 
 
 def options(lanes_of_avs, speed_sets, ok=None):
@@ -64,13 +59,15 @@ def test_option_ttc_uniform_accelerating_and_decelerating_into_a_stopped_car():
 
 
 def test_option_ttc_equal_speeds_behind_and_adjacent_lanes():
-    scene = traffic([
-        (0, 20, 1, 5),  # ego
-        (30, 20, 1, 5),  # same lane, same speed: never
-        (-45, 30, 1, 5),  # same lane behind, 10 m/s faster, 40 m gap: 4 s
-        (30, 10, 0, 5),  # left lane, 10 m/s slower, 25 m gap: 2.5 s
-        (0, 20, 2, 5),  # right lane, alongside: now
-    ])  # fmt: skip
+    scene = traffic(
+        [
+            (0, 20, 1, 5),  # ego
+            (30, 20, 1, 5),  # same lane, same speed: never
+            (-45, 30, 1, 5),  # same lane behind, 10 m/s faster, 40 m gap: 4 s
+            (30, 10, 0, 5),  # left lane, 10 m/s slower, 25 m gap: 2.5 s
+            (0, 20, 2, 5),  # right lane, alongside: now
+        ]
+    )
     grid = option_ttc(scene, *options([1], [[20, 20, 20]]), model=MODEL)[0, 0, 1]
     assert grid == pytest.approx([2.5, 4.0, 0.0])
 
@@ -99,8 +96,9 @@ def test_option_ttc_touching_or_overlapping_is_a_collision_now_whatever_the_spee
     # touching (bumper to bumper) ahead and behind, and overlapping, in the current lane;
     # the ego's options go slower (opening), keep the speed, faster (closing)
     for other in ((5, 20, 1, 5), (-5, 20, 1, 5), (3, 20, 1, 5), (5, 30, 1, 5), (5, 10, 1, 5)):
-        grid = option_ttc(traffic([(0, 20, 1, 5), other]), *options([1], [[15, 20, 25]]),
-                          model=MODEL)[0, 0]  # fmt: skip
+        grid = option_ttc(
+            traffic([(0, 20, 1, 5), other]), *options([1], [[15, 20, 25]]), model=MODEL
+        )[0, 0]
         assert (grid[:, 1] == 0).all(), other  # current lane
         assert (grid[:, 0] == 0).all() and (grid[:, 2] == 0).all()  # during a lane change
     # equal speeds anywhere: touching is 0 or inf (as x0 + 5 rounds), never float noise
@@ -121,8 +119,15 @@ def test_ttc_one_hot_bins():
 
 def check(scene, actions, lanes_of_avs, speed_sets, ok=None, threshold=3.0):
     n = len(actions)
-    return safety_check(scene, np.array([actions]), np.ones((1, n), bool),
-                        *options(lanes_of_avs, speed_sets, ok), ACTIONS, threshold, MODEL)  # fmt: skip
+    return safety_check(
+        scene,
+        np.array([actions]),
+        np.ones((1, n), bool),
+        *options(lanes_of_avs, speed_sets, ok),
+        ACTIONS,
+        threshold,
+        MODEL,
+    )
 
 
 def test_safety_check_replaces_an_action_into_a_stopped_car_and_keeps_safe_ones():
@@ -167,14 +172,24 @@ def test_safety_check_decides_in_ttc_order_and_broadcasts_targets():
     # 5 m/s faster. AV 0 decides first, ignoring the undecided AV 1, and moves left;
     # AV 1 then sees AV 0 ahead in its lane (2 s) and slows down.
     scene = traffic([(0, 20, 1, 5), (-15, 25, 0, 5), (30, 0, 1, 5)])
-    res = check(scene, [IDLE, IDLE], [1, 0], [[15, 20, 25], [20, 25, 30]],
-                ok=[[True, True, False], [False, True, True]])  # fmt: skip
+    res = check(
+        scene,
+        [IDLE, IDLE],
+        [1, 0],
+        [[15, 20, 25], [20, 25, 30]],
+        ok=[[True, True, False], [False, True, True]],
+    )
     assert res.order[0].tolist() == [0, 1]
     assert res.actions[0].tolist() == [LEFT, SLOWER] and res.replaced.all()
     assert res.ttc_chosen[0].tolist() == pytest.approx([1.25, 2.0])
     # alone, AV 1 had nothing to fear: its replacement comes from AV 0's broadcast
-    alone = check(traffic([(-15, 25, 0, 5), (30, 0, 1, 5)]), [IDLE], [0], [[20, 25, 30]],
-                  ok=[[False, True, True]])  # fmt: skip
+    alone = check(
+        traffic([(-15, 25, 0, 5), (30, 0, 1, 5)]),
+        [IDLE],
+        [0],
+        [[20, 25, 30]],
+        ok=[[False, True, True]],
+    )
     assert not alone.replaced.any()
 
 
@@ -184,9 +199,14 @@ def test_safety_check_sees_undecided_avs_only_when_asked():
     # stands and AV 1, beside it, is left with no safe action (TTC 0: a crash); seeing
     # AV 1 where it is, AV 0 keeps its lane and both are safe.
     scene = traffic([(0, 20, 1, 5), (0, 20, 2, 5)])
-    args = (np.array([[RIGHT, IDLE]]), np.ones((1, 2), bool),
-            *options([1, 2], [[15, 20, 25]] * 2, [[True, True, True], [True, True, False]]),
-            ACTIONS, 3.0, MODEL)  # fmt: skip
+    args = (
+        np.array([[RIGHT, IDLE]]),
+        np.ones((1, 2), bool),
+        *options([1, 2], [[15, 20, 25]] * 2, [[True, True, True], [True, True, False]]),
+        ACTIONS,
+        3.0,
+        MODEL,
+    )
     thesis = safety_check(scene, *args)
     assert thesis.order[0, 0] == 0 and thesis.actions[0].tolist() == [RIGHT, IDLE]
     assert thesis.ttc_executed[0].tolist() == [np.inf, 0.0]
@@ -203,8 +223,9 @@ def reference_option_ttc(traffic, lanes, speeds, lane_ok, visible=None, egos=Non
     B, K = traffic.x.shape
     n = lanes.shape[1]
     egos = np.broadcast_to(np.arange(n), (B, n)) if egos is None else egos
-    xe, ve, le, lane_e = (np.take_along_axis(a, egos, 1)
-                          for a in (traffic.x, traffic.v, traffic.length, traffic.lane))  # fmt: skip
+    xe, ve, le, lane_e = (
+        np.take_along_axis(a, egos, 1) for a in (traffic.x, traffic.v, traffic.length, traffic.lane)
+    )
     t = np.arange(0.0, model.horizon + model.dt / 2, model.dt)  # [T]
     # the ego's displacement beyond keeping its speed, under each speed option, [B, n, S, T]
     dv = speeds - ve[..., None]
@@ -242,8 +263,18 @@ def reference_option_ttc(traffic, lanes, speeds, lane_ok, visible=None, egos=Non
     return np.where(lane_ok[:, :, None, :], out, 0.0)
 
 
-def reference_safety_check(traffic, actions, active, lanes, speeds, lane_ok, action_options,
-                           threshold, model=MODEL, grid=None):  # fmt: skip
+def reference_safety_check(
+    traffic,
+    actions,
+    active,
+    lanes,
+    speeds,
+    lane_ok,
+    action_options,
+    threshold,
+    model=MODEL,
+    grid=None,
+):
     """:func:`safety_check` with a Python loop over the ranks around NumPy."""
     B, N = actions.shape
     rows = np.arange(B)
@@ -261,9 +292,15 @@ def reference_safety_check(traffic, actions, active, lanes, speeds, lane_ok, act
         ego = order[:, rank]
         now = Traffic(traffic.x, v, lane, traffic.length, traffic.present)
         pick = (rows, ego)
-        grid = reference_option_ttc(now, lanes[pick][:, None], speeds[pick][:, None],
-                          lane_ok[pick][:, None], decided[:, None, :], ego[:, None],
-                          model)[:, 0]  # fmt: skip
+        grid = reference_option_ttc(
+            now,
+            lanes[pick][:, None],
+            speeds[pick][:, None],
+            lane_ok[pick][:, None],
+            decided[:, None, :],
+            ego[:, None],
+            model,
+        )[:, 0]
         per_action = np.where(lane_ok[pick][:, opt_l], grid[:, opt_s, opt_l], -np.inf)
         chosen = actions[pick]
         t_chosen = grid[rows, opt_s[chosen], opt_l[chosen]]
@@ -308,8 +345,9 @@ def test_numba_kernels_equal_the_numpy_reference_on_random_scenes(model):
         B, K = scene.x.shape
         N = lanes.shape[1]
         grid = option_ttc(scene, lanes, speeds, ok, model=model)
-        np.testing.assert_array_equal(grid, reference_option_ttc(scene, lanes, speeds, ok,
-                                                                 model=model))  # fmt: skip
+        np.testing.assert_array_equal(
+            grid, reference_option_ttc(scene, lanes, speeds, ok, model=model)
+        )
         assert np.isfinite(grid).any() and np.isinf(grid).any() and (grid == 0).any()
         # a subset of egos, seeing a random subset of vehicles
         egos = np.stack([rng.permutation(N)[:3] for _ in range(B)])
@@ -322,10 +360,10 @@ def test_numba_kernels_equal_the_numpy_reference_on_random_scenes(model):
         actions = rng.integers(0, 5, (B, N))
         active = scene.present[:, :N] & (rng.random((B, N)) < 0.9)
         for threshold in (1.0, 3.0, 9.0):
-            res = safety_check(scene, actions, active, lanes, speeds, ok, ACTIONS, threshold,
-                               model)  # fmt: skip
-            ref = reference_safety_check(scene, actions, active, lanes, speeds, ok, ACTIONS,
-                                         threshold, model)  # fmt: skip
+            res = safety_check(scene, actions, active, lanes, speeds, ok, ACTIONS, threshold, model)
+            ref = reference_safety_check(
+                scene, actions, active, lanes, speeds, ok, ACTIONS, threshold, model
+            )
             for field in ("actions", "replaced", "ttc_chosen", "ttc_executed", "order"):
                 np.testing.assert_array_equal(getattr(res, field), getattr(ref, field), field)
             assert res.replaced.any()

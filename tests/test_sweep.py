@@ -13,15 +13,35 @@ from tests.test_runs import SMALL
 
 
 def test_a_sweep_trains_every_point_over_seeds_and_ranks_them(tmp_path, capsys):
-    sets = [x for a in [*SMALL, "run.total_agent_steps=2000", "run.tensorboard=false"]
-            for x in ("--set", a)]  # fmt: skip
-    argv = ["sweep", "reach_ppo", *sets, "--grid", "ppo.lr=[1e-3, 1e-4]",
-            "--grid", "env.params.num_agents=[3, 4]", "--seeds", "2", "--out", str(tmp_path),
-            "--executor", "serial", "--no-progress"]  # fmt: skip
+    sets = [
+        x
+        for a in [*SMALL, "run.total_agent_steps=2000", "run.tensorboard=false"]
+        for x in ("--set", a)
+    ]
+    argv = [
+        "sweep",
+        "reach_ppo",
+        *sets,
+        "--grid",
+        "ppo.lr=[1e-3, 1e-4]",
+        "--grid",
+        "env.params.num_agents=[3, 4]",
+        "--seeds",
+        "2",
+        "--out",
+        str(tmp_path),
+        "--executor",
+        "serial",
+        "--no-progress",
+    ]
     assert main(argv) == 0
     points = sorted(p.name for p in tmp_path.iterdir() if p.name != "report")
-    assert points == ["ppo.lr-0.0001_env.params.num_agents-3", "ppo.lr-0.0001_env.params.num_agents-4",
-                      "ppo.lr-0.001_env.params.num_agents-3", "ppo.lr-0.001_env.params.num_agents-4"]  # fmt: skip
+    assert points == [
+        "ppo.lr-0.0001_env.params.num_agents-3",
+        "ppo.lr-0.0001_env.params.num_agents-4",
+        "ppo.lr-0.001_env.params.num_agents-3",
+        "ppo.lr-0.001_env.params.num_agents-4",
+    ]
     run = tmp_path / "ppo.lr-0.0001_env.params.num_agents-4" / "seed_1"
     cfg = load_config(run / "config.toml")
     assert (cfg.ppo.lr, cfg.env.params["num_agents"], cfg.run.seed) == (1e-4, 4, 1)
@@ -45,11 +65,17 @@ def test_a_sweep_trains_every_point_over_seeds_and_ranks_them(tmp_path, capsys):
 def test_grid_parsing_and_point_names():
     grid = parse_grid(["ppo.lr=[1e-4, 3e-4]", 'env.name=["reach-v0"]', "ppo.hidden=[[64, 64]]"])
     points = grid_points(grid)
-    assert len(points) == 2 and points[1] == {"ppo.lr": 3e-4, "env.name": "reach-v0",
-                                              "ppo.hidden": [64, 64]}  # fmt: skip
+    assert len(points) == 2 and points[1] == {
+        "ppo.lr": 3e-4,
+        "env.name": "reach-v0",
+        "ppo.hidden": [64, 64],
+    }
     assert point_name(points[1]) == "ppo.lr-0.0003_env.name-reach-v0_ppo.hidden-64-64"
-    for bad, message in [("ppo.lr=1e-3", "a TOML list"), ("ppo.lr=[]", "a TOML list"),
-                         ("run.name=[1, 2]", "set by the sweep")]:  # fmt: skip
+    for bad, message in [
+        ("ppo.lr=1e-3", "a TOML list"),
+        ("ppo.lr=[]", "a TOML list"),
+        ("run.name=[1, 2]", "set by the sweep"),
+    ]:
         with pytest.raises(ConfigError, match=message):
             parse_grid([bad])
     with pytest.raises(ConfigError, match="no --grid"):

@@ -62,12 +62,21 @@ def test_reproduce_all_runs_every_registered_part_and_writes_the_thesis_report(
     monkeypatch.setitem(
         sys.modules, "fake_chapter", types.SimpleNamespace(reproduce=fake_reproduce)
     )
-    chapter = Chapter(9, "A fake chapter", ("a", "b"), ("quick", "full"), "fake_chapter",
-                      "chapter9-{part}", {"a": "part a", "b": "part b"})  # fmt: skip
+    chapter = Chapter(
+        9,
+        "A fake chapter",
+        ("a", "b"),
+        ("quick", "full"),
+        "fake_chapter",
+        "chapter9-{part}",
+        {"a": "part a", "b": "part b"},
+    )
     monkeypatch.setattr(registry, "CHAPTERS", {"fake": chapter})
     md = registry.reproduce_all(Request("quick", tmp_path, seeds=3, progress=False))
-    assert calls == [("a", tmp_path / "chapter9-a", "quick", 3),
-                     ("b", tmp_path / "chapter9-b", "quick", 3)]  # fmt: skip
+    assert calls == [
+        ("a", tmp_path / "chapter9-a", "quick", 3),
+        ("b", tmp_path / "chapter9-b", "quick", 3),
+    ]
     text = md.read_text()
     assert md == tmp_path / "thesis.md" and "quick preset" in text and "cores" in text
     assert "Verdicts: 2 of 2 comparable" in text and "2 of 4 are not comparable" in text
@@ -114,9 +123,17 @@ def test_progress_view_counts_done_running_and_queued_trials(tmp_path):
 
 @pytest.mark.parametrize("again", [False, True])
 def test_a_group_of_trials_shows_one_view_that_ends_with_all_done(tmp_path, capsys, again):
-    cfg = load_config("reach_ppo", ["env.num_envs=2", "env.params.num_agents=3",
-                                    "ppo.num_steps=16", "run.total_agent_steps=256",
-                                    "run.tensorboard=false", f'run.out_dir="{tmp_path}"'])  # fmt: skip
+    cfg = load_config(
+        "reach_ppo",
+        [
+            "env.num_envs=2",
+            "env.params.num_agents=3",
+            "ppo.num_steps=16",
+            "run.total_agent_steps=256",
+            "run.tensorboard=false",
+            f'run.out_dir="{tmp_path}"',
+        ],
+    )
     trials = [(cfg, 0), (cfg, 1)]
     train_trials(trials, SerialExecutor(), progress=True)
     if again:  # a second call reuses both

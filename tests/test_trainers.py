@@ -32,8 +32,9 @@ def sb3_env(key, copies, discrete_actions=False):
     """The README recipe: departed agents kept (zeroed), SuperSuit's vector env of the
     agents, ``copies`` environments concatenated, SB3's episode statistics."""
     name, params = ENVS[key]
-    pz = make_pettingzoo(name, seed=0, keep_departed=True, discrete_actions=discrete_actions,
-                         **params)  # fmt: skip
+    pz = make_pettingzoo(
+        name, seed=0, keep_departed=True, discrete_actions=discrete_actions, **params
+    )
     venv = ss.pettingzoo_env_to_vec_env_v1(pz)
     venv = ss.concat_vec_envs_v1(venv, copies, num_cpus=0, base_class="stable_baselines3")
     return VecMonitor(venv), pz.max_num_agents
@@ -71,8 +72,7 @@ def test_stable_baselines3_trains_through_supersuit(key, algo):
     if algo == "ppo":
         model = PPO(policy, venv, n_steps=64, batch_size=128, n_epochs=1, device="cpu")
     else:
-        model = DQN(policy, venv, learning_starts=256, buffer_size=2048, train_freq=4,
-                    device="cpu")  # fmt: skip
+        model = DQN(policy, venv, learning_starts=256, buffer_size=2048, train_freq=4, device="cpu")
     check = EpisodeCheck(N)
     steps = 1024 if slow else 2048
     model.learn(steps, callback=check)
@@ -83,8 +83,10 @@ def test_stable_baselines3_trains_through_supersuit(key, algo):
 
 
 # -- RLlib ----------------------------------------------------------------------------------
-RLLIB_ENVS = {**ENVS, "roundtrip": ("roundtrip", {"num_agents": 4, "image_size": 16,
-                                                  "max_steps": 20})}  # fmt: skip
+RLLIB_ENVS = {
+    **ENVS,
+    "roundtrip": ("roundtrip", {"num_agents": 4, "image_size": 16, "max_steps": 20}),
+}
 
 
 @pytest.fixture(scope="module")
@@ -134,7 +136,7 @@ def test_rllib_multi_agent_ppo_with_one_shared_policy(key, ray_session):
             # RLlib's default encoders take 1-D boxes (and images); flatten
             # merge's [16, 5] / [3, 3, 10] and roundtrip's Dict
             env_to_module_connector=lambda *_, **__: FlattenObservations(multi_agent=True),
-        )  # fmt: skip
+        )
         .multi_agent(policies={"shared"}, policy_mapping_fn=lambda *_, **__: "shared")
         .training(train_batch_size_per_learner=batch, minibatch_size=100, num_epochs=1)
     )

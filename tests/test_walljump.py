@@ -11,8 +11,16 @@ IDLE = np.array([1, 1, 1, 0])
 
 
 def lone_robot(wall_height):
-    env = make("walljump", num_envs=1, seed=0, num_agents=1, arrivals_to_finish=1,
-               wall_height=wall_height, goal_jitter=0.0, max_steps=3000)  # fmt: skip
+    env = make(
+        "walljump",
+        num_envs=1,
+        seed=0,
+        num_agents=1,
+        arrivals_to_finish=1,
+        wall_height=wall_height,
+        goal_jitter=0.0,
+        max_steps=3000,
+    )
     env.place(0, [[-6.0, 0.0, 0.5]], yaw=0.0)  # facing the wall (+x)
     return env
 
@@ -46,15 +54,25 @@ def test_a_lone_robot_cannot_cross_a_2m_wall():
 
 def staircase():
     """A 4-3-2-1 staircase of 10 robots against the wall, and a climber 8 m away."""
-    xyz = [[-1.01 * (i + 1), 0.0, 0.5 + layer] for layer, n in enumerate((4, 3, 2, 1))
-           for i in range(n)]  # fmt: skip
+    xyz = [
+        [-1.01 * (i + 1), 0.0, 0.5 + layer]
+        for layer, n in enumerate((4, 3, 2, 1))
+        for i in range(n)
+    ]
     xyz = [[x - 0.5, y, z] for x, y, z in xyz]  # the wall's near face is at x = -0.5
     return np.array([*xyz, [-9.0, 0.0, 0.5]])
 
 
 def test_a_staircase_of_10_robots_stands_and_a_robot_climbs_it_over_a_5m_wall():
-    env = make("walljump", num_envs=1, seed=0, num_agents=11, arrivals_to_finish=1,
-               wall_height=5.0, goal_jitter=0.0)  # fmt: skip
+    env = make(
+        "walljump",
+        num_envs=1,
+        seed=0,
+        num_agents=11,
+        arrivals_to_finish=1,
+        wall_height=5.0,
+        goal_jitter=0.0,
+    )
     start = staircase()
     env.place(0, start, yaw=0.0)
     idle = np.broadcast_to(IDLE, (1, 11, 4))
@@ -181,8 +199,9 @@ def test_the_arrival_target_is_half_the_swarm_unless_set():
 
 
 def test_faulty_robots_leave_the_task_but_stay_as_motionless_obstacles():
-    env = make("walljump", num_envs=2, seed=0, num_agents=6, faults=2, fault_step=3,
-               wall_height=1.0)  # fmt: skip
+    env = make(
+        "walljump", num_envs=2, seed=0, num_agents=6, faults=2, fault_step=3, wall_height=1.0
+    )
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     acts = np.broadcast_to(FORWARD_JUMP, (2, 6, 4))

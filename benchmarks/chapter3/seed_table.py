@@ -13,13 +13,7 @@ import sys
 from pathlib import Path
 
 from swarmdrl.experiments.rundir import load_run_config
-from swarmdrl.thesis.chapter3 import (
-    LABELS,
-    METHODS,
-    SOLVED,
-    arrivals_needed,
-    final_on_target,
-)
+from swarmdrl.thesis.chapter3 import LABELS, METHODS, SOLVED, arrivals_needed, final_on_target
 
 root = Path(sys.argv[1])
 runs = {}

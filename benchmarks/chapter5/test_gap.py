@@ -62,8 +62,10 @@ def main() -> None:
     ap.add_argument("--learning", action="store_true", help="also test while learning")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    print("| run | epsilon | network | test arrivals per episode | mean | collisions "
-          "| training, last 10% |")  # fmt: skip
+    print(
+        "| run | epsilon | network | test arrivals per episode | mean | collisions "
+        "| training, last 10% |"
+    )
     print("|---|---|---|---|---|---|---|")
     for run in args.runs:
         train = read_episodes(run)["arrivals"]
@@ -77,8 +79,11 @@ def main() -> None:
                 rows = test()
                 a = [int(e["arrivals"]) for e in rows]
                 c = np.mean([e["collisions"] for e in rows])
-                print(f"| {run} | {eps:g} | {name} | {a} | {np.mean(a):.2f} | {c:,.0f} "
-                      f"| {last:.1f} |", flush=True)  # fmt: skip
+                print(
+                    f"| {run} | {eps:g} | {name} | {a} | {np.mean(a):.2f} | {c:,.0f} "
+                    f"| {last:.1f} |",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -53,8 +53,14 @@ def learner(size: int, envs: int, precision: str, steps: int) -> DQN:
     env = make("roundtrip", num_envs=envs, seed=0, image_size=size, threads=1)
     # precision only when asked: a baseline tree from before the option has no such key
     extra = {} if precision == "float32" else {"precision": precision}
-    cfg = DQNConfig(recon_lambda=0.5, channels_last=True, learning_starts=32,
-                    train_every=max(EVERY // envs, 1), iteration_steps=steps, **extra)  # fmt: skip
+    cfg = DQNConfig(
+        recon_lambda=0.5,
+        channels_last=True,
+        learning_starts=32,
+        train_every=max(EVERY // envs, 1),
+        iteration_steps=steps,
+        **extra,
+    )
     return DQN(env, cfg)
 
 
@@ -77,8 +83,14 @@ def ms_per_env_step(size: int, envs: int, precision: str, iterations: int) -> di
     for _ in range(6):
         agent.gradient_step()
     update = (time.perf_counter() - t0) / 6
-    return {"image": size, "envs": envs, "precision": precision, "ms_per_env_step": 1e3 * per_step,
-            "act_ms_per_env": 1e3 * act, "update_ms": 1e3 * update}  # fmt: skip
+    return {
+        "image": size,
+        "envs": envs,
+        "precision": precision,
+        "ms_per_env_step": 1e3 * per_step,
+        "act_ms_per_env": 1e3 * act,
+        "update_ms": 1e3 * update,
+    }
 
 
 def on_tree(src: str, size: int, iterations: int) -> dict:
@@ -90,8 +102,11 @@ def on_tree(src: str, size: int, iterations: int) -> dict:
 
 
 def markdown(rows: list[dict]) -> str:
-    lines = ["| image | variant | ms per env step | speed-up | acting ms per env (36 robots) "
-             "| one update (ms) |", "|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| image | variant | ms per env step | speed-up | acting ms per env (36 robots) "
+        "| one update (ms) |",
+        "|---|---|---|---|---|---|",
+    ]
 
     def baseline(size: int) -> dict:  # the old tree's row where there is one
         at = [r for r in rows if r["image"] == size and r["variant"].startswith("before")]
@@ -99,32 +114,41 @@ def markdown(rows: list[dict]) -> str:
 
     for r in rows:
         base = baseline(r["image"])
-        lines.append(f"| {r['image']} | {r['variant']} | {r['ms_per_env_step']:.1f} | "
-                     f"{base['ms_per_env_step'] / r['ms_per_env_step']:.2f}x | "
-                     f"{r['act_ms_per_env']:.1f} | {r['update_ms']:.1f} |")  # fmt: skip
+        lines.append(
+            f"| {r['image']} | {r['variant']} | {r['ms_per_env_step']:.1f} | "
+            f"{base['ms_per_env_step'] / r['ms_per_env_step']:.2f}x | "
+            f"{r['act_ms_per_env']:.1f} | {r['update_ms']:.1f} |"
+        )
 
     def minutes(r: dict, steps: int, every: int) -> float:
         # the measured loop has an update every EVERY steps; rescale the update share
         rest = r["ms_per_env_step"] - r["update_ms"] / EVERY
         return steps * (rest + r["update_ms"] / every) / 60e3
 
-    cost = ["", "One trial (300,000 env steps = 100 episodes of 3000) from these costs, one core:",
-            "", "| image | update every | before (min) | fastest variant | its minutes |",
-            "|---|---|---|---|---|"]  # fmt: skip
+    cost = [
+        "",
+        "One trial (300,000 env steps = 100 episodes of 3000) from these costs, one core:",
+        "",
+        "| image | update every | before (min) | fastest variant | its minutes |",
+        "|---|---|---|---|---|",
+    ]
     for size, every in ((128, 1), (64, 4), (64, 1)):
         at = [r for r in rows if r["image"] == size]
         if not at:
             continue
         base = baseline(size)
         fast = min(at, key=lambda r: r["ms_per_env_step"])
-        cost.append(f"| {size} | {every} | {minutes(base, 300_000, every):,.0f} | "
-                    f"{fast['variant']} | {minutes(fast, 300_000, every):,.0f} |")  # fmt: skip
-    return (f"One core (pinned with `taskset`, nothing else on it), torch {torch.__version__}, "
-            f"the whole learning loop with an update of batch 32 every {EVERY} env steps "
-            "(lambda 0.5, decoder on); an env step is one environment's step (36 robots); "
-            "each variant's fastest of the interleaved repeats; speed-up against the "
-            "old code's `before` where it was measured.\n\n"
-            + "\n".join(lines + cost) + "\n")  # fmt: skip
+        cost.append(
+            f"| {size} | {every} | {minutes(base, 300_000, every):,.0f} | "
+            f"{fast['variant']} | {minutes(fast, 300_000, every):,.0f} |"
+        )
+    return (
+        f"One core (pinned with `taskset`, nothing else on it), torch {torch.__version__}, "
+        f"the whole learning loop with an update of batch 32 every {EVERY} env steps "
+        "(lambda 0.5, decoder on); an env step is one environment's step (36 robots); "
+        "each variant's fastest of the interleaved repeats; speed-up against the "
+        "old code's `before` where it was measured.\n\n" + "\n".join(lines + cost) + "\n"
+    )
 
 
 def main() -> None:
@@ -163,8 +187,9 @@ def main() -> None:
                     if name not in best or r["ms_per_env_step"] < best[name]["ms_per_env_step"]:
                         best[name] = {"variant": name, **r}
             rows += best.values()
-        write_json(HERE / "results.json", {"rows": rows, "torch": torch.__version__,
-                                           "update_every": EVERY})  # fmt: skip
+        write_json(
+            HERE / "results.json", {"rows": rows, "torch": torch.__version__, "update_every": EVERY}
+        )
     text = markdown(rows)
     write_text(HERE / "results.md", text)
     print(text)

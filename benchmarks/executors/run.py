@@ -21,14 +21,28 @@ from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.executors import ProcessExecutor, RayExecutor, SerialExecutor
 from swarmdrl.experiments.seeds import SeedJob, run_job
 
-TINY = ["env.num_envs=4", "env.params.num_agents=4", "ppo.num_steps=32",
-        "ppo.minibatch_size=256", "run.total_agent_steps=2000", "run.tensorboard=false"]  # fmt: skip
+TINY = [
+    "env.num_envs=4",
+    "env.params.num_agents=4",
+    "ppo.num_steps=32",
+    "ppo.minibatch_size=256",
+    "run.total_agent_steps=2000",
+    "run.tensorboard=false",
+]
 
 
 def timed(executor, trials: int) -> float:
     with tempfile.TemporaryDirectory() as out:
-        jobs = [SeedJob(load_config("reach_ppo", [*TINY, f'run.out_dir="{out}"', f"run.seed={s}"]),
-                        False, False, 0, False) for s in range(trials)]  # fmt: skip
+        jobs = [
+            SeedJob(
+                load_config("reach_ppo", [*TINY, f'run.out_dir="{out}"', f"run.seed={s}"]),
+                False,
+                False,
+                0,
+                False,
+            )
+            for s in range(trials)
+        ]
         t0 = time.perf_counter()
         executor.map(run_job, jobs)
         return time.perf_counter() - t0
@@ -42,8 +56,9 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--out", default=str(Path(__file__).with_name("results.json")))
     args = p.parse_args()
-    walls: dict[str, list[float]] = {k: [] for k in
-                                     ("in-process", "process", "ray (cold)", "ray (warm)")}  # fmt: skip
+    walls: dict[str, list[float]] = {
+        k: [] for k in ("in-process", "process", "ray (cold)", "ray (warm)")
+    }
     for _ in range(args.repeats):
         walls["in-process"].append(timed(SerialExecutor(), args.trials))
         walls["process"].append(timed(ProcessExecutor(2), args.trials))
@@ -53,11 +68,13 @@ def main() -> None:
         ray.shutdown()
     base = min(walls["in-process"])
     result = {
-        "trials": args.trials, "repeats": args.repeats, "machine": platform.processor() or
-        platform.machine(), "ray": ray.__version__,
+        "trials": args.trials,
+        "repeats": args.repeats,
+        "machine": platform.processor() or platform.machine(),
+        "ray": ray.__version__,
         "wall_s": walls,
         "overhead_per_trial_s": {k: (min(v) - base) / args.trials for k, v in walls.items()},
-    }  # fmt: skip
+    }
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
     print(json.dumps(result["overhead_per_trial_s"], indent=2))
 

@@ -26,8 +26,9 @@ def parse_args(doc: str) -> argparse.Namespace:
     return ap.parse_args()
 
 
-def final_controller(run: Path, envs: int, env_params: dict[str, Any] | None = None
-                     ) -> tuple[Any, Policy, Any]:  # fmt: skip
+def final_controller(
+    run: Path, envs: int, env_params: dict[str, Any] | None = None
+) -> tuple[Any, Policy, Any]:
     """The run's env (``envs`` environments, ``env_params`` over the run's), its final
     controller (greedy) and the first observations, from ``evaluate_run``'s unseen seed."""
     cfg = load_run_config(run)

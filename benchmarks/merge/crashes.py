@@ -63,18 +63,30 @@ def main() -> None:
             for k, v in classify(run, args.envs, args.decisions).items():
                 total[k] += v
         crashes = sum(total[c] for c in CLASSES)
-        rows.append({"group": group.name, "crashes": crashes,
-                     "per_1000_decisions": 1000 * crashes / max(total["decisions"], 1),
-                     **{c: total[c] / max(crashes, 1) for c in CLASSES}})  # fmt: skip
+        rows.append(
+            {
+                "group": group.name,
+                "crashes": crashes,
+                "per_1000_decisions": 1000 * crashes / max(total["decisions"], 1),
+                **{c: total[c] / max(crashes, 1) for c in CLASSES},
+            }
+        )
     write_csv(args.out / "crashes.csv", rows, list(rows[0]))
-    lines = [f"AV crashes of the final controllers, every seed, greedy, fast backend, "
-             f"{args.envs} environments x {args.decisions} decisions "
-             "(`benchmarks/merge/crashes.py`): per 1000 AV decisions, and the share of "
-             "each partner (judged by what else crashed in the same decision).", "",
-             "| group | AV crashes | per 1000 decisions | " + " | ".join(CLASSES) + " |",
-             "|---|---|---|" + "---|" * len(CLASSES)]  # fmt: skip
-    lines += [f"| {r['group']} | {r['crashes']} | {r['per_1000_decisions']:.1f} | "
-              + " | ".join(f"{r[c]:.0%}" for c in CLASSES) + " |" for r in rows]  # fmt: skip
+    lines = [
+        f"AV crashes of the final controllers, every seed, greedy, fast backend, "
+        f"{args.envs} environments x {args.decisions} decisions "
+        "(`benchmarks/merge/crashes.py`): per 1000 AV decisions, and the share of "
+        "each partner (judged by what else crashed in the same decision).",
+        "",
+        "| group | AV crashes | per 1000 decisions | " + " | ".join(CLASSES) + " |",
+        "|---|---|---|" + "---|" * len(CLASSES),
+    ]
+    lines += [
+        f"| {r['group']} | {r['crashes']} | {r['per_1000_decisions']:.1f} | "
+        + " | ".join(f"{r[c]:.0%}" for c in CLASSES)
+        + " |"
+        for r in rows
+    ]
     write_text(args.out / "crashes.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
 

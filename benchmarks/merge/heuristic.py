@@ -38,8 +38,10 @@ def run(task: str, safety: float | None) -> dict[str, float]:
     while len(rows) < EPISODES:
         obs, _, _, _, info = env.step(rule(obs))
         if "_episode" in info:
-            rows += [{k: float(info["episode_metrics"][k][e]) for k in METRICS}
-                     for e in np.flatnonzero(info["_episode"])]  # fmt: skip
+            rows += [
+                {k: float(info["episode_metrics"][k][e]) for k in METRICS}
+                for e in np.flatnonzero(info["_episode"])
+            ]
     return {k: float(np.mean([r[k] for r in rows[:EPISODES]])) for k in METRICS}
 
 

@@ -52,18 +52,26 @@ def main() -> None:
         prop, exe, rep = total
         shares[group.name] = (prop / prop.sum(), exe / exe.sum())
         for a, name in enumerate(ACTIONS):
-            rows.append({"group": group.name, "action": name,
-                         "proposed_share": prop[a] / prop.sum(),
-                         "executed_share": exe[a] / exe.sum(),
-                         "replaced_when_proposed": rep[a] / max(prop[a], 1)})  # fmt: skip
+            rows.append(
+                {
+                    "group": group.name,
+                    "action": name,
+                    "proposed_share": prop[a] / prop.sum(),
+                    "executed_share": exe[a] / exe.sum(),
+                    "replaced_when_proposed": rep[a] / max(prop[a], 1),
+                }
+            )
     args.out.mkdir(parents=True, exist_ok=True)
     write_csv(args.out / "proposals.csv", rows, list(rows[0]))
-    lines = [f"Final controllers, every seed, greedy, {args.envs} environments x "
-             f"{args.decisions} decisions (`benchmarks/merge/proposals.py`): share of each "
-             "action among the active AVs' proposals and executed actions, and the share "
-             "of each proposal the Safety Check replaced.", "",
-             "| group | action | proposed | executed | replaced when proposed |",
-             "|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"Final controllers, every seed, greedy, {args.envs} environments x "
+        f"{args.decisions} decisions (`benchmarks/merge/proposals.py`): share of each "
+        "action among the active AVs' proposals and executed actions, and the share "
+        "of each proposal the Safety Check replaced.",
+        "",
+        "| group | action | proposed | executed | replaced when proposed |",
+        "|---|---|---|---|---|",
+    ]
     lines += [
         f"| {r['group']} | {r['action']} | {r['proposed_share']:.1%} | "
         f"{r['executed_share']:.1%} | {r['replaced_when_proposed']:.1%} |"

@@ -52,8 +52,9 @@ TRAIN_ITERATIONS = {"highway": 3, "fast": 15}  # timed PPO iterations (8 steps x
 def safety_at(rev: str) -> types.ModuleType:
     """The TTC module as it was at git revision ``rev`` (a module of its own)."""
     for path in ("src/swarmdrl/envs/merge/ttc.py", "src/swarmdrl/safety.py"):  # moved
-        shown = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=HERE, capture_output=True,
-                               text=True)  # fmt: skip
+        shown = subprocess.run(
+            ["git", "show", f"{rev}:{path}"], cwd=HERE, capture_output=True, text=True
+        )
         if shown.returncode == 0:
             src = shown.stdout
             break
@@ -68,9 +69,15 @@ def safety_at(rev: str) -> types.ModuleType:
 def training(task: str, backend: str, iterations: int) -> dict:
     """PPO on ``merge_ch4`` with TTC + Safety Check: agent-steps (samples) and
     env-steps per second over ``iterations`` iterations after a warm-up one."""
-    cfg = load_config("merge_ch4", [f'env.params.task="{task}"',
-                                    f'env.params.backend="{backend}"',
-                                    'env.params.obs="ttc"', "env.params.safety=3.0"])  # fmt: skip
+    cfg = load_config(
+        "merge_ch4",
+        [
+            f'env.params.task="{task}"',
+            f'env.params.backend="{backend}"',
+            'env.params.obs="ttc"',
+            "env.params.safety=3.0",
+        ],
+    )
     torch.set_num_threads(1)
     env = make_env(cfg, 0)
     ppo = PPO(env, cfg.ppo, seed=0, total_agent_steps=cfg.run.total_agent_steps)
@@ -81,9 +88,11 @@ def training(task: str, backend: str, iterations: int) -> dict:
     dt, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     env.close()
     env_steps = iterations * cfg.ppo.num_steps * cfg.env.num_envs
-    return {"agent_steps_per_s": (ppo.agent_steps - steps) / dt,
-            "agent_steps_per_cpu_s": (ppo.agent_steps - steps) / cpu,
-            "env_steps_per_cpu_s": env_steps / cpu}  # fmt: skip
+    return {
+        "agent_steps_per_s": (ppo.agent_steps - steps) / dt,
+        "agent_steps_per_cpu_s": (ppo.agent_steps - steps) / cpu,
+        "env_steps_per_cpu_s": env_steps / cpu,
+    }
 
 
 def plain_highway_env(task: str, observation: str, steps: int) -> dict:
@@ -94,9 +103,12 @@ def plain_highway_env(task: str, observation: str, steps: int) -> dict:
     obs_cfg = {"type": observation}
     if observation == "Kinematics":
         obs_cfg["vehicles_count"] = 16
-    config = {"controlled_vehicles": n, "ev_count": t["num_evs"],
-              "obstacle_x": 380.0 if t["obstacle"] else None,
-              "observation": {"type": "MultiAgentObservation", "observation_config": obs_cfg}}  # fmt: skip
+    config = {
+        "controlled_vehicles": n,
+        "ev_count": t["num_evs"],
+        "obstacle_x": 380.0 if t["obstacle"] else None,
+        "observation": {"type": "MultiAgentObservation", "observation_config": obs_cfg},
+    }
     rng = np.random.default_rng(0)
     try:
         env = MultiAgentMerge(config=config)
@@ -109,8 +121,11 @@ def plain_highway_env(task: str, observation: str, steps: int) -> dict:
         dt, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     except Exception as e:  # recorded: highway-env's multi-agent TTC grid fails
         return {"error": f"{type(e).__name__}: {e}"}
-    return {"env_steps_per_s": steps / dt, "env_steps_per_cpu_s": steps / cpu,
-            "agent_steps_per_cpu_s": n * steps / cpu}  # fmt: skip
+    return {
+        "env_steps_per_s": steps / dt,
+        "env_steps_per_cpu_s": steps / cpu,
+        "agent_steps_per_cpu_s": n * steps / cpu,
+    }
 
 
 def env_row(label: str, task: str, obs: str, safety: float | None, backend: str) -> dict:
@@ -119,11 +134,17 @@ def env_row(label: str, task: str, obs: str, safety: float | None, backend: str)
     params |= {"safety": safety} if safety else {}
     r = bench_env("merge", envs, STEPS, seed=0, warmup=5, **params)
     steps = envs * STEPS
-    row = {"backend": label, "task": task, "obs": obs, "safety": safety, "num_envs": envs,
-           "env_steps_per_s": r["env_steps_per_s"],
-           "env_steps_per_cpu_s": steps / r["cpu_seconds"],
-           "agent_steps_per_cpu_s": r["num_agents"] * steps / r["cpu_seconds"],
-           "active_agent_steps_per_s": r["active_agent_steps_per_s"]}  # fmt: skip
+    row = {
+        "backend": label,
+        "task": task,
+        "obs": obs,
+        "safety": safety,
+        "num_envs": envs,
+        "env_steps_per_s": r["env_steps_per_s"],
+        "env_steps_per_cpu_s": steps / r["cpu_seconds"],
+        "agent_steps_per_cpu_s": r["num_agents"] * steps / r["cpu_seconds"],
+        "active_agent_steps_per_s": r["active_agent_steps_per_s"],
+    }
     print(row, flush=True)
     return row
 
@@ -138,65 +159,103 @@ def main() -> None:
             rows.append(env_row(f"merge-v0 {backend}", task, obs, safety, backend))
         if args.before:
             old = safety_at(args.before)
-            with mock.patch.multiple(merge_env, option_ttc=old.option_ttc,
-                                     safety_check=old.safety_check):  # fmt: skip
+            with mock.patch.multiple(
+                merge_env, option_ttc=old.option_ttc, safety_check=old.safety_check
+            ):
                 for obs, safety in VARIANTS[1:]:
                     label = f"merge-v0 fast, safety.py of {args.before}"
                     rows.append(env_row(label, task, obs, safety, "fast"))
         for observation in ("Kinematics", "TimeToCollision"):
             r = plain_highway_env(task, observation, E * STEPS)
-            rows.append({"backend": "plain highway-env", "task": task, "obs": observation,
-                         "safety": None, "num_envs": 1, **r})  # fmt: skip
+            rows.append(
+                {
+                    "backend": "plain highway-env",
+                    "task": task,
+                    "obs": observation,
+                    "safety": None,
+                    "num_envs": 1,
+                    **r,
+                }
+            )
             print(rows[-1], flush=True)
         for backend, iterations in TRAIN_ITERATIONS.items():
-            train_rows.append({"backend": f"merge-v0 {backend}", "task": task,
-                               **training(task, backend, iterations)})  # fmt: skip
+            train_rows.append(
+                {
+                    "backend": f"merge-v0 {backend}",
+                    "task": task,
+                    **training(task, backend, iterations),
+                }
+            )
             print(train_rows[-1], flush=True)
-    write_text(HERE / "results.json",
-               json.dumps({"env": rows, "training": train_rows}, indent=1) + "\n")  # fmt: skip
+    write_text(
+        HERE / "results.json", json.dumps({"env": rows, "training": train_rows}, indent=1) + "\n"
+    )
     write_report(rows, train_rows)
 
 
 def write_report(rows: list[dict], train_rows: list[dict]) -> None:
     """``results.md`` from the rows ``main`` measured (as in ``results.json``)."""
-    lines = ["| backend | task | observation | Safety Check | environments | env-steps/s | "
-             "env-steps per CPU-s | agent-steps per CPU-s | CPU ms per env-step |",
-             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| backend | task | observation | Safety Check | environments | env-steps/s | "
+        "env-steps per CPU-s | agent-steps per CPU-s | CPU ms per env-step |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         scs = f"{r['safety']:g} s" if r["safety"] else "no"
         if "error" in r:
             cells = ["fails: " + r["error"].split("\n")[0][:60], "", "", ""]
         else:
-            cells = [f"{r['env_steps_per_s']:.1f}", f"{r['env_steps_per_cpu_s']:.1f}",
-                     f"{r['agent_steps_per_cpu_s']:.0f}",
-                     f"{1000 / r['env_steps_per_cpu_s']:.2f}"]  # fmt: skip
-        lines.append(f"| {r['backend']} | {r['task']} | {r['obs']} | {scs} | {r['num_envs']} | "
-                     + " | ".join(cells) + " |")  # fmt: skip
-    rate = {(r["backend"], r["task"]): r["env_steps_per_cpu_s"] for r in rows
-            if r["obs"] == "ttc" and r["safety"]}  # fmt: skip
+            cells = [
+                f"{r['env_steps_per_s']:.1f}",
+                f"{r['env_steps_per_cpu_s']:.1f}",
+                f"{r['agent_steps_per_cpu_s']:.0f}",
+                f"{1000 / r['env_steps_per_cpu_s']:.2f}",
+            ]
+        lines.append(
+            f"| {r['backend']} | {r['task']} | {r['obs']} | {scs} | {r['num_envs']} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    rate = {
+        (r["backend"], r["task"]): r["env_steps_per_cpu_s"]
+        for r in rows
+        if r["obs"] == "ttc" and r["safety"]
+    }
     fast = rate["merge-v0 fast", "hard"]
-    before = [f", and {fast / r:.1f}x what it ran with {b.split(', ')[1]}" for (b, t), r in rate.items()
-              if t == "hard" and "safety.py of" in b]  # fmt: skip
-    note = (f"\nOne core (taskset -c 1; core 0 ran another experiment, and core 1 was shared "
-            "with other jobs: wall-time rates are lower than the CPU-time ones, which count "
-            f"this process's CPU seconds only), random actions, {STEPS} decisions of each "
-            "backend's environments (one environment for plain highway-env); an env-step "
-            "is one decision (1 s, 15 frames) of one environment; agent-steps count every "
-            "AV slot. Random actions crash AVs early, so these are upper bounds for trained "
-            "policies. Absolute rates moved by 2-3x between runs with the machine's load: "
-            "compare rows of one run. Hard task, TTC + Safety Check: the fast backend runs "
-            f"{fast / rate['merge-v0 highway', 'hard']:.0f}x the highway backend's env-steps "
-            f"per CPU-second{''.join(before)}.\n")  # fmt: skip
-    lines += [note, "PPO training (`merge_ch4`: 32 environments, TTC + Safety Check 3 s, one "
-              "torch thread; agent-steps are the samples, AVs still driving), after one "
-              "warm-up iteration:", "",
-              "| backend | task | timed iterations | agent-steps/s | agent-steps per CPU-s | "
-              "env-steps per CPU-s |", "|---|---|---|---|---|---|"]  # fmt: skip
+    before = [
+        f", and {fast / r:.1f}x what it ran with {b.split(', ')[1]}"
+        for (b, t), r in rate.items()
+        if t == "hard" and "safety.py of" in b
+    ]
+    note = (
+        f"\nOne core (taskset -c 1; core 0 ran another experiment, and core 1 was shared "
+        "with other jobs: wall-time rates are lower than the CPU-time ones, which count "
+        f"this process's CPU seconds only), random actions, {STEPS} decisions of each "
+        "backend's environments (one environment for plain highway-env); an env-step "
+        "is one decision (1 s, 15 frames) of one environment; agent-steps count every "
+        "AV slot. Random actions crash AVs early, so these are upper bounds for trained "
+        "policies. Absolute rates moved by 2-3x between runs with the machine's load: "
+        "compare rows of one run. Hard task, TTC + Safety Check: the fast backend runs "
+        f"{fast / rate['merge-v0 highway', 'hard']:.0f}x the highway backend's env-steps "
+        f"per CPU-second{''.join(before)}.\n"
+    )
+    lines += [
+        note,
+        "PPO training (`merge_ch4`: 32 environments, TTC + Safety Check 3 s, one "
+        "torch thread; agent-steps are the samples, AVs still driving), after one "
+        "warm-up iteration:",
+        "",
+        "| backend | task | timed iterations | agent-steps/s | agent-steps per CPU-s | "
+        "env-steps per CPU-s |",
+        "|---|---|---|---|---|---|",
+    ]
     for r in train_rows:
         iterations = TRAIN_ITERATIONS[r["backend"].split()[-1]]
-        lines.append(f"| {r['backend']} | {r['task']} | {iterations} | "
-                     f"{r['agent_steps_per_s']:.0f} | {r['agent_steps_per_cpu_s']:.0f} | "
-                     f"{r['env_steps_per_cpu_s']:.1f} |")  # fmt: skip
+        lines.append(
+            f"| {r['backend']} | {r['task']} | {iterations} | "
+            f"{r['agent_steps_per_s']:.0f} | {r['agent_steps_per_cpu_s']:.0f} | "
+            f"{r['env_steps_per_cpu_s']:.1f} |"
+        )
     write_text(HERE / "results.md", "\n".join(lines) + "\n")
 
 

@@ -57,8 +57,10 @@ def episodes(task: str, policy: str, backend: str, envs: int, per_env: int) -> d
                 rows[e].append({k: float(info["episode_metrics"][k][e]) for k in METRICS})
     env.close()
     flat = [row for r in rows for row in r]
-    return {"metrics": {k: [row[k] for row in flat] for k in METRICS},
-            "seconds": time.perf_counter() - t0}  # fmt: skip
+    return {
+        "metrics": {k: [row[k] for row in flat] for k in METRICS},
+        "seconds": time.perf_counter() - t0,
+    }
 
 
 def mean_ci(x: list[float]) -> tuple[float, float]:
@@ -69,8 +71,11 @@ def mean_ci(x: list[float]) -> tuple[float, float]:
 
 def write_report(results: list[dict], out: Path) -> None:
     """``out`` (markdown) from the runs of :func:`main` (as in its json)."""
-    lines = ["| task | policy | metric | highway | fast | fast - highway (95% bootstrap) | "
-             "verdict | identical episodes |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| task | policy | metric | highway | fast | fast - highway (95% bootstrap) | "
+        "verdict | identical episodes |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in results:
         h_all, f_all = r["highway"]["metrics"], r["fast"]["metrics"]
         # same seeds, so episode i of environment e starts alike on both backends
@@ -80,20 +85,24 @@ def write_report(results: list[dict], out: Path) -> None:
             lo, hi = bootstrap_diff_ci(f, h)
             cells = [f"{m:.2f} ± {c:.2f}" for m, c in (mean_ci(h), mean_ci(f))]
             verdict = "agree" if lo <= 0 <= hi else "differ"
-            lines.append(f"| {r['task']} | {r['policy']} | {k} | {cells[0]} | {cells[1]} | "
-                         f"{np.mean(f) - np.mean(h):+.2f} [{lo:+.2f}, {hi:+.2f}] | {verdict} | "
-                         f"{same.sum()} / {len(same)} |")  # fmt: skip
+            lines.append(
+                f"| {r['task']} | {r['policy']} | {k} | {cells[0]} | {cells[1]} | "
+                f"{np.mean(f) - np.mean(h):+.2f} [{lo:+.2f}, {hi:+.2f}] | {verdict} | "
+                f"{same.sum()} / {len(same)} |"
+            )
     n = len(results[0]["fast"]["metrics"][METRICS[0]])
     wall = {b: sum(r[b]["seconds"] for r in results) for b in ("highway", "fast")}
-    note = (f"\n{n} episodes per task, policy and backend (each environment's first "
-            "episodes, seed 0, TTC observation, no Safety Check); means ± the half-width of "
-            "their 95% confidence interval (1.96 standard errors); verdict: agree where the "
-            "95% bootstrap interval of the difference of means holds 0; identical episodes: "
-            "episode i of environment e has the same four metrics on both backends (the "
-            "same seeds give the same first scenes). Arrivals, collisions and missed exits "
-            "are AVs per episode, speed the mean AV speed while driving (m/s). Wall time "
-            f"(one core, shared): highway {wall['highway'] / 60:.1f} min, fast "
-            f"{wall['fast'] / 60:.1f} min.\n")  # fmt: skip
+    note = (
+        f"\n{n} episodes per task, policy and backend (each environment's first "
+        "episodes, seed 0, TTC observation, no Safety Check); means ± the half-width of "
+        "their 95% confidence interval (1.96 standard errors); verdict: agree where the "
+        "95% bootstrap interval of the difference of means holds 0; identical episodes: "
+        "episode i of environment e has the same four metrics on both backends (the "
+        "same seeds give the same first scenes). Arrivals, collisions and missed exits "
+        "are AVs per episode, speed the mean AV speed while driving (m/s). Wall time "
+        f"(one core, shared): highway {wall['highway'] / 60:.1f} min, fast "
+        f"{wall['fast'] / 60:.1f} min.\n"
+    )
     write_text(out, "\n".join(lines) + "\n" + note)
 
 

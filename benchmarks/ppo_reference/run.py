@@ -110,8 +110,11 @@ def main() -> None:
             r = {"impl": name, "seed": seed, **fn(seed)}
             r["samples_per_s"] = r["samples"] / r["seconds"]
             runs.append(r)
-            print(f"{name:>22} seed {seed}: return {r['eval_return']:6.1f}  "
-                  f"{r['samples_per_s']:8.0f} samples/s", flush=True)  # fmt: skip
+            print(
+                f"{name:>22} seed {seed}: return {r['eval_return']:6.1f}  "
+                f"{r['samples_per_s']:8.0f} samples/s",
+                flush=True,
+            )
     fields = [
         "impl",
         "seed",

@@ -91,9 +91,16 @@ def profile_iterations(overrides: list[str], iterations: int, autocast: bool = F
         stats = ppo.learn()
         t2 = time.perf_counter()
         if i:  # the first iteration warms caches and allocators
-            rows.append({"env": clock["env"], "acting": t1 - t0 - clock["env"],
-                         "gae": clock["gae"], "update": t2 - t1 - clock["gae"],
-                         "total": t2 - t0, "samples": stats["samples"]})  # fmt: skip
+            rows.append(
+                {
+                    "env": clock["env"],
+                    "acting": t1 - t0 - clock["env"],
+                    "gae": clock["gae"],
+                    "update": t2 - t1 - clock["gae"],
+                    "total": t2 - t0,
+                    "samples": stats["samples"],
+                }
+            )
     env.close()
     return {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
 

@@ -64,26 +64,42 @@ def main() -> None:
     for size in (128, 64):
         for E in ENVS:
             r = ours(size, E)
-            rows.append({"engine": f"swarmdrl roundtrip-v0, camera {size} px", "E": E,
-                         "agent_steps_per_s": r["agent_steps_per_s"]})  # fmt: skip
+            rows.append(
+                {
+                    "engine": f"swarmdrl roundtrip-v0, camera {size} px",
+                    "E": E,
+                    "agent_steps_per_s": r["agent_steps_per_s"],
+                }
+            )
             print(rows[-1], flush=True)
     for E in ENVS:
-        rows.append({"engine": "swarmdrl physics kernel only", "E": E,
-                     "agent_steps_per_s": physics_only(E)})  # fmt: skip
+        rows.append(
+            {"engine": "swarmdrl physics kernel only", "E": E, "agent_steps_per_s": physics_only(E)}
+        )
         print(rows[-1], flush=True)
-        rows.append({"engine": "VMAS 1.5.2, same scene, LiDAR, no camera", "E": E,
-                     "agent_steps_per_s": vmas(E)})  # fmt: skip
+        rows.append(
+            {
+                "engine": "VMAS 1.5.2, same scene, LiDAR, no camera",
+                "E": E,
+                "agent_steps_per_s": vmas(E),
+            }
+        )
         print(rows[-1], flush=True)
     write_json(HERE / "results.json", rows)
-    lines = ["| engine | " + " | ".join(f"E = {E}" for E in ENVS) + " |",
-             "|---|" + "---:|" * len(ENVS)]  # fmt: skip
+    lines = [
+        "| engine | " + " | ".join(f"E = {E}" for E in ENVS) + " |",
+        "|---|" + "---:|" * len(ENVS),
+    ]
     for engine in dict.fromkeys(r["engine"] for r in rows):
         vals = {r["E"]: r["agent_steps_per_s"] for r in rows if r["engine"] == engine}
         lines.append(f"| {engine} | " + " | ".join(f"{vals[E]:,.0f}" for E in ENVS) + " |")
     table = "\n".join(lines)
-    write_text(HERE / "results.md", "Agent-steps/s, 36 robots per environment, one core "
-               "(`taskset -c 0`, numba and torch 1 thread), random actions.\n\n"
-               f"{table}\n")  # fmt: skip
+    write_text(
+        HERE / "results.md",
+        "Agent-steps/s, 36 robots per environment, one core "
+        "(`taskset -c 0`, numba and torch 1 thread), random actions.\n\n"
+        f"{table}\n",
+    )
     print(table)
 
 

@@ -20,12 +20,21 @@ class RoundTripScene(BaseScenario):
         world = World(batch_dim, device, dt=0.1, substeps=1)
         for i in range(N):
             lidar = Lidar(world, n_rays=8, max_range=1.5, entity_filter=lambda e: True)
-            world.add_agent(Agent(f"robot_{i}", shape=Sphere(0.5), sensors=[lidar],
-                                  max_speed=1.0, u_multiplier=1.0))  # fmt: skip
+            world.add_agent(
+                Agent(
+                    f"robot_{i}",
+                    shape=Sphere(0.5),
+                    sensors=[lidar],
+                    max_speed=1.0,
+                    u_multiplier=1.0,
+                )
+            )
         for name, length, pos, rot in (
-            ("wall_top", 2 * HX, (0, HY), 0.0), ("wall_bottom", 2 * HX, (0, -HY), 0.0),
-            ("wall_left", 2 * HY, (-HX, 0), torch.pi / 2), ("wall_right", 2 * HY, (HX, 0), torch.pi / 2),
-        ):  # fmt: skip
+            ("wall_top", 2 * HX, (0, HY), 0.0),
+            ("wall_bottom", 2 * HX, (0, -HY), 0.0),
+            ("wall_left", 2 * HY, (-HX, 0), torch.pi / 2),
+            ("wall_right", 2 * HY, (HX, 0), torch.pi / 2),
+        ):
             wall = Landmark(name, collide=True, shape=Line(length=length))
             wall._init = (pos, rot)
             world.add_landmark(wall)
@@ -42,8 +51,10 @@ class RoundTripScene(BaseScenario):
             agent.set_pos(cell.expand(self.world.batch_dim, 2).clone(), batch_index=env_index)
         for lm in self.world.landmarks:
             pos, rot = lm._init
-            lm.set_pos(torch.tensor(pos, dtype=torch.float32).expand(self.world.batch_dim, 2).clone(),
-                       batch_index=env_index)  # fmt: skip
+            lm.set_pos(
+                torch.tensor(pos, dtype=torch.float32).expand(self.world.batch_dim, 2).clone(),
+                batch_index=env_index,
+            )
             lm.set_rot(torch.full((self.world.batch_dim, 1), float(rot)), batch_index=env_index)
 
     def observation(self, agent: Agent) -> torch.Tensor:
@@ -54,5 +65,11 @@ class RoundTripScene(BaseScenario):
 
 
 def make(num_envs: int):
-    return make_env(RoundTripScene(), num_envs=num_envs, device="cpu", continuous_actions=True,
-                    seed=0, dict_spaces=False)  # fmt: skip
+    return make_env(
+        RoundTripScene(),
+        num_envs=num_envs,
+        device="cpu",
+        continuous_actions=True,
+        seed=0,
+        dict_spaces=False,
+    )

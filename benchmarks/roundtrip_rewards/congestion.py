@@ -25,8 +25,15 @@ NAMES = ("waypoint (privileged)", "waypoint, keep right (privileged)", "reactive
 
 def arrivals(num_agents: int, name: str, steps: int, episodes: int) -> dict[str, float]:
     """Mean arrivals and contact onsets of ``episodes`` episodes (one environment each)."""
-    env = make("roundtrip", num_envs=episodes, seed=0, image_size=16, max_steps=steps,
-               num_agents=num_agents, threads=1)  # fmt: skip
+    env = make(
+        "roundtrip",
+        num_envs=episodes,
+        seed=0,
+        image_size=16,
+        max_steps=steps,
+        num_agents=num_agents,
+        threads=1,
+    )
     obs, _ = env.reset(seed=0)
     policy = POLICIES[name](env)
     rows = []
@@ -43,19 +50,24 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 12, 36])
     args = ap.parse_args()
-    lines = [f"Scripted policies on roundtrip-v0, {args.steps}-step episodes, mean of "
-             f"{args.episodes} (thesis, 36 robots: max 74-81 arrivals for the DQN). The "
-             "waypoint followers read true positions (keep right: each direction 2.5 m to its "
-             "right of the gaps' centres); the reactive policy only its own compass, "
-             "destination and IR.", "",
-             "| robots | policy | arrivals per episode | per robot | contact onsets |",
-             "|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"Scripted policies on roundtrip-v0, {args.steps}-step episodes, mean of "
+        f"{args.episodes} (thesis, 36 robots: max 74-81 arrivals for the DQN). The "
+        "waypoint followers read true positions (keep right: each direction 2.5 m to its "
+        "right of the gaps' centres); the reactive policy only its own compass, "
+        "destination and IR.",
+        "",
+        "| robots | policy | arrivals per episode | per robot | contact onsets |",
+        "|---|---|---|---|---|",
+    ]
     t0 = time.perf_counter()
     for n in args.sizes:
         for name in NAMES:
             r = arrivals(n, name, args.steps, args.episodes)
-            lines.append(f"| {n} | {name} | {r['arrivals']:.1f} | {r['arrivals'] / n:.2f} | "
-                         f"{r['collisions']:.0f} |")  # fmt: skip
+            lines.append(
+                f"| {n} | {name} | {r['arrivals']:.1f} | {r['arrivals'] / n:.2f} | "
+                f"{r['collisions']:.0f} |"
+            )
             print(f"{time.perf_counter() - t0:6.0f}s", lines[-1], flush=True)
     write_text(Path(__file__).parent / "congestion.md", "\n".join(lines) + "\n")
 

@@ -22,13 +22,21 @@ from swarmdrl.io import write_text
 
 SLOW_RIGHT = 5
 # (rays, clear m, turn, tolerance rad); the first row is scripted.Reactive("right")
-VARIANTS = [([0, 1, 2], 0.7, RIGHT, 0.15), ([0, 1, 2], 0.8, RIGHT, 0.15),
-            ([0, 1, 2], 1.0, RIGHT, 0.15), ([0, 1, 2], 0.8, RIGHT, 0.3),
-            ([0, 1, 2, 3], 0.8, RIGHT, 0.15), ([0, 1], 0.8, RIGHT, 0.15),
-            ([0, 1, 2, 7], 0.8, RIGHT, 0.15), ([0, 1, 2, 6, 7], 0.8, RIGHT, 0.15),
-            ([0, 1, 7], 0.8, RIGHT, 0.15), ([0, 1, 7], 1.0, RIGHT, 0.3),
-            ([0, 1, 2, 6, 7], 1.0, RIGHT, 0.3), ([0, 1, 2, 6, 7], 1.0, SLOW_RIGHT, 0.3),
-            (list(range(8)), 1.0, RIGHT, 0.3)]  # fmt: skip
+VARIANTS = [
+    ([0, 1, 2], 0.7, RIGHT, 0.15),
+    ([0, 1, 2], 0.8, RIGHT, 0.15),
+    ([0, 1, 2], 1.0, RIGHT, 0.15),
+    ([0, 1, 2], 0.8, RIGHT, 0.3),
+    ([0, 1, 2, 3], 0.8, RIGHT, 0.15),
+    ([0, 1], 0.8, RIGHT, 0.15),
+    ([0, 1, 2, 7], 0.8, RIGHT, 0.15),
+    ([0, 1, 2, 6, 7], 0.8, RIGHT, 0.15),
+    ([0, 1, 7], 0.8, RIGHT, 0.15),
+    ([0, 1, 7], 1.0, RIGHT, 0.3),
+    ([0, 1, 2, 6, 7], 1.0, RIGHT, 0.3),
+    ([0, 1, 2, 6, 7], 1.0, SLOW_RIGHT, 0.3),
+    (list(range(8)), 1.0, RIGHT, 0.3),
+]
 
 
 def arrivals(rays: list[int], clear: float, turn: int, tol: float, steps: int = 3000) -> list[int]:
@@ -45,8 +53,10 @@ def arrivals(rays: list[int], clear: float, turn: int, tol: float, steps: int = 
 
 
 def main() -> None:
-    lines = ["| rays | clear, m | turn | tolerance, rad | arrivals per episode | mean |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| rays | clear, m | turn | tolerance, rad | arrivals per episode | mean |",
+        "|---|---|---|---|---|---|",
+    ]
     t0 = time.perf_counter()
     for rays, clear, turn, tol in VARIANTS:
         a = arrivals(rays, clear, turn, tol)

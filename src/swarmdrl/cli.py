@@ -111,14 +111,22 @@ def _eval(args: argparse.Namespace) -> int:
     from swarmdrl.experiments.evaluate import evaluate_run
 
     result = evaluate_run(
-        Path(args.run_dir), args.episodes, args.checkpoint, not args.stochastic,
-        args.envs, args.seed, args.device, apply_overrides({}, args.set) or None,
-    )  # fmt: skip
+        Path(args.run_dir),
+        args.episodes,
+        args.checkpoint,
+        not args.stochastic,
+        args.envs,
+        args.seed,
+        args.device,
+        apply_overrides({}, args.set) or None,
+    )
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
-    print(f"{result['run_dir']} ({args.checkpoint}, {result['agent_steps']} agent-steps), "
-          f"{result['episodes']} episodes:")  # fmt: skip
+    print(
+        f"{result['run_dir']} ({args.checkpoint}, {result['agent_steps']} agent-steps), "
+        f"{result['episodes']} episodes:"
+    )
     for k, m in result["metrics"].items():
         print(f"  {k:>12}: {m['mean']:10.4g} ± {m['std']:.3g}   [{m['min']:.4g}, {m['max']:.4g}]")
     return 0
@@ -147,9 +155,11 @@ def _bench(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"{result['env']}: E={result['num_envs']} N={result['num_agents']}: "
-              f"{result['agent_steps_per_s']:,.0f} agent-steps/s, "
-              f"{result['env_steps_per_s']:,.0f} env-steps/s")  # fmt: skip
+        print(
+            f"{result['env']}: E={result['num_envs']} N={result['num_agents']}: "
+            f"{result['agent_steps_per_s']:,.0f} agent-steps/s, "
+            f"{result['env_steps_per_s']:,.0f} env-steps/s"
+        )
     return 0
 
 
@@ -158,8 +168,17 @@ def _render(args: argparse.Namespace) -> int:
     from swarmdrl.experiments.render import render_clip
 
     params = apply_overrides({}, args.set)
-    result = render_clip(args.env, args.policy, args.out, args.steps, args.every, args.view,
-                         seed=args.seed, params=params, checkpoint=args.checkpoint)  # fmt: skip
+    result = render_clip(
+        args.env,
+        args.policy,
+        args.out,
+        args.steps,
+        args.every,
+        args.view,
+        seed=args.seed,
+        params=params,
+        checkpoint=args.checkpoint,
+    )
     print(json.dumps(result, indent=2))
     return 0
 
@@ -171,9 +190,15 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     workers = args.workers or usable_cores()
     executor = executor_from(args, args.executor or "process", workers)
-    request = Request(preset=args.preset, seeds=args.seeds, workers=workers,
-                             extra=tuple(args.set), progress=not args.no_progress,
-                             report_only=args.report_only, executor=executor)  # fmt: skip
+    request = Request(
+        preset=args.preset,
+        seeds=args.seeds,
+        workers=workers,
+        extra=tuple(args.set),
+        progress=not args.no_progress,
+        report_only=args.report_only,
+        executor=executor,
+    )
     if args.experiment == "all":
         out = Path(args.out or f"runs/thesis-{args.preset}")
         md = registry.reproduce_all(replace(request, out=out))
@@ -197,8 +222,9 @@ def _sweep(args: argparse.Namespace) -> int:
     base = load_config(args.config, args.set)
     workers = args.workers or base.run.workers
     executor = executor_from(args, args.executor or base.run.executor, workers)
-    report = sweep(args.config, grid, executor, args.out, args.seeds, args.set,
-                   not args.no_progress)  # fmt: skip
+    report = sweep(
+        args.config, grid, executor, args.out, args.seeds, args.set, not args.no_progress
+    )
     print(f"report: {report}\n")
     print((report / "sweep.md").read_text())
     return 0
@@ -228,8 +254,14 @@ def _configs(args: argparse.Namespace) -> int:
     width = max(map(len, names)) + 2
     columns = max(shutil.get_terminal_size().columns, width + 40)
     for name in names:  # the whole description, wrapped beside the name
-        print(textwrap.fill(config_description(name), columns, subsequent_indent=" " * width,
-                            initial_indent=f"{name:<{width}}"))  # fmt: skip
+        print(
+            textwrap.fill(
+                config_description(name),
+                columns,
+                subsequent_indent=" " * width,
+                initial_indent=f"{name:<{width}}",
+            )
+        )
     return 0
 
 
@@ -303,8 +335,11 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--view", help="the env's views: walljump side|top, roundtrip top|camera")
     v.add_argument("--seed", type=int, default=0)
     v.add_argument("--set", action="append", default=[], metavar="PARAM=VALUE")
-    v.add_argument("--checkpoint", choices=["final", "latest", "best"],
-                   help="a run's checkpoint (default: final, else latest)")  # fmt: skip
+    v.add_argument(
+        "--checkpoint",
+        choices=["final", "latest", "best"],
+        help="a run's checkpoint (default: final, else latest)",
+    )
     v.set_defaults(fn=_render)
 
     x = sub.add_parser("reproduce", help="a thesis experiment end to end, with its report")
@@ -330,8 +365,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     x.add_argument("--seeds", type=positive_int, help="seeds per method (default: the preset's)")
     x.add_argument("--out", help="folder of the runs and the report")
-    x.add_argument("--workers", type=positive_int,
-                   help="parallel processes (default: the cores this process may use)")  # fmt: skip
+    x.add_argument(
+        "--workers",
+        type=positive_int,
+        help="parallel processes (default: the cores this process may use)",
+    )
     x.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     x.add_argument("--no-progress", action="store_true")
     x.add_argument(

@@ -126,8 +126,14 @@ class ManualCurriculum(Teacher):
     """Lesson ``k`` while the agent-steps lie in the k-th interval of ``steps`` (scaled
     so that the intervals add up to ``total_agent_steps``)."""
 
-    def __init__(self, num_lessons: int, target: int, steps: list[float],
-                 total_agent_steps: float, seed: int | None = None):  # fmt: skip
+    def __init__(
+        self,
+        num_lessons: int,
+        target: int,
+        steps: list[float],
+        total_agent_steps: float,
+        seed: int | None = None,
+    ):
         super().__init__(num_lessons, target, seed)
         steps = np.asarray(steps, float)
         self.ends = np.cumsum(steps) * total_agent_steps / steps.sum()
@@ -140,8 +146,14 @@ class ManualCurriculum(Teacher):
 class STACL(Teacher):
     """Self-Teaching Automatic Curriculum Learning (see the module docstring)."""
 
-    def __init__(self, num_lessons: int, target: int, tau: float = 1.0, seed: int | None = None,
-                 shares: bool = False):  # fmt: skip
+    def __init__(
+        self,
+        num_lessons: int,
+        target: int,
+        tau: float = 1.0,
+        seed: int | None = None,
+        shares: bool = False,
+    ):
         """``shares``: the temperature divides vote shares, not counts (``stacl_share``)."""
         super().__init__(num_lessons, target, seed)
         self.vote_branch = num_lessons

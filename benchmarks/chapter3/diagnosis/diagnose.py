@@ -82,14 +82,19 @@ def main() -> None:
 def markdown(rows: list[dict]) -> str:
     """One row per seed (solving seeds first within each method): seeds are bimodal, so
     group means would hide the modes."""
-    cols = [("first success 1 / 2 / 3 / 5 m, M steps", "first_met", 1),
-            ("5 m share: first 3M / episodes / agent-steps", "share", 2),
-            ("arrivals 1 / 2 / 3 m, first 3M", "arrivals_early", 1),
-            ("entropy 1M / 3M / end", "entropy", 2), ("KL 1M / 3M / end", "approx_kl", 4),
-            ("clip frac 1M / 3M / end", "clip_frac", 3),
-            ("explained var 1M / 3M / end", "explained_var", 2)]  # fmt: skip
-    lines = ["| method | seed | solves | " + " | ".join(c[0] for c in cols) + " |",
-             "|---" * (len(cols) + 3) + "|"]  # fmt: skip
+    cols = [
+        ("first success 1 / 2 / 3 / 5 m, M steps", "first_met", 1),
+        ("5 m share: first 3M / episodes / agent-steps", "share", 2),
+        ("arrivals 1 / 2 / 3 m, first 3M", "arrivals_early", 1),
+        ("entropy 1M / 3M / end", "entropy", 2),
+        ("KL 1M / 3M / end", "approx_kl", 4),
+        ("clip frac 1M / 3M / end", "clip_frac", 3),
+        ("explained var 1M / 3M / end", "explained_var", 2),
+    ]
+    lines = [
+        "| method | seed | solves | " + " | ".join(c[0] for c in cols) + " |",
+        "|---" * (len(cols) + 3) + "|",
+    ]
 
     def fmt(v: float | None, digits: int) -> str:
         return "-" if v is None or np.isnan(v) else f"{v:.{digits}f}"
@@ -107,8 +112,11 @@ def markdown(rows: list[dict]) -> str:
 
     for m in METHODS:
         for r in sorted((r for r in rows if r["method"] == m), key=lambda r: -r["solves"]):
-            lines.append(f"| {LABELS[m]} | {int(r['seed'])} | {'yes' if r['solves'] else 'no'} | "
-                         + " | ".join(cell(r, k, d) for _, k, d in cols) + " |")  # fmt: skip
+            lines.append(
+                f"| {LABELS[m]} | {int(r['seed'])} | {'yes' if r['solves'] else 'no'} | "
+                + " | ".join(cell(r, k, d) for _, k, d in cols)
+                + " |"
+            )
     return "\n".join(lines) + "\n"
 
 

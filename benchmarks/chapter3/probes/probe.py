@@ -32,8 +32,12 @@ def main() -> None:
     ap.add_argument("--out", default="runs/chapter3-probes")
     args = ap.parse_args()
     torch.set_num_threads(1)  # one core per job on these machines
-    extra = [f'run.name="{args.name}-{args.method}"', f"run.seed={args.seed}",
-             "run.tensorboard=false", *args.overrides]  # fmt: skip
+    extra = [
+        f'run.name="{args.name}-{args.method}"',
+        f"run.seed={args.seed}",
+        "run.tensorboard=false",
+        *args.overrides,
+    ]
     cfg = method_config("full", args.method, Path(args.out), extra)
 
     def stop_at(learner, run_dir, episodes) -> None:

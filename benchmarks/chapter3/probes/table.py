@@ -22,8 +22,11 @@ from swarmdrl.experiments.report import read_episodes  # noqa: E402
 from swarmdrl.experiments.rundir import load_run_config  # noqa: E402
 from swarmdrl.thesis.chapter3 import arrivals_needed  # noqa: E402
 
-KEYS = ([f"first_met_l{k}_M" for k in range(4)] + [f"arrivals_early_l{k}" for k in range(3)]
-        + ["entropy@1M", "entropy@3M", "explained_var@1M", "explained_var@3M"])  # fmt: skip
+KEYS = (
+    [f"first_met_l{k}_M" for k in range(4)]
+    + [f"arrivals_early_l{k}" for k in range(3)]
+    + ["entropy@1M", "entropy@3M", "explained_var@1M", "explained_var@3M"]
+)
 
 
 def cells(row: dict) -> str:
@@ -39,10 +42,14 @@ def cells(row: dict) -> str:
 
 def main() -> None:
     root = Path(sys.argv[1])
-    study = {(r["method"], int(float(r["seed"]))): r
-             for r in csv.DictReader((HERE.parent / "diagnosis" / "diagnosis.csv").open())}  # fmt: skip
-    print("| run | first success 1 / 2 / 3 / 5 m, M steps | arrivals 1 / 2 / 3 m, first 3M "
-          "| entropy 1M / 3M, explained var 1M / 3M |")  # fmt: skip
+    study = {
+        (r["method"], int(float(r["seed"]))): r
+        for r in csv.DictReader((HERE.parent / "diagnosis" / "diagnosis.csv").open())
+    }
+    print(
+        "| run | first success 1 / 2 / 3 / 5 m, M steps | arrivals 1 / 2 / 3 m, first 3M "
+        "| entropy 1M / 3M, explained var 1M / 3M |"
+    )
     print("|---|---|---|---|")
     shown = set()
     for run in sorted(root.glob("*-*/seed_*"), key=lambda r: (int(r.name[5:]), r.parent.name)):

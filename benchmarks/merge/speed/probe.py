@@ -33,17 +33,23 @@ PROBES = {
     "scaled": ['env.params.speed_reward="scaled"'],
     "faster": ['env.params.speed_reward="faster"'],
     "rose": ['env.params.speed_reward="rose"'],
-    "traffic30": ["env.params.initial_speeds=[29.0, 31.5]",
-                  "env.params.ev_target_speeds=[29.0, 31.5]"],
-}  # fmt: skip
+    "traffic30": [
+        "env.params.initial_speeds=[29.0, 31.5]",
+        "env.params.ev_target_speeds=[29.0, 31.5]",
+    ],
+}
 METHODS = ("ttc", "ttc_scs")
 METRICS = ("arrivals", "collisions", "speed", "replaced")
 HERE = Path(__file__).parent
 
 
 def config(method: str, probe: str, seed: int, out: Path):
-    extra = [*PROBES[probe], "run.tensorboard=false", f'run.name="speed-{probe}-{method}"',
-             f"run.seed={seed}"]  # fmt: skip
+    extra = [
+        *PROBES[probe],
+        "run.tensorboard=false",
+        f'run.name="speed-{probe}-{method}"',
+        f"run.seed={seed}",
+    ]
     return method_config("simple", "full", method, out, extra)
 
 
@@ -71,8 +77,11 @@ def main() -> None:
             rows.append(row)
     write_csv(HERE / "results.csv", rows, list(rows[0]))
     t = THESIS["simple"]
-    lines = ["| probe | method | arrivals | collisions | speed m/s | replaced | "
-             "thesis arrivals / collisions / speed |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "| probe | method | arrivals | collisions | speed m/s | replaced | "
+        "thesis arrivals / collisions / speed |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         cells = [f"{r[f'{m}_mean']:.2f} ± {r[f'{m}_std']:.2f}" for m in METRICS]
         th = "{:g} / {:g} / {:g}".format(*t[r["method"]])

@@ -20,11 +20,19 @@ from swarmdrl.envs.core import finished_episodes
 from swarmdrl.io import write_text
 
 LEFT, IDLE, RIGHT, FASTER, SLOWER = range(5)
-TRAFFIC = {"ours": {}, "traffic30": {"initial_speeds": [29.0, 31.5],
-                                     "ev_target_speeds": [29.0, 31.5]}}  # fmt: skip
-POLICIES = {"idle": (IDLE, IDLE), "slower": (SLOWER, SLOWER), "faster": (FASTER, FASTER),
-            "lane right": (RIGHT, RIGHT), "lane right / slower": (RIGHT, SLOWER),
-            "lane right / idle": (RIGHT, IDLE), "lane right / faster": (RIGHT, FASTER)}  # fmt: skip
+TRAFFIC = {
+    "ours": {},
+    "traffic30": {"initial_speeds": [29.0, 31.5], "ev_target_speeds": [29.0, 31.5]},
+}
+POLICIES = {
+    "idle": (IDLE, IDLE),
+    "slower": (SLOWER, SLOWER),
+    "faster": (FASTER, FASTER),
+    "lane right": (RIGHT, RIGHT),
+    "lane right / slower": (RIGHT, SLOWER),
+    "lane right / idle": (RIGHT, IDLE),
+    "lane right / faster": (RIGHT, FASTER),
+}
 METRICS = ("arrivals", "collisions", "missed", "speed", "reward")
 
 
@@ -41,14 +49,19 @@ def run(actions: tuple[int, int], episodes: int = 64, **params) -> dict[str, flo
 
 
 def main() -> None:
-    lines = ["| traffic | policy | Safety Check | " + " | ".join(METRICS) + " |",
-             "|---|---|---|" + "---|" * len(METRICS)]  # fmt: skip
+    lines = [
+        "| traffic | policy | Safety Check | " + " | ".join(METRICS) + " |",
+        "|---|---|---|" + "---|" * len(METRICS),
+    ]
     for traffic, params in TRAFFIC.items():
         for name, actions in POLICIES.items():
             for safety in (None, 3.0):
                 r = run(actions, safety=safety, **params)
-                lines.append(f"| {traffic} | {name} | {'3 s' if safety else 'off'} | "
-                             + " | ".join(f"{r[k]:.2f}" for k in METRICS) + " |")  # fmt: skip
+                lines.append(
+                    f"| {traffic} | {name} | {'3 s' if safety else 'off'} | "
+                    + " | ".join(f"{r[k]:.2f}" for k in METRICS)
+                    + " |"
+                )
                 print(lines[-1], flush=True)
     write_text(Path(__file__).parent / "scripted.md", "\n".join(lines) + "\n")
 

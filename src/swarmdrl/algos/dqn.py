@@ -24,13 +24,7 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from torch import nn
 
-from swarmdrl.envs.core import (
-    BatchedEnv,
-    finished_episodes,
-    obs_map,
-    restore_env,
-    snapshot_env,
-)
+from swarmdrl.envs.core import BatchedEnv, finished_episodes, obs_map, restore_env, snapshot_env
 from swarmdrl.validation import param
 
 
@@ -137,10 +131,12 @@ class CameraQNet(nn.Module):
         # each transposed conv lands exactly on its encoder layer's input size
         pads = [sizes[i] - ((sizes[i + 1] - 1) * 2 + 4) for i in range(3)]
         self.deconvs = nn.ModuleList(
-            [nn.ConvTranspose2d(k, k, 4, 2, output_padding=pads[2]),
-             nn.ConvTranspose2d(k, k, 4, 2, output_padding=pads[1]),
-             nn.ConvTranspose2d(k, C, 4, 2, output_padding=pads[0])]
-        )  # fmt: skip
+            [
+                nn.ConvTranspose2d(k, k, 4, 2, output_padding=pads[2]),
+                nn.ConvTranspose2d(k, k, 4, 2, output_padding=pads[1]),
+                nn.ConvTranspose2d(k, C, 4, 2, output_padding=pads[0]),
+            ]
+        )
         feat = k * sizes[-1] * sizes[-1]
         self.body = _mlp([feat + vec_dim, *cfg.hidden])
         self.head = QHead(cfg.hidden[-1], n_actions, cfg.dueling)
@@ -312,8 +308,14 @@ class Replay:
         self.prioritized, self.alpha = prioritized, alpha
         self.priority = np.zeros(capacity, np.float64)
 
-    def add(self, obs: dict, action: np.ndarray, reward: np.ndarray, next_obs: dict,
-            terminal: np.ndarray) -> None:  # fmt: skip
+    def add(
+        self,
+        obs: dict,
+        action: np.ndarray,
+        reward: np.ndarray,
+        next_obs: dict,
+        terminal: np.ndarray,
+    ) -> None:
         """Add ``n`` transitions (each array's first axis)."""
         n = len(action)
         idx = (self.pos + np.arange(n)) % self.capacity
@@ -383,8 +385,7 @@ class DQN:
             self.target = self.target.to(memory_format=torch.channels_last)
         self.target.load_state_dict(self.net.state_dict())
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
-        self.replay = Replay(env.observation_space, cfg.buffer_size, cfg.prioritized,
-                             cfg.per_alpha)  # fmt: skip
+        self.replay = Replay(env.observation_space, cfg.buffer_size, cfg.prioritized, cfg.per_alpha)
         self.seed, self.rng = seed, np.random.default_rng(seed)
         self.total_agent_steps = total_agent_steps
         self.agent_steps = self.env_steps = self.updates = self.optimizer_steps = 0
@@ -450,8 +451,13 @@ class DQN:
             for e, metrics in finished_episodes(info):
                 episodes.append({"agent_step": self.agent_steps, "env": e, **metrics})
             flat_next = _flat_rows(real_next, m)
-            self.replay.add(flat_obs, self.flatten(executed.reshape(E * N, -1))[m],
-                            reward.reshape(-1)[m], flat_next, term.reshape(-1)[m])  # fmt: skip
+            self.replay.add(
+                flat_obs,
+                self.flatten(executed.reshape(E * N, -1))[m],
+                reward.reshape(-1)[m],
+                flat_next,
+                term.reshape(-1)[m],
+            )
             self.obs = next_obs
             self.env_steps += 1
             self.agent_steps += int(m.sum())
@@ -459,8 +465,10 @@ class DQN:
                 for _ in range(cfg.gradient_steps):
                     losses.append(self.gradient_step())
         self.updates += 1
-        stats: dict[str, float] = {"epsilon": epsilon(self.env_steps, cfg),
-                                   "optimizer_steps": float(len(losses))}  # fmt: skip
+        stats: dict[str, float] = {
+            "epsilon": epsilon(self.env_steps, cfg),
+            "optimizer_steps": float(len(losses)),
+        }
         keys = ["loss", "bellman", "q_mean"]  # the same columns before learning starts (NaN)
         if isinstance(self.net, CameraQNet) and cfg.recon_lambda < 1.0:
             keys.append("reconstruction")
@@ -535,7 +543,7 @@ class DQN:
                 self.updates,
                 self.optimizer_steps,
                 self.replaced,
-            ),  # fmt: skip
+            ),
             "agent_steps": self.agent_steps,
             **snapshot_env(self.env, self.obs),
         }
@@ -546,8 +554,9 @@ class DQN:
         self.optimizer.load_state_dict(state["optimizer"])
         self.replay.load_state_dict(state["replay"])
         self.rng.bit_generator.state = state["rng"]
-        (self.agent_steps, self.env_steps, self.updates, self.optimizer_steps,
-         self.replaced) = state["counters"]  # fmt: skip
+        (self.agent_steps, self.env_steps, self.updates, self.optimizer_steps, self.replaced) = (
+            state["counters"]
+        )
         self.obs = restore_env(self.env, state, self.seed + self.updates)
 
 

@@ -104,8 +104,11 @@ class PettingZooEnv(ParallelEnv):
         missing = [a for a in self.agents if a not in actions]
         if missing:
             raise ValueError(f"actions: missing for live agents {missing}")
-        rows = {self._index[a]: self._branches(act) for a, act in actions.items()
-                if a in self._index and a not in self._departed}  # fmt: skip
+        rows = {
+            self._index[a]: self._branches(act)
+            for a, act in actions.items()
+            if a in self._index and a not in self._departed
+        }
         # the given dtype, so that the batched env rejects floats rather than a cast
         # truncating them; agents without an action are inactive, and 0 is always valid
         dtype = np.result_type(np.int64, *rows.values())

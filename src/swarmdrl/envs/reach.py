@@ -66,8 +66,12 @@ class ReachEnv(BatchedEnv):
     ):
         self.p = p = params or ReachParams()
         # collisions and neighbours compare all pairs: ~5 float64 [E, N, N] arrays a step
-        check_memory(self.env_id, 40.0 * num_envs * p.num_agents**2, "pairwise distances",
-                     "use fewer agents (num_agents) or environments (num_envs)")  # fmt: skip
+        check_memory(
+            self.env_id,
+            40.0 * num_envs * p.num_agents**2,
+            "pairwise distances",
+            "use fewer agents (num_agents) or environments (num_envs)",
+        )
         self.num_envs, self.num_agents = num_envs, p.num_agents
         self.half = p.arena_size / 2
         obs_dim = 4 + 2 * p.neighbours

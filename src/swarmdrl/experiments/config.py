@@ -46,9 +46,10 @@ class RunConfig:
     seed: int = param(0, ge=0, doc="seed of the first run; seed runs use seed, seed+1, ...")
     seeds: int = param(1, ge=1, doc="number of seeds to run")
     workers: int = param(
-        default_factory=usable_cores, ge=1,
+        default_factory=usable_cores,
+        ge=1,
         doc="parallel processes for seed runs (default: the cores this process may use)",
-    )  # fmt: skip
+    )
     executor: str = param("process", doc="trial executor: 'process', 'serial' or 'ray'")
     total_agent_steps: int = param(100_000, ge=1, doc="training budget in active agent-steps")
     device: str = param("cpu", doc="torch device: 'cpu', 'cuda' or 'cuda:N'")

@@ -26,8 +26,7 @@ EXECUTORS = ("process", "serial", "ray")
 
 
 class Executor(Protocol):
-    def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None
-            ) -> list[R]: ...  # fmt: skip
+    def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None) -> list[R]: ...
 
 
 def _bar(desc: str | None, total: int) -> Any:
@@ -50,8 +49,7 @@ def usable_cores() -> int:
 class SerialExecutor:
     """Runs items one after another in this process (debugging, tests)."""
 
-    def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None
-            ) -> list[R]:  # fmt: skip
+    def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None) -> list[R]:
         with _bar(desc, len(items)) as bar:
             out = []
             for x in items:
@@ -70,17 +68,20 @@ class ProcessExecutor:
     def __init__(self, workers: int):
         self.workers = workers
 
-    def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None
-            ) -> list[R]:  # fmt: skip
+    def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None) -> list[R]:
         if len(items) <= 1 or self.workers <= 1:
             return SerialExecutor().map(fn, items, desc)
         ctx = multiprocessing.get_context("spawn")
         flag = ctx.Event()
         with (
             stop.signals_interrupt(),
-            ProcessPoolExecutor(min(self.workers, len(items)), mp_context=ctx,
-                                initializer=stop.share, initargs=(flag,)) as pool,
-        ):  # fmt: skip
+            ProcessPoolExecutor(
+                min(self.workers, len(items)),
+                mp_context=ctx,
+                initializer=stop.share,
+                initargs=(flag,),
+            ) as pool,
+        ):
             futures = [pool.submit(fn, x) for x in items]
             try:
                 with _bar(desc, len(futures)) as bar:
@@ -144,8 +145,7 @@ class RayExecutor:
         self.resources = {"cpu": cpus_per_trial, "gpu": gpus_per_trial}
         self.storage_path, self.max_failures = storage_path, max_failures
 
-    def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None
-            ) -> list[R]:  # fmt: skip
+    def map(self, fn: Callable[[T], R], items: Sequence[T], desc: str | None = None) -> list[R]:
         """``desc`` is ignored: Tune reports its trials itself."""
         if not items:
             return []

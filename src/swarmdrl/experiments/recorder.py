@@ -33,8 +33,9 @@ class _CsvLog:
         self.writer = self._writer() if self.fields else None
 
     def _writer(self) -> csv.DictWriter:
-        return csv.DictWriter(self.file, fieldnames=self.fields, extrasaction="ignore",
-                              lineterminator=CSV_LINE_END)  # fmt: skip
+        return csv.DictWriter(
+            self.file, fieldnames=self.fields, extrasaction="ignore", lineterminator=CSV_LINE_END
+        )
 
     def write(self, rows: list[dict[str, Any]]) -> None:
         if not rows:

@@ -118,8 +118,11 @@ def render_clip(
             frames.append(render())
     images = [Image.fromarray(f) for f in frames]
     duration = int(1000 * decision_seconds * every / 2)  # played at twice real time
-    atomic_write(out, lambda f: images[0].save(f, format="GIF", save_all=True,
-                                               append_images=images[1:], duration=duration,
-                                               loop=0))  # fmt: skip
+    atomic_write(
+        out,
+        lambda f: images[0].save(
+            f, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0
+        ),
+    )
     env.close()
     return {"frames": len(images), "steps": t + 1, "episode": episode, "out": str(out)}

@@ -144,8 +144,7 @@ def write_report(
 
     out = Path(out)
     labels = labels or {}
-    groups = {labels.get(Path(f).name, Path(f).name): find_runs(Path(f), finished)
-              for f in folders}  # fmt: skip
+    groups = {labels.get(Path(f).name, Path(f).name): find_runs(Path(f), finished) for f in folders}
     curves = {name: group_curves(runs, points) for name, runs in groups.items()}
     metrics = [m for m in next(iter(curves.values()))[1] if metrics is None or m in metrics]
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.4), squeeze=False)
@@ -164,8 +163,16 @@ def write_report(
             ax.set_xlabel("agent steps")
             ax.xaxis.set_major_formatter(EngFormatter())  # 2M, not 2000000: labels stay apart
             for x, mu, sd in zip(grid, mean, std, strict=True):
-                curve_rows.append({"group": name, "metric": m, "agent_step": int(x),
-                                   "mean": mu, "std": sd, "seeds": n})  # fmt: skip
+                curve_rows.append(
+                    {
+                        "group": name,
+                        "metric": m,
+                        "agent_step": int(x),
+                        "mean": mu,
+                        "std": sd,
+                        "seeds": n,
+                    }
+                )
     axes[0][0].legend(fontsize=8)
     fig.tight_layout()
     atomic_write(out / "curves.png", lambda f: fig.savefig(f, format="png", dpi=110))

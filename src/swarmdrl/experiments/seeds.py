@@ -37,8 +37,14 @@ class SeedJob:
 
 
 def run_job(job: SeedJob) -> dict[str, Any]:  # module level: picklable for worker processes
-    return train(job.cfg, resume=job.resume, overwrite=job.overwrite,
-                 progress=job.progress, position=job.position, callback=job.callback)  # fmt: skip
+    return train(
+        job.cfg,
+        resume=job.resume,
+        overwrite=job.overwrite,
+        progress=job.progress,
+        position=job.position,
+        callback=job.callback,
+    )
 
 
 def train_trials(
@@ -52,8 +58,17 @@ def train_trials(
     ``progress``, several trials show one :class:`TrialsView` instead of a bar each."""
     cfgs = [with_seed(c, c.run.seed + s) for c, s in trials]
     view = progress and len(cfgs) > 1
-    jobs = [SeedJob(c, resume=True, overwrite=False, position=i, progress=progress and not view,
-                    callback=callback) for i, c in enumerate(cfgs)]  # fmt: skip
+    jobs = [
+        SeedJob(
+            c,
+            resume=True,
+            overwrite=False,
+            position=i,
+            progress=progress and not view,
+            callback=callback,
+        )
+        for i, c in enumerate(cfgs)
+    ]
     if not view:
         return executor.map(run_job, jobs)
     with TrialsView([run_dir_for(c) for c in cfgs], [c.run.total_agent_steps for c in cfgs]):
@@ -70,8 +85,9 @@ class TrialsView:
     ``progress.json`` changed since the view started, else *queued*.
     """
 
-    def __init__(self, run_dirs: list[Path], totals: list[int], interval_s: float = 1.0,
-                 file: Any = None):  # fmt: skip
+    def __init__(
+        self, run_dirs: list[Path], totals: list[int], interval_s: float = 1.0, file: Any = None
+    ):
         self.run_dirs, self.totals, self.interval_s = run_dirs, totals, interval_s
         self.file = file or sys.stderr
         self.started = time.time()
@@ -97,11 +113,14 @@ class TrialsView:
 
     def describe_start(self) -> str:
         finished = sum((r / "summary.json").exists() for r in self.run_dirs)
-        resumed = sum((r / LATEST).exists() and not (r / "summary.json").exists()
-                      for r in self.run_dirs)  # fmt: skip
+        resumed = sum(
+            (r / LATEST).exists() and not (r / "summary.json").exists() for r in self.run_dirs
+        )
         fresh = len(self.run_dirs) - finished - resumed
-        return (f"{len(self.run_dirs)} trials: reusing {finished} finished, resuming {resumed} "
-                f"from their last checkpoint, starting {fresh}")  # fmt: skip
+        return (
+            f"{len(self.run_dirs)} trials: reusing {finished} finished, resuming {resumed} "
+            f"from their last checkpoint, starting {fresh}"
+        )
 
     def _refresh(self, bar: tqdm) -> None:
         counts, steps = self.state()
@@ -115,8 +134,15 @@ class TrialsView:
     def __enter__(self) -> TrialsView:
         print(self.describe_start(), file=self.file, flush=True)
         _, steps = self.state()
-        self.bar = tqdm(total=sum(self.totals), initial=steps, unit="step", unit_scale=True,
-                        desc="trials", file=self.file, dynamic_ncols=True)  # fmt: skip
+        self.bar = tqdm(
+            total=sum(self.totals),
+            initial=steps,
+            unit="step",
+            unit_scale=True,
+            desc="trials",
+            file=self.file,
+            dynamic_ncols=True,
+        )
         self.thread = threading.Thread(target=self._poll, args=(self.bar,), daemon=True)
         self.thread.start()
         return self

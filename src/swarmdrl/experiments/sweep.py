@@ -88,8 +88,9 @@ def sweep(
     cfgs: dict[str, ExperimentConfig] = {}
     for name, point in zip(names, points, strict=True):
         sets = [f"{k}={toml_value(v)}" for k, v in point.items()]
-        cfgs[name] = load_config(config, [*extra, *sets, f'run.name="{name}"',
-                                          f"run.out_dir={toml_value(str(out))}"])  # fmt: skip
+        cfgs[name] = load_config(
+            config, [*extra, *sets, f'run.name="{name}"', f"run.out_dir={toml_value(str(out))}"]
+        )
     # seed-major: a sweep stopped early has every point's first seeds
     train_trials([(cfgs[n], s) for s in range(seeds) for n in names], executor, progress)
     report = out / "report"
@@ -107,20 +108,30 @@ def ranking(out: Path, names: list[str], points: list[dict[str, Any]]) -> list[d
     rows = []
     for name, point in zip(names, points, strict=True):
         finals = [final_values(r)[RANK_BY] for r in find_runs(out / name)]
-        rows.append({"point": name, **point, "seeds": len(finals),
-                     f"{RANK_BY}_mean": float(np.mean(finals)),
-                     f"{RANK_BY}_std": float(np.std(finals))})  # fmt: skip
+        rows.append(
+            {
+                "point": name,
+                **point,
+                "seeds": len(finals),
+                f"{RANK_BY}_mean": float(np.mean(finals)),
+                f"{RANK_BY}_std": float(np.std(finals)),
+            }
+        )
     rows.sort(key=lambda r: -r[f"{RANK_BY}_mean"])
     return [{"rank": i + 1, **r} for i, r in enumerate(rows)]
 
 
 def ranking_markdown(rows: list[dict[str, Any]], keys: list[str], seeds: int) -> str:
-    md = ["| rank | " + " | ".join(keys) + f" | seeds | final {RANK_BY} |",
-          "|---" * (len(keys) + 3) + "|"]  # fmt: skip
+    md = [
+        "| rank | " + " | ".join(keys) + f" | seeds | final {RANK_BY} |",
+        "|---" * (len(keys) + 3) + "|",
+    ]
     for r in rows:
         cells = [toml_value(r[k]) for k in keys]
         score = f"{r[f'{RANK_BY}_mean']:.4g} ± {r[f'{RANK_BY}_std']:.2g}"
         md.append(f"| {r['rank']} | " + " | ".join(cells) + f" | {r['seeds']} | {score} |")
-    note = (f"Final {RANK_BY}: mean over the last 10% of each seed's episodes, mean ± std "
-            f"over {seeds} seed(s); curves per point in curves.png.")  # fmt: skip
+    note = (
+        f"Final {RANK_BY}: mean over the last 10% of each seed's episodes, mean ± std "
+        f"over {seeds} seed(s); curves per point in curves.png."
+    )
     return "\n".join(md) + "\n\n" + note + "\n"

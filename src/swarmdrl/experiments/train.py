@@ -200,12 +200,18 @@ def train(
     seed_everything(cfg.run.seed)
     env = make_env(cfg, cfg.run.seed)
     algo_class, hyper = (PPO, cfg.ppo) if cfg.dqn is None else (DQN, cfg.dqn)
-    learner: Learner = algo_class(env, hyper, seed=cfg.run.seed, device=cfg.run.device,
-                                  total_agent_steps=cfg.run.total_agent_steps)  # fmt: skip
+    learner: Learner = algo_class(
+        env,
+        hyper,
+        seed=cfg.run.seed,
+        device=cfg.run.device,
+        total_agent_steps=cfg.run.total_agent_steps,
+    )
     run = RunState(cfg)
     if resuming:
-        run.load_state_dict(load_checkpoint(run_dir / LATEST, cfg.run.device), learner,
-                            run_dir / LATEST)  # fmt: skip
+        run.load_state_dict(
+            load_checkpoint(run_dir / LATEST, cfg.run.device), learner, run_dir / LATEST
+        )
     write_text(run_dir / "config.toml", to_toml(cfg.to_dict()))
     rec = Recorder(run_dir, run.rows, cfg.run.tensorboard, learner.agent_steps)
     try:
@@ -219,16 +225,30 @@ def train(
     return {"run_dir": str(run_dir), **summary}
 
 
-def _loop(cfg, learner: Learner, run: RunState, rec: Recorder, run_dir: Path, progress: bool,
-          position: int, callback) -> tuple[float, int]:  # fmt: skip
+def _loop(
+    cfg,
+    learner: Learner,
+    run: RunState,
+    rec: Recorder,
+    run_dir: Path,
+    progress: bool,
+    position: int,
+    callback,
+) -> tuple[float, int]:
     """Collect and learn until the budget is spent, checkpointing as configured; returns
     (seconds, agent-steps) of this process's share of the run."""
     total = cfg.run.total_agent_steps
     bar = tqdm(
-        total=total, initial=min(learner.agent_steps, total), unit="step", unit_scale=True,
-        desc=f"{cfg.run.name}/seed_{cfg.run.seed}", position=position, disable=not progress,
-        dynamic_ncols=True, leave=True,
-    )  # fmt: skip
+        total=total,
+        initial=min(learner.agent_steps, total),
+        unit="step",
+        unit_scale=True,
+        desc=f"{cfg.run.name}/seed_{cfg.run.seed}",
+        position=position,
+        disable=not progress,
+        dynamic_ncols=True,
+        leave=True,
+    )
     start_steps, run.clock = learner.agent_steps, time.perf_counter()
     shown = -np.inf
 

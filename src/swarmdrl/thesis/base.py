@@ -77,9 +77,16 @@ class Row:
 NOT_COMPARABLE = "not comparable: "
 
 
-def compare(table: str, quantity: str, thesis: float, ours: Sequence[float] | float,
-            rel_tol: float, digits: int = 2, thesis_text: str | None = None,
-            not_comparable: str | None = None) -> Row:  # fmt: skip
+def compare(
+    table: str,
+    quantity: str,
+    thesis: float,
+    ours: Sequence[float] | float,
+    rel_tol: float,
+    digits: int = 2,
+    thesis_text: str | None = None,
+    not_comparable: str | None = None,
+) -> Row:
     """A numeric row: ``ours`` (one value per seed; NaN = no result) matches ``thesis``
     when its mean is within ``rel_tol`` x ``|thesis|`` of it. ``not_comparable``: why ours
     cannot be set against the thesis' (the verdict says so, whatever the numbers)."""
@@ -101,8 +108,14 @@ def compare(table: str, quantity: str, thesis: float, ours: Sequence[float] | fl
     return Row(table, quantity, text, ours_text, verdict)
 
 
-def claim(table: str, quantity: str, thesis: str, ours: str, holds: bool,
-          not_comparable: str | None = None) -> Row:  # fmt: skip
+def claim(
+    table: str,
+    quantity: str,
+    thesis: str,
+    ours: str,
+    holds: bool,
+    not_comparable: str | None = None,
+) -> Row:
     """A qualitative row: the thesis' claim holds for ours or not (or cannot be judged:
     ``not_comparable`` says why)."""
     if not_comparable:
@@ -148,14 +161,18 @@ def verdict_counts(rows: Sequence[Row]) -> str:
     not comparable ...``: the headline of a report, counting comparable rows only."""
     comparable = [r for r in rows if r.comparable]
     matches = sum(r.verdict.startswith("matches") for r in comparable)
-    return (f"Verdicts: {matches} of {len(comparable)} comparable thesis numbers and claims "
-            "match ours (a number matches within the tolerance its row states, a fraction of "
-            f"the thesis' value); {len(rows) - len(comparable)} of {len(rows)} are not "
-            "comparable (ours at a cap, nothing learned, or no result).")  # fmt: skip
+    return (
+        f"Verdicts: {matches} of {len(comparable)} comparable thesis numbers and claims "
+        "match ours (a number matches within the tolerance its row states, a fraction of "
+        f"the thesis' value); {len(rows) - len(comparable)} of {len(rows)} are not "
+        "comparable (ours at a cap, nothing learned, or no result)."
+    )
 
 
 def describe_budget(cfg: ExperimentConfig, seeds: int, extra: str = "") -> str:
     """``"480,000 agent-steps per trial, 8 environments, 1 seed per method"``."""
-    text = (f"{cfg.run.total_agent_steps:,} agent-steps per trial, "
-            f"{plural(cfg.env.num_envs, 'environment')}, {plural(seeds, 'seed')} per method")  # fmt: skip
+    text = (
+        f"{cfg.run.total_agent_steps:,} agent-steps per trial, "
+        f"{plural(cfg.env.num_envs, 'environment')}, {plural(seeds, 'seed')} per method"
+    )
     return text + (f", {extra}" if extra else "")

@@ -25,19 +25,16 @@ from swarmdrl.experiments.report import find_runs, read_episodes, relative_runs,
 from swarmdrl.experiments.rundir import BEST, FINAL, run_dir_for
 from swarmdrl.experiments.stats import bootstrap_diff_ci, permutation_p
 from swarmdrl.io import atomic_write, write_csv, write_text
-from swarmdrl.thesis.base import (
-    Outcome,
-    Request,
-    Row,
-    claim,
-    compare,
-    describe_budget,
-    strict_best,
-)
+from swarmdrl.thesis.base import Outcome, Request, Row, claim, compare, describe_budget, strict_best
 
 METHODS = ("none", "manual", "random", "stacl", "stacl_share")
-LABELS = {"none": "PPO (no curriculum)", "manual": "manual CL", "random": "random CL",
-          "stacl": "STACL", "stacl_share": "STACL, vote shares"}  # fmt: skip
+LABELS = {
+    "none": "PPO (no curriculum)",
+    "manual": "manual CL",
+    "random": "random CL",
+    "stacl": "STACL",
+    "stacl_share": "STACL, vote shares",
+}
 # Thesis section 3.5 (10 trials): converged episode reward and length, lesson 4 share.
 THESIS = {
     "none": {"reward": "-1", "length": "5000 (never finishes)"},
@@ -47,8 +44,12 @@ THESIS = {
     "stacl_share": {"reward": "(not in the thesis)", "length": ""},  # our variant
 }
 # the same as numbers (None: the thesis gives none) and when ours match them
-THESIS_VALUES = {"none": (-1.0, 5000.0), "manual": (0.36, 700.0), "random": (0.36, None),
-                 "stacl": (0.43, 350.0)}  # fmt: skip
+THESIS_VALUES = {
+    "none": (-1.0, 5000.0),
+    "manual": (0.36, 700.0),
+    "random": (0.36, None),
+    "stacl": (0.43, 350.0),
+}
 REWARD_TOL, LENGTH_TOL = 0.25, 0.25  # fractions of the thesis' reward and length
 THESIS_STEPS = 10_000_000  # agent-steps per trial (Table 3.1)
 FLEX_HEIGHTS = (3.0, 4.0, 5.0, 6.0, 7.0)
@@ -63,7 +64,7 @@ PRESETS: dict[str, dict[str, Any]] = {
             "env.num_envs=8",
             "env.params.max_steps=300",
             "ppo.num_steps=64",
-        ],  # fmt: skip
+        ],
         "seeds": 1,
         "flex_episodes": 2,
     },
@@ -75,9 +76,14 @@ PRESETS: dict[str, dict[str, Any]] = {
 def method_config(preset: str, method: str, out: Path, extra: list[str]):
     return load_config(
         "walljump_ch3",
-        [*PRESETS[preset]["overrides"], f'curriculum.teacher="{method}"',
-         f'run.name="ch3-{preset}-{method}"', f'run.out_dir="{out}"', *extra],
-    )  # fmt: skip
+        [
+            *PRESETS[preset]["overrides"],
+            f'curriculum.teacher="{method}"',
+            f'run.name="ch3-{preset}-{method}"',
+            f'run.out_dir="{out}"',
+            *extra,
+        ],
+    )
 
 
 def _eval_job(job: tuple[str, dict[str, Any], int, str, tuple[str, ...]]) -> dict[str, Any]:
@@ -96,8 +102,15 @@ def _eval_job(job: tuple[str, dict[str, Any], int, str, tuple[str, ...]]) -> dic
             return {"checkpoint": ckpt, **res["metrics"]}
     torch.set_num_threads(1)  # one process per core: contended threads slow torch a lot
     ckpt = "best" if "best" in order and (Path(run_dir) / BEST).exists() else "final"
-    res = evaluate_run(Path(run_dir), episodes, ckpt, deterministic=False, num_envs=episodes,
-                       env_params=params, tag=tag)  # fmt: skip
+    res = evaluate_run(
+        Path(run_dir),
+        episodes,
+        ckpt,
+        deterministic=False,
+        num_envs=episodes,
+        env_params=params,
+        tag=tag,
+    )
     return {"checkpoint": ckpt, **res["metrics"]}
 
 
@@ -110,7 +123,7 @@ def robustness_conditions(fault_step: int) -> list[tuple[str, dict[str, Any]]]:
         *((f"{k} disabled at start", {"faults": k, "fault_step": 0}) for k in FAULTS),
         *((f"{k} disabled halfway", {"faults": k, "fault_step": fault_step}) for k in FAULTS),
         *((f"ray noise {100 * x:g}%", {"ray_noise": x}) for x in RAY_NOISE),
-    ]  # fmt: skip
+    ]
 
 
 def evaluate_methods(
@@ -122,16 +135,26 @@ def evaluate_methods(
     """One row per (method, condition): each method's chosen run evaluated under its
     conditions (label, env params) over ``episodes`` episodes, in parallel processes."""
     keys = [(m, label, params) for m in chosen for label, params in conditions[m]]
-    jobs = [(str(chosen[m]), params, episodes, "_" + _tag(params), ("best", "final"))
-            for m, _, params in keys]  # fmt: skip
+    jobs = [
+        (str(chosen[m]), params, episodes, "_" + _tag(params), ("best", "final"))
+        for m, _, params in keys
+    ]
     results = get_executor("process", workers).map(_eval_job, jobs, "evaluations")
     return [
-        {"method": m, "condition": label, "run": str(chosen[m]), "checkpoint": r["checkpoint"],
-         "reward_mean": r["reward"]["mean"], "reward_std": r["reward"]["std"],
-         "arrivals_mean": r["arrivals"]["mean"], "length_mean": r["length"]["mean"],
-         "episodes": episodes, **params}
+        {
+            "method": m,
+            "condition": label,
+            "run": str(chosen[m]),
+            "checkpoint": r["checkpoint"],
+            "reward_mean": r["reward"]["mean"],
+            "reward_std": r["reward"]["std"],
+            "arrivals_mean": r["arrivals"]["mean"],
+            "length_mean": r["length"]["mean"],
+            "episodes": episodes,
+            **params,
+        }
         for (m, label, params), r in zip(keys, results, strict=True)
-    ]  # fmt: skip
+    ]
 
 
 def _tag(params: dict[str, Any]) -> str:
@@ -183,8 +206,13 @@ def reproduce(part: str, req: Request) -> Outcome:
     groups = {m: run_dir_for(cfgs[m]).parent for m in METHODS}
     runs = {m: find_runs(groups[m], finished=True)[:seeds] for m in METHODS}
     report = out / "report"
-    write_report(list(groups.values()), report, metrics=("reward", "length", "arrivals"),
-                 finished=True, labels={groups[m].name: LABELS[m] for m in METHODS})  # fmt: skip
+    write_report(
+        list(groups.values()),
+        report,
+        metrics=("reward", "length", "arrivals"),
+        finished=True,
+        labels={groups[m].name: LABELS[m] for m in METHODS},
+    )
 
     cur = cfgs["stacl"].curriculum
     target = cur.target_index
@@ -194,35 +222,46 @@ def reproduce(part: str, req: Request) -> Outcome:
     episodes, workers = PRESETS[preset]["flex_episodes"], req.workers
     max_steps = cfgs["none"].env.typed.max_steps
     chosen = {m: best_run(runs[m]) for m in METHODS}
-    flex_conditions = [(f"{h:g} m", {"wall_height": h, "max_steps": max_steps})
-                       for h in FLEX_HEIGHTS]  # fmt: skip
+    flex_conditions = [
+        (f"{h:g} m", {"wall_height": h, "max_steps": max_steps}) for h in FLEX_HEIGHTS
+    ]
     flex = evaluate_methods(chosen, dict.fromkeys(METHODS, flex_conditions), episodes, workers)
     for r in flex:
         r["height"] = r["wall_height"]
     write_csv(report / "flexibility.csv", relative_runs(flex, out), list(flex[0]))
     fig_flexibility(flex, report)
     target_wall = {"wall_height": target_height(cfgs["stacl"]), "max_steps": max_steps}
-    half = {r["method"]: max(1, round(r["length_mean"] / 2))
-            for r in flex if r["wall_height"] == target_wall["wall_height"]}  # fmt: skip
+    half = {
+        r["method"]: max(1, round(r["length_mean"] / 2))
+        for r in flex
+        if r["wall_height"] == target_wall["wall_height"]
+    }
     robust_conditions = {
         m: [(label, {**target_wall, **params}) for label, params in robustness_conditions(half[m])]
         for m in METHODS
     }
     robust = evaluate_methods(chosen, robust_conditions, episodes, workers)
     write_csv(report / "robustness.csv", relative_runs(robust, out), _union_fields(robust))
-    fig_robustness(robust, flex, target_wall["wall_height"], cfgs["none"].env.typed.num_agents,
-                   report)  # fmt: skip
+    fig_robustness(
+        robust, flex, target_wall["wall_height"], cfgs["none"].env.typed.num_agents, report
+    )
     fault_clip(flex, target_wall, report)
     needed = arrivals_needed(cfgs["stacl"])
     fin = {m: final_on_target(runs[m], target, needed) for m in METHODS}
     frozen = frozen_solves(runs, fin, target_wall, needed, episodes, workers)
     md, rows = summary_markdown(runs, fin, frozen, needed, flex, robust, preset, seeds, cfgs)
     write_text(report / "chapter3.md", md)
-    figures = [report / f for f in ("curves.png", "lessons.png", "flexibility.png",
-                                    "robustness.png")]  # fmt: skip
-    return Outcome(report, report / "chapter3.md", rows, figures,
-                   describe_budget(cfgs["stacl"], seeds, f"{len(METHODS)} methods"),
-                   thesis_share=cfgs["stacl"].run.total_agent_steps / THESIS_STEPS)  # fmt: skip
+    figures = [
+        report / f for f in ("curves.png", "lessons.png", "flexibility.png", "robustness.png")
+    ]
+    return Outcome(
+        report,
+        report / "chapter3.md",
+        rows,
+        figures,
+        describe_budget(cfgs["stacl"], seeds, f"{len(METHODS)} methods"),
+        thesis_share=cfgs["stacl"].run.total_agent_steps / THESIS_STEPS,
+    )
 
 
 def target_height(cfg) -> float:
@@ -287,9 +326,16 @@ def fault_clip(flex: list[dict[str, Any]], wall: dict[str, Any], report: Path) -
     out = report / f"faults{CLIP_FAULTS}.gif"
     if out.exists() and out.stat().st_mtime > ckpt.stat().st_mtime:
         return out
-    render_clip("walljump", best["run"], out, steps=wall["max_steps"], every=20, view="top",
-                params={**wall, "faults": CLIP_FAULTS, "fault_step": 0},
-                checkpoint=best["checkpoint"])  # fmt: skip
+    render_clip(
+        "walljump",
+        best["run"],
+        out,
+        steps=wall["max_steps"],
+        every=20,
+        view="top",
+        params={**wall, "faults": CLIP_FAULTS, "fault_step": 0},
+        checkpoint=best["checkpoint"],
+    )
     return out
 
 
@@ -329,21 +375,34 @@ def fig_flexibility(rows: list[dict[str, Any]], report: Path) -> None:
     for i, m in enumerate(METHODS):
         rs = [r for r in rows if r["method"] == m]
         x = np.arange(len(rs)) + (i - (len(METHODS) - 1) / 2) * width
-        ax.bar(x, [r["reward_mean"] for r in rs], width, yerr=[r["reward_std"] for r in rs],
-               label=LABELS[m], capsize=2)  # fmt: skip
+        ax.bar(
+            x,
+            [r["reward_mean"] for r in rs],
+            width,
+            yerr=[r["reward_std"] for r in rs],
+            label=LABELS[m],
+            capsize=2,
+        )
     ax.set_xticks(np.arange(len(FLEX_HEIGHTS)), [f"{h:g} m" for h in FLEX_HEIGHTS])
     ax.set_ylabel("episode reward")
     ax.set_title("Flexibility: best checkpoint on other wall heights")
     # below the axes: inside, it hides the bars of some height whatever the results
     ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.1))
     fig.tight_layout()
-    atomic_write(report / "flexibility.png",
-                 lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"))  # fmt: skip
+    atomic_write(
+        report / "flexibility.png",
+        lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"),
+    )
     plt.close(fig)
 
 
-def fig_robustness(robust: list[dict[str, Any]], flex: list[dict[str, Any]], height: float,
-                   robots: int, report: Path) -> None:  # fmt: skip
+def fig_robustness(
+    robust: list[dict[str, Any]],
+    flex: list[dict[str, Any]],
+    height: float,
+    robots: int,
+    report: Path,
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -351,28 +410,35 @@ def fig_robustness(robust: list[dict[str, Any]], flex: list[dict[str, Any]], hei
 
     base = {r["method"]: r for r in flex if r["wall_height"] == height}
     trained = f"{robots} robots (trained)"
-    labels = [trained] + list(dict.fromkeys(r["condition"]
-                                                          for r in robust))  # fmt: skip
+    labels = [trained] + list(dict.fromkeys(r["condition"] for r in robust))
     fig, ax = plt.subplots(figsize=(12, 3.8))
     width = 0.8 / len(METHODS)
     for i, m in enumerate(METHODS):
-        by_label = {trained: base[m],
-                    **{r["condition"]: r for r in robust if r["method"] == m}}  # fmt: skip
+        by_label = {trained: base[m], **{r["condition"]: r for r in robust if r["method"] == m}}
         x = np.arange(len(labels)) + (i - (len(METHODS) - 1) / 2) * width
-        ax.bar(x, [by_label[k]["reward_mean"] for k in labels], width,
-               yerr=[by_label[k]["reward_std"] for k in labels], label=LABELS[m], capsize=1.5)  # fmt: skip
+        ax.bar(
+            x,
+            [by_label[k]["reward_mean"] for k in labels],
+            width,
+            yerr=[by_label[k]["reward_std"] for k in labels],
+            label=LABELS[m],
+            capsize=1.5,
+        )
     ax.set_xticks(np.arange(len(labels)), [textwrap.fill(k, 11) for k in labels], fontsize=7)
     ax.set_ylabel("episode reward")
-    ax.set_title(f"Robustness of the best checkpoint ({height:g} m wall; 'halfway': at half the method's "
-                 "episode length)")  # fmt: skip
+    ax.set_title(
+        f"Robustness of the best checkpoint ({height:g} m wall; 'halfway': at half the method's "
+        "episode length)"
+    )
     ax.legend(fontsize=7, ncol=len(METHODS))
     fig.tight_layout()
     atomic_write(report / "robustness.png", lambda f: fig.savefig(f, format="png", dpi=110))
     plt.close(fig)
 
 
-def final_on_target(runs: list[Path], target: int, needed: int, frac: float = 0.1
-                    ) -> dict[str, list[float]]:  # fmt: skip
+def final_on_target(
+    runs: list[Path], target: int, needed: int, frac: float = 0.1
+) -> dict[str, list[float]]:
     """Per seed, over the last ``frac`` of its episodes on the target lesson: mean reward
     and length, the target lesson's share of all episodes, and the share of those
     episodes that met the arrival target (``needed`` robots over the wall)."""
@@ -398,8 +464,9 @@ def _solves(share: float | None) -> bool:
     return share is not None and share >= SOLVED
 
 
-def thesis_rows(fin: dict[str, dict[str, list[float]]], flex_rows: list[dict[str, Any]],
-                max_steps: int) -> list[Row]:  # fmt: skip
+def thesis_rows(
+    fin: dict[str, dict[str, list[float]]], flex_rows: list[dict[str, Any]], max_steps: int
+) -> list[Row]:
     """The thesis' chapter-3 numbers and claims beside ours (final values per seed ``fin``
     from :func:`final_on_target`, the flexibility rows, the episode cap ``max_steps``).
     Not comparable: rewards and lengths where no seed of any method crossed the target
@@ -409,32 +476,72 @@ def thesis_rows(fin: dict[str, dict[str, list[float]]], flex_rows: list[dict[str
     learnt = any(f > 0 for m in fin for f in fin[m]["finished"])
     nothing = None if learnt else "no seed of any method crossed the target wall"
     for m, (reward, length) in THESIS_VALUES.items():
-        rows.append(compare("§3.5, Fig. 3.7", f"{LABELS[m]}: final reward", reward,
-                            fin[m]["reward"], REWARD_TOL, 3, THESIS[m]["reward"],
-                            nothing))  # fmt: skip
+        rows.append(
+            compare(
+                "§3.5, Fig. 3.7",
+                f"{LABELS[m]}: final reward",
+                reward,
+                fin[m]["reward"],
+                REWARD_TOL,
+                3,
+                THESIS[m]["reward"],
+                nothing,
+            )
+        )
         if length is not None:
             capped = np.nanmean(fin[m]["length"]) >= 0.99 * max_steps and length != max_steps
             why = nothing or (f"ours at the episode cap ({max_steps} steps)" if capped else None)
-            rows.append(compare("§3.5, Fig. 3.8", f"{LABELS[m]}: episode length", length,
-                                fin[m]["length"], LENGTH_TOL, 0, THESIS[m]["length"], why))  # fmt: skip
+            rows.append(
+                compare(
+                    "§3.5, Fig. 3.8",
+                    f"{LABELS[m]}: episode length",
+                    length,
+                    fin[m]["length"],
+                    LENGTH_TOL,
+                    0,
+                    THESIS[m]["length"],
+                    why,
+                )
+            )
     share = float(np.mean(fin["stacl"]["share"]))
-    rows.append(claim("§3.5, Fig. 3.9", "STACL: share of episodes on the target lesson",
-                      "> 70%", f"{100 * share:.0f}%", share > 0.7))  # fmt: skip
+    rows.append(
+        claim(
+            "§3.5, Fig. 3.9",
+            "STACL: share of episodes on the target lesson",
+            "> 70%",
+            f"{100 * share:.0f}%",
+            share > 0.7,
+        )
+    )
     thesis_methods = list(THESIS_VALUES)
-    best = {h: strict_best({r["method"]: r["reward_mean"] for r in flex_rows
-                            if r["wall_height"] == h and r["method"] in thesis_methods})
-            for h in FLEX_HEIGHTS}  # fmt: skip
+    best = {
+        h: strict_best(
+            {
+                r["method"]: r["reward_mean"]
+                for r in flex_rows
+                if r["wall_height"] == h and r["method"] in thesis_methods
+            }
+        )
+        for h in FLEX_HEIGHTS
+    }
     ours = ", ".join(f"{h:g} m: {LABELS[m] if m else 'tie'}" for h, m in best.items())
     crossed = any(r["reward_mean"] > -1 + 1e-6 for r in flex_rows)
-    rows.append(claim("Fig. 3.10", "flexibility: best method per wall height",
-                      "STACL at every height 3-7 m", ours,
-                      all(m == "stacl" for m in best.values()),
-                      None if crossed else "no method crossed any wall"))  # fmt: skip
+    rows.append(
+        claim(
+            "Fig. 3.10",
+            "flexibility: best method per wall height",
+            "STACL at every height 3-7 m",
+            ours,
+            all(m == "stacl" for m in best.values()),
+            None if crossed else "no method crossed any wall",
+        )
+    )
     return rows
 
 
-def summary_markdown(runs, fin, frozen, needed, flex_rows, robust_rows, preset, seeds, cfgs
-                     ) -> tuple[str, list[Row]]:  # fmt: skip
+def summary_markdown(
+    runs, fin, frozen, needed, flex_rows, robust_rows, preset, seeds, cfgs
+) -> tuple[str, list[Row]]:
     """``chapter3.md`` and the thesis rows of ``thesis.md`` (``fin`` from
     :func:`final_on_target`, ``frozen`` from :func:`frozen_solves`)."""
     cfg, episodes = cfgs["stacl"], flex_rows[0]["episodes"]
@@ -472,18 +579,27 @@ def summary_markdown(runs, fin, frozen, needed, flex_rows, robust_rows, preset, 
             f"{100 * np.mean(f['share']):.0f}% | {THESIS[m].get('target_share', '')} | "
             f"{solved} / {len(f['finished'])} | {sum(_solves(x) for x in frozen[m])} |"
         )
-    lines += ["", f"Frozen final checkpoints of the seeds that solve the wall in training: "
-              f"share of {episodes} episodes with {needed} robots across.", "",
-              "| method | " + " | ".join(f"seed {i}" for i in range(seeds)) + " |",
-              "|---" * (seeds + 1) + "|"]  # fmt: skip
+    lines += [
+        "",
+        f"Frozen final checkpoints of the seeds that solve the wall in training: "
+        f"share of {episodes} episodes with {needed} robots across.",
+        "",
+        "| method | " + " | ".join(f"seed {i}" for i in range(seeds)) + " |",
+        "|---" * (seeds + 1) + "|",
+    ]
     for m in METHODS:
         cells = [("" if x is None else f"{100 * x:.0f}%") for x in frozen[m]]
         cells += [""] * (seeds - len(cells))
         lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
-    lines += ["", "Do the methods differ? Final target-lesson reward, difference of the seed "
-              "means (row minus column method), its 95% bootstrap interval and a two-sided "
-              "permutation test over seeds (no normality assumed: seeds are often bimodal).",
-              "", "| A | B | mean(A) - mean(B) | 95% CI | p | at 5% |", "|---|---|---|---|---|---|"]  # fmt: skip
+    lines += [
+        "",
+        "Do the methods differ? Final target-lesson reward, difference of the seed "
+        "means (row minus column method), its 95% bootstrap interval and a two-sided "
+        "permutation test over seeds (no normality assumed: seeds are often bimodal).",
+        "",
+        "| A | B | mean(A) - mean(B) | 95% CI | p | at 5% |",
+        "|---|---|---|---|---|---|",
+    ]
     for i, a in enumerate(METHODS):
         for b in METHODS[i + 1 :]:
             ra, rb = fin[a]["reward"], fin[b]["reward"]
@@ -491,31 +607,51 @@ def summary_markdown(runs, fin, frozen, needed, flex_rows, robust_rows, preset, 
             lo, hi = bootstrap_diff_ci(ra, rb)
             pval = permutation_p(ra, rb)
             verdict = "differ" if pval < 0.05 else "no evidence"
-            lines.append(f"| {LABELS[a]} | {LABELS[b]} | {diff:+.3f} | [{lo:+.3f}, {hi:+.3f}] "
-                         f"| {pval:.3f} | {verdict} |")  # fmt: skip
-    lines += ["", "Flexibility (best checkpoint of each method, reward mean ± std over "
-              f"{episodes} episodes per height; thesis Fig. 3.10: STACL best "
-              "with least variance at every height):", "",
-              "| method | " + " | ".join(f"{h:g} m" for h in FLEX_HEIGHTS) + " |",
-              "|---" * (len(FLEX_HEIGHTS) + 1) + "|"]  # fmt: skip
+            lines.append(
+                f"| {LABELS[a]} | {LABELS[b]} | {diff:+.3f} | [{lo:+.3f}, {hi:+.3f}] "
+                f"| {pval:.3f} | {verdict} |"
+            )
+    lines += [
+        "",
+        "Flexibility (best checkpoint of each method, reward mean ± std over "
+        f"{episodes} episodes per height; thesis Fig. 3.10: STACL best "
+        "with least variance at every height):",
+        "",
+        "| method | " + " | ".join(f"{h:g} m" for h in FLEX_HEIGHTS) + " |",
+        "|---" * (len(FLEX_HEIGHTS) + 1) + "|",
+    ]
     for m in METHODS:
         rs = [r for r in flex_rows if r["method"] == m]
         cells = [f"{r['reward_mean']:.3f} ± {r['reward_std']:.3f}" for r in rs]
         lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
     labels = list(dict.fromkeys(r["condition"] for r in robust_rows))
-    lines += ["", "Robustness, beyond the thesis (same best checkpoints, 5 m wall, reward mean "
-              "/ arrivals mean over the same number of episodes; the arrival target stays half "
-              "the swarm; 'halfway': at half the method's own mean episode length at 5 m; rewards are per robot that was never disabled):",
-              "", "| method | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]  # fmt: skip
+    lines += [
+        "",
+        "Robustness, beyond the thesis (same best checkpoints, 5 m wall, reward mean "
+        "/ arrivals mean over the same number of episodes; the arrival target stays half "
+        "the swarm; 'halfway': at half the method's own mean episode length at 5 m; rewards are per robot that was never disabled):",
+        "",
+        "| method | " + " | ".join(labels) + " |",
+        "|---" * (len(labels) + 1) + "|",
+    ]
     for m in METHODS:
         rs = {r["condition"]: r for r in robust_rows if r["method"] == m}
         cells = [f"{rs[k]['reward_mean']:.3f} / {rs[k]['arrivals_mean']:.1f}" for k in labels]
         lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
     best = best_on_wall(flex_rows, target_height(cfg))
-    clip = (f", `faults{CLIP_FAULTS}.gif` ({LABELS[best['method']]}'s best checkpoint, the "
+    clip = (
+        (
+            f", `faults{CLIP_FAULTS}.gif` ({LABELS[best['method']]}'s best checkpoint, the "
             f"best on the 5 m wall, with {CLIP_FAULTS} robots disabled from the start, in "
-            "red, from above)") if best else ""  # fmt: skip
-    lines += ["", "Figures: `curves.png` (reward, length, arrivals: all episodes, mean ± std "
-              "and each seed faintly, as Figs. 3.7-3.8), `lessons.png` (Fig. 3.9), "
-              f"`flexibility.png` (Fig. 3.10), `robustness.png`{clip}."]  # fmt: skip
+            "red, from above)"
+        )
+        if best
+        else ""
+    )
+    lines += [
+        "",
+        "Figures: `curves.png` (reward, length, arrivals: all episodes, mean ± std "
+        "and each seed faintly, as Figs. 3.7-3.8), `lessons.png` (Fig. 3.9), "
+        f"`flexibility.png` (Fig. 3.10), `robustness.png`{clip}.",
+    ]
     return "\n".join(lines) + "\n", thesis_rows(fin, flex_rows, cfg.env.typed_params().max_steps)

@@ -28,15 +28,7 @@ from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import final_values, find_runs, relative_runs, write_report
 from swarmdrl.experiments.rundir import run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
-from swarmdrl.thesis.base import (
-    Outcome,
-    Request,
-    Row,
-    claim,
-    compare,
-    describe_budget,
-    strict_best,
-)
+from swarmdrl.thesis.base import Outcome, Request, Row, claim, compare, describe_budget, strict_best
 
 METHODS = ("kinematic", "ttc", "ttc_scs")  # the thesis' ablation
 # Beyond the thesis: under Algorithm 4 PPO learns from the executed action, so a proposal
@@ -47,18 +39,29 @@ METHODS = ("kinematic", "ttc", "ttc_scs")  # the thesis' ablation
 # The second variant adds the other rule beyond the thesis: the check sees the AVs not yet
 # decided at their present lane and speed (Algorithm 5 ignores them).
 VARIANTS = ("ttc_scs_proposed", "ttc_scs_both")
-LABELS = {"kinematic": "kinematic", "ttc": "TTC", "ttc_scs": "TTC + Safety Check",
-          "ttc_scs_proposed": "TTC + Safety Check, learning from proposals",
-          "ttc_scs_both": "TTC + Safety Check, learning from proposals, undecided AVs seen"}  # fmt: skip
+LABELS = {
+    "kinematic": "kinematic",
+    "ttc": "TTC",
+    "ttc_scs": "TTC + Safety Check",
+    "ttc_scs_proposed": "TTC + Safety Check, learning from proposals",
+    "ttc_scs_both": "TTC + Safety Check, learning from proposals, undecided AVs seen",
+}
 METHOD_PARAMS = {
     "kinematic": ['env.params.obs="kinematic"'],
     "ttc": ['env.params.obs="ttc"'],
     "ttc_scs": ['env.params.obs="ttc"', "env.params.safety=3.0"],
-    "ttc_scs_proposed": ['env.params.obs="ttc"', "env.params.safety=3.0",
-                         'ppo.learn_from="proposed"'],
-    "ttc_scs_both": ['env.params.obs="ttc"', "env.params.safety=3.0",
-                     'ppo.learn_from="proposed"', 'env.params.safety_undecided="current"'],
-}  # fmt: skip
+    "ttc_scs_proposed": [
+        'env.params.obs="ttc"',
+        "env.params.safety=3.0",
+        'ppo.learn_from="proposed"',
+    ],
+    "ttc_scs_both": [
+        'env.params.obs="ttc"',
+        "env.params.safety=3.0",
+        'ppo.learn_from="proposed"',
+        'env.params.safety_undecided="current"',
+    ],
+}
 SAFETY_METHODS = ("ttc_scs", "ttc_scs_proposed", "ttc_scs_both")
 # the methods whose threshold is swept (Fig. 4.8) -> the name prefix of their controllers
 # trained at the other thresholds (``scs_5``: the thesis' method at 5 s)
@@ -68,25 +71,39 @@ EXTRA_METRICS = ("missed", "replaced")  # ours only: missed exits, replaced acti
 THRESHOLDS = (1.0, 3.0, 5.0, 7.0, 9.0)
 # Thesis section 4.4 (10 trials): converged arrivals, collisions (AVs per episode), speed m/s.
 THESIS = {
-    "simple": {"kinematic": (2.31, 1.22, 23.9), "ttc": (2.33, 1.41, 28.1),
-               "ttc_scs": (3.1, 0.47, 27.8)},
-    "hard": {"kinematic": (2.5, 3.0, 23.7), "ttc": (4.8, 3.0, 23.0),
-             "ttc_scs": (6.3, 1.4, 27.1)},
-}  # fmt: skip
+    "simple": {
+        "kinematic": (2.31, 1.22, 23.9),
+        "ttc": (2.33, 1.41, 28.1),
+        "ttc_scs": (3.1, 0.47, 27.8),
+    },
+    "hard": {"kinematic": (2.5, 3.0, 23.7), "ttc": (4.8, 3.0, 23.0), "ttc_scs": (6.3, 1.4, 27.1)},
+}
 TOLERANCE = {"arrivals": 0.15, "collisions": 0.25, "speed": 0.05}  # of the thesis' value
 TASK_STEPS = {"simple": 300_000, "hard": 500_000}  # thesis section 4.3.1
 PRESETS: dict[str, dict[str, Any]] = {
     # the whole pipeline in minutes: 8 environments on the fast backend, a tiny budget
-    "quick": {"overrides": ["env.num_envs=8", 'env.params.backend="fast"'],
-              "steps": {"simple": 15_000, "hard": 15_000}, "seeds": 2, "methods": METHODS,
-              "sweep_episodes": 10, "sweep_training": False, "reference_episodes": 2},
+    "quick": {
+        "overrides": ["env.num_envs=8", 'env.params.backend="fast"'],
+        "steps": {"simple": 15_000, "hard": 15_000},
+        "seeds": 2,
+        "methods": METHODS,
+        "sweep_episodes": 10,
+        "sweep_training": False,
+        "reference_episodes": 2,
+    },
     # the thesis: 32 environments, 3e5 / 5e5 agent-steps, 10 seeds, a controller per
     # threshold; trained on the fast backend, every final controller also evaluated on the
     # highway-env one (the reference)
-    "full": {"overrides": ['env.params.backend="fast"'], "steps": TASK_STEPS, "seeds": 10,
-             "methods": METHODS + VARIANTS,
-             "sweep_episodes": 50, "sweep_training": True, "reference_episodes": 20},
-}  # fmt: skip
+    "full": {
+        "overrides": ['env.params.backend="fast"'],
+        "steps": TASK_STEPS,
+        "seeds": 10,
+        "methods": METHODS + VARIANTS,
+        "sweep_episodes": 50,
+        "sweep_training": True,
+        "reference_episodes": 20,
+    },
+}
 
 
 def sweep_name(method: str, threshold: float) -> str:
@@ -108,10 +125,16 @@ def method_config(task: str, preset: str, method: str, out: Path, extra: list[st
     steps = PRESETS[preset]["steps"][task]
     return load_config(
         "merge_ch4",
-        [*PRESETS[preset]["overrides"], f"run.total_agent_steps={steps}",
-         f'env.params.task="{task}"', *params, f'run.name="ch4-{task}-{preset}-{method}"',
-         f'run.out_dir="{out}"', *extra],
-    )  # fmt: skip
+        [
+            *PRESETS[preset]["overrides"],
+            f"run.total_agent_steps={steps}",
+            f'env.params.task="{task}"',
+            *params,
+            f'run.name="ch4-{task}-{preset}-{method}"',
+            f'run.out_dir="{out}"',
+            *extra,
+        ],
+    )
 
 
 def _sweep_job(job: tuple[str, float, int]) -> dict[str, Any]:
@@ -121,9 +144,15 @@ def _sweep_job(job: tuple[str, float, int]) -> dict[str, Any]:
 
     torch.set_num_threads(1)
     run_dir, threshold, episodes = job
-    res = evaluate_run(Path(run_dir), episodes, "final", num_envs=episodes,
-                       env_params={"safety": threshold}, tag=f"_scs{threshold:g}",
-                       reuse=True)  # fmt: skip
+    res = evaluate_run(
+        Path(run_dir),
+        episodes,
+        "final",
+        num_envs=episodes,
+        env_params={"safety": threshold},
+        tag=f"_scs{threshold:g}",
+        reuse=True,
+    )
     return {"threshold": threshold, "run": run_dir, **res["metrics"]}
 
 
@@ -134,15 +163,22 @@ def reproduce(part: str, req: Request) -> Outcome:
     pre = PRESETS[preset]
     seeds, methods = req.seeds or pre["seeds"], pre["methods"]
     swept = [m for m in methods if m in SWEPT]
-    sweep = ([sweep_name(m, t) for m in swept for t in THRESHOLDS if t != 3.0]
-             if pre["sweep_training"] else [])  # fmt: skip
+    sweep = (
+        [sweep_name(m, t) for m in swept for t in THRESHOLDS if t != 3.0]
+        if pre["sweep_training"]
+        else []
+    )
     cfgs = {m: method_config(task, preset, m, out, list(req.extra)) for m in (*methods, *sweep)}
     jobs = [(cfgs[m], s) for s in range(seeds) for m in methods]
     req.train(jobs + [(cfgs[m], 0) for m in sweep])  # one controller per threshold (thesis)
     groups = {m: run_dir_for(cfgs[m]).parent for m in methods}
     report = out / "report"
-    write_report(list(groups.values()), report, metrics=METRICS + EXTRA_METRICS,
-                 labels={groups[m].name: LABELS[m] for m in methods})  # fmt: skip
+    write_report(
+        list(groups.values()),
+        report,
+        metrics=METRICS + EXTRA_METRICS,
+        labels={groups[m].name: LABELS[m] for m in methods},
+    )
 
     # threshold sweep: each threshold's controller (first seed), evaluated under it (the
     # quick preset: the 3-s controller under each threshold)
@@ -153,9 +189,16 @@ def reproduce(part: str, req: Request) -> Outcome:
     points = [(m, t) for m in swept for t in THRESHOLDS]
     sweep_jobs = [(str(controller(m, t)), t, episodes) for m, t in points]
     results = get_executor("process", req.workers).map(_sweep_job, sweep_jobs, "threshold sweep")
-    rows = [{"method": m, "threshold": t, "run": r["run"], "episodes": episodes,
-             **{f"{k}_{s}": r[k][s] for k in (*METRICS, "replaced") for s in ("mean", "std")}}
-            for (m, t), r in zip(points, results, strict=True)]  # fmt: skip
+    rows = [
+        {
+            "method": m,
+            "threshold": t,
+            "run": r["run"],
+            "episodes": episodes,
+            **{f"{k}_{s}": r[k][s] for k in (*METRICS, "replaced") for s in ("mean", "std")},
+        }
+        for (m, t), r in zip(points, results, strict=True)
+    ]
     write_csv(report / "sweep.csv", relative_runs(rows, out), list(rows[0]))
     fig_sweep(rows, report)
     runs = {m: find_runs(groups[m]) for m in methods}
@@ -170,11 +213,14 @@ def reproduce(part: str, req: Request) -> Outcome:
     write_csv(report / "undecided.csv", undecided, list(undecided[0]))
     md += undecided_markdown(undecided, task)
     write_text(report / "chapter4.md", md)
-    return Outcome(report, report / "chapter4.md", thesis_rows(task, finals, rows),
-                   [report / "curves.png", report / "sweep.png"],
-                   describe_budget(cfgs["ttc_scs"], seeds,
-                                   f"{len(methods)} methods, backend {backend}"),
-                   thesis_share=cfgs["ttc_scs"].run.total_agent_steps / TASK_STEPS[task])  # fmt: skip
+    return Outcome(
+        report,
+        report / "chapter4.md",
+        thesis_rows(task, finals, rows),
+        [report / "curves.png", report / "sweep.png"],
+        describe_budget(cfgs["ttc_scs"], seeds, f"{len(methods)} methods, backend {backend}"),
+        thesis_share=cfgs["ttc_scs"].run.total_agent_steps / TASK_STEPS[task],
+    )
 
 
 def _episodes_job(job: tuple[str, dict[str, Any], str, int]) -> list[dict[str, float]]:
@@ -186,8 +232,15 @@ def _episodes_job(job: tuple[str, dict[str, Any], str, int]) -> list[dict[str, f
 
     torch.set_num_threads(1)
     run_dir, params, tag, episodes = job
-    evaluate_run(Path(run_dir), episodes, "final", num_envs=min(episodes, 10),
-                 env_params=params, tag=tag, reuse=True)  # fmt: skip
+    evaluate_run(
+        Path(run_dir),
+        episodes,
+        "final",
+        num_envs=min(episodes, 10),
+        env_params=params,
+        tag=tag,
+        reuse=True,
+    )
     with open(Path(run_dir) / f"eval_final{tag}.csv") as f:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
@@ -202,8 +255,12 @@ def _mean_ci(eps: list[dict[str, float]]) -> dict[str, float]:
     return row
 
 
-def _evaluate_all(runs: dict[str, list[Path]], settings: dict[str, tuple[dict[str, Any], str]],
-                  episodes: int, workers: int) -> dict[str, dict[str, list[dict[str, float]]]]:  # fmt: skip
+def _evaluate_all(
+    runs: dict[str, list[Path]],
+    settings: dict[str, tuple[dict[str, Any], str]],
+    episodes: int,
+    workers: int,
+) -> dict[str, dict[str, list[dict[str, float]]]]:
     """Every run's final controller under each setting (name -> env params, tag): the
     episodes of all of a method's seeds, per method and setting."""
     jobs = [(str(r), *settings[k], episodes) for m in runs for r in runs[m] for k in settings]
@@ -216,8 +273,9 @@ def _evaluate_all(runs: dict[str, list[Path]], settings: dict[str, tuple[dict[st
     return eps
 
 
-def reference_check(runs: dict[str, list[Path]], episodes: int, workers: int
-                    ) -> list[dict[str, Any]]:  # fmt: skip
+def reference_check(
+    runs: dict[str, list[Path]], episodes: int, workers: int
+) -> list[dict[str, Any]]:
     """Every method's final controllers on the fast backend they trained on and on the
     highway-env reference, the same seeds (so the same scenes): per method and backend,
     each metric's mean and 95% half-width over all episodes, and how many episodes ended
@@ -228,36 +286,53 @@ def reference_check(runs: dict[str, list[Path]], episodes: int, workers: int
     for m in runs:
         same = sum(a == b for a, b in zip(eps[m]["fast"], eps[m]["highway"], strict=True))
         for b in backends:
-            rows.append({"method": m, "backend": b, "episodes": len(eps[m][b]),
-                         "identical": same, **_mean_ci(eps[m][b])})  # fmt: skip
+            rows.append(
+                {
+                    "method": m,
+                    "backend": b,
+                    "episodes": len(eps[m][b]),
+                    "identical": same,
+                    **_mean_ci(eps[m][b]),
+                }
+            )
     return rows
 
 
-def undecided_check(runs: dict[str, list[Path]], episodes: int, workers: int
-                    ) -> list[dict[str, Any]]:  # fmt: skip
+def undecided_check(
+    runs: dict[str, list[Path]], episodes: int, workers: int
+) -> list[dict[str, Any]]:
     """Beyond the thesis: the Safety Check methods' final controllers (trained under
     Algorithm 5, which ignores the AVs not yet decided), evaluated on the fast backend
     with undecided AVs ignored and seen at their present lane and speed."""
-    modes = {u: ({"backend": "fast", "safety_undecided": u}, f"_undecided_{u}")
-             for u in ("ignore", "current")}  # fmt: skip
+    modes = {
+        u: ({"backend": "fast", "safety_undecided": u}, f"_undecided_{u}")
+        for u in ("ignore", "current")
+    }
     sc = {m: r for m, r in runs.items() if m in SAFETY_METHODS}
     eps = _evaluate_all(sc, modes, episodes, workers)
-    return [{"method": m, "undecided": u, "episodes": len(eps[m][u]), **_mean_ci(eps[m][u])}
-            for m in sc for u in modes]  # fmt: skip
+    return [
+        {"method": m, "undecided": u, "episodes": len(eps[m][u]), **_mean_ci(eps[m][u])}
+        for m in sc
+        for u in modes
+    ]
 
 
 def undecided_markdown(rows: list[dict[str, Any]], task: str) -> str:
     """The undecided-AV check's table for ``chapter4.md``."""
     t = THESIS[task]["ttc_scs"]
-    lines = ["", "Beyond the thesis: the Safety Check methods' final controllers (every "
-             "seed, greedy, fast backend) with the AVs not yet decided ignored (Algorithm 5; "
-             "the methods without *undecided AVs seen* trained so) or seen at their present "
-             "lane and speed "
-             "(`env.params.safety_undecided`); means ± 95% half-widths over all episodes. "
-             f"Thesis, TTC + Safety Check: {t[0]:g} arrivals, {t[1]:g} collisions, "
-             f"{t[2]:g} m/s.", "",
-             "| method | undecided AVs | arrivals | collisions | speed m/s |",
-             "|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "",
+        "Beyond the thesis: the Safety Check methods' final controllers (every "
+        "seed, greedy, fast backend) with the AVs not yet decided ignored (Algorithm 5; "
+        "the methods without *undecided AVs seen* trained so) or seen at their present "
+        "lane and speed "
+        "(`env.params.safety_undecided`); means ± 95% half-widths over all episodes. "
+        f"Thesis, TTC + Safety Check: {t[0]:g} arrivals, {t[1]:g} collisions, "
+        f"{t[2]:g} m/s.",
+        "",
+        "| method | undecided AVs | arrivals | collisions | speed m/s |",
+        "|---|---|---|---|---|",
+    ]
     for r in rows:
         cells = [f"{r[f'{k}_mean']:.2f} ± {r[f'{k}_ci95']:.2f}" for k in METRICS]
         lines.append(f"| {LABELS[r['method']]} | {r['undecided']} | " + " | ".join(cells) + " |")
@@ -266,41 +341,63 @@ def undecided_markdown(rows: list[dict[str, Any]], task: str) -> str:
 
 def reference_markdown(rows: list[dict[str, Any]]) -> str:
     """The reference check's table for ``chapter4.md``."""
-    lines = ["", "Reference check: each method's final controllers (every seed, greedy, the "
-             "same seeds on both) on the fast backend they trained on and on highway-env's; "
-             "means ± 95% half-widths over all episodes; agree: the difference is within "
-             "the two half-widths combined.", "",
-             "| method | metric | fast | highway | identical episodes | verdict |",
-             "|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        "",
+        "Reference check: each method's final controllers (every seed, greedy, the "
+        "same seeds on both) on the fast backend they trained on and on highway-env's; "
+        "means ± 95% half-widths over all episodes; agree: the difference is within "
+        "the two half-widths combined.",
+        "",
+        "| method | metric | fast | highway | identical episodes | verdict |",
+        "|---|---|---|---|---|---|",
+    ]
     for m in dict.fromkeys(r["method"] for r in rows):
-        f, h = (next(r for r in rows if r["method"] == m and r["backend"] == b)
-                for b in ("fast", "highway"))  # fmt: skip
+        f, h = (
+            next(r for r in rows if r["method"] == m and r["backend"] == b)
+            for b in ("fast", "highway")
+        )
         for metric in METRICS:
             a, b = f[f"{metric}_mean"], h[f"{metric}_mean"]
             ca, cb = f[f"{metric}_ci95"], h[f"{metric}_ci95"]
             agree = abs(a - b) <= np.hypot(ca, cb) + 1e-12
-            lines.append(f"| {LABELS[m]} | {metric} | {a:.2f} ± {ca:.2f} | {b:.2f} ± {cb:.2f} | "
-                         f"{f['identical']} / {f['episodes']} | "
-                         f"{'agree' if agree else f'differ by {a - b:+.2f}'} |")  # fmt: skip
+            lines.append(
+                f"| {LABELS[m]} | {metric} | {a:.2f} ± {ca:.2f} | {b:.2f} ± {cb:.2f} | "
+                f"{f['identical']} / {f['episodes']} | "
+                f"{'agree' if agree else f'differ by {a - b:+.2f}'} |"
+            )
     return "\n".join(lines) + "\n"
 
 
-def thesis_rows(task: str, finals: dict[str, list[dict[str, float]]],
-                sweep_rows: list[dict[str, Any]]) -> list[Row]:  # fmt: skip
+def thesis_rows(
+    task: str, finals: dict[str, list[dict[str, float]]], sweep_rows: list[dict[str, Any]]
+) -> list[Row]:
     """The thesis' section-4.4 numbers and Fig. 4.8's claim beside ours."""
     rows = []
     arrived = any(f["arrivals"] > 0 for m in METHODS for f in finals[m])
     nothing = None if arrived else "no method made an arrival"
     for m in METHODS:
         for k, metric in enumerate(METRICS):
-            rows.append(compare(f"§4.4, Fig. {4.5 if task == 'simple' else 4.6}",
-                                f"{LABELS[m]}: {metric}", THESIS[task][m][k],
-                                [f[metric] for f in finals[m]], TOLERANCE[metric],
-                                not_comparable=nothing))  # fmt: skip
+            rows.append(
+                compare(
+                    f"§4.4, Fig. {4.5 if task == 'simple' else 4.6}",
+                    f"{LABELS[m]}: {metric}",
+                    THESIS[task][m][k],
+                    [f[metric] for f in finals[m]],
+                    TOLERANCE[metric],
+                    not_comparable=nothing,
+                )
+            )
     thesis_sweep = [r for r in sweep_rows if r["method"] == "ttc_scs"]
     fewest = strict_best({r["threshold"]: r["collisions_mean"] for r in thesis_sweep}, False)
-    rows.append(claim("Fig. 4.8", "Safety Check threshold with the fewest collisions", "3 s",
-                      "tie" if fewest is None else f"{fewest:g} s", fewest == 3.0))  # fmt: skip
+    rows.append(
+        claim(
+            "Fig. 4.8",
+            "Safety Check threshold with the fewest collisions",
+            "3 s",
+            "tie" if fewest is None else f"{fewest:g} s",
+            fewest == 3.0,
+        )
+    )
     return rows
 
 
@@ -317,16 +414,27 @@ def fig_sweep(rows: list[dict[str, Any]], report: Path) -> None:
     for ax, key in zip(axes, ("collisions", "arrivals"), strict=True):
         for i, m in enumerate(methods):
             pts = [r for r in rows if r["method"] == m]
-            ax.bar(x + (i - (len(methods) - 1) / 2) * width, [r[f"{key}_mean"] for r in pts],
-                   width, yerr=[r[f"{key}_std"] for r in pts], capsize=3, label=LABELS[m])  # fmt: skip
+            ax.bar(
+                x + (i - (len(methods) - 1) / 2) * width,
+                [r[f"{key}_mean"] for r in pts],
+                width,
+                yerr=[r[f"{key}_std"] for r in pts],
+                capsize=3,
+                label=LABELS[m],
+            )
         ax.set_xticks(x, [f"{t:g} s" for t in THRESHOLDS])
         ax.set_title(f"{key} per episode ({rows[0]['episodes']} episodes each)")
         ax.set_xlabel("Safety Check threshold")
     fig.tight_layout()
     if len(methods) > 1:  # below the axes' labels
         fig.subplots_adjust(bottom=0.2 + 0.06 * len(methods))
-        fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=1,
-                   fontsize=8, frameon=False)  # fmt: skip
+        fig.legend(
+            *axes[0].get_legend_handles_labels(),
+            loc="lower center",
+            ncol=1,
+            fontsize=8,
+            frameon=False,
+        )
     atomic_write(report / "sweep.png", lambda f: fig.savefig(f, format="png", dpi=110))
     plt.close(fig)
 
@@ -353,28 +461,46 @@ def summary_markdown(task, preset, seeds, finals, sweep_rows, cfgs, retrained) -
             if k < len(METRICS):
                 cells.append(f"{thesis[m][k]:g}" if m in thesis else "beyond the thesis")
         lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
-    how = ("one controller trained per threshold" if retrained
-           else "the 3-s controller evaluated under each threshold")  # fmt: skip
-    lines += ["", f"Safety Check threshold sweep ({how}, {sweep_rows[0]['episodes']} greedy "
-              "evaluation episodes each; thesis Fig. 4.8: fewest collisions at 3 s, more "
-              "as the threshold grows, large spread at 1 s):", "",
-              "| method | threshold | collisions | arrivals | speed m/s | replaced actions |",
-              "|---|---|---|---|---|---|"]  # fmt: skip
+    how = (
+        "one controller trained per threshold"
+        if retrained
+        else "the 3-s controller evaluated under each threshold"
+    )
+    lines += [
+        "",
+        f"Safety Check threshold sweep ({how}, {sweep_rows[0]['episodes']} greedy "
+        "evaluation episodes each; thesis Fig. 4.8: fewest collisions at 3 s, more "
+        "as the threshold grows, large spread at 1 s):",
+        "",
+        "| method | threshold | collisions | arrivals | speed m/s | replaced actions |",
+        "|---|---|---|---|---|---|",
+    ]
     for r in sweep_rows:
-        cells = [f"{r[f'{m}_mean']:.2f} ± {r[f'{m}_std']:.2f}"
-                 for m in ("collisions", "arrivals", "speed", "replaced")]  # fmt: skip
+        cells = [
+            f"{r[f'{m}_mean']:.2f} ± {r[f'{m}_std']:.2f}"
+            for m in ("collisions", "arrivals", "speed", "replaced")
+        ]
         lines.append(
             f"| {LABELS[r['method']]} | {r['threshold']:g} s | " + " | ".join(cells) + " |"
         )
     if any(m in VARIANTS for m in finals):
-        lines += ["", "Beyond the thesis: *learning from proposals* trains TTC + Safety Check "
-                  "with `ppo.learn_from = \"proposed\"`: PPO stores the action its policy "
-                  "proposed, not the one the check executed (thesis Algorithm 4), so a "
-                  "proposal the check replaces is judged by what the replacement led to."]  # fmt: skip
+        lines += [
+            "",
+            "Beyond the thesis: *learning from proposals* trains TTC + Safety Check "
+            'with `ppo.learn_from = "proposed"`: PPO stores the action its policy '
+            "proposed, not the one the check executed (thesis Algorithm 4), so a "
+            "proposal the check replaces is judged by what the replacement led to.",
+        ]
     if "ttc_scs_both" in finals:
-        lines += ["", "*Undecided AVs seen* (`env.params.safety_undecided = \"current\"`): "
-                  "the check sees the AVs not yet decided at their present lane and speed; "
-                  "Algorithm 5 ignores them."]  # fmt: skip
-    lines += ["", "Figures: `curves.png` (arrivals, collisions, speed, missed exits and "
-              "replaced actions over training: Figs. 4.5 / 4.6), `sweep.png` (Fig. 4.8)."]  # fmt: skip
+        lines += [
+            "",
+            '*Undecided AVs seen* (`env.params.safety_undecided = "current"`): '
+            "the check sees the AVs not yet decided at their present lane and speed; "
+            "Algorithm 5 ignores them.",
+        ]
+    lines += [
+        "",
+        "Figures: `curves.png` (arrivals, collisions, speed, missed exits and "
+        "replaced actions over training: Figs. 4.5 / 4.6), `sweep.png` (Fig. 4.8).",
+    ]
     return "\n".join(lines) + "\n"

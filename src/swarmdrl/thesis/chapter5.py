@@ -28,41 +28,70 @@ from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, write_report
 from swarmdrl.experiments.rundir import BEST, FINAL, run_dir_for
 from swarmdrl.io import atomic_write, write_csv, write_text
-from swarmdrl.thesis.base import (
-    Outcome,
-    Request,
-    Row,
-    claim,
-    compare,
-    describe_budget,
-    strict_best,
-)
+from swarmdrl.thesis.base import Outcome, Request, Row, claim, compare, describe_budget, strict_best
 
 LAMBDAS = (1.0, 0.5, 0.1)
 SETTINGS = ("A", "B", "C")
 PRESETS: dict[str, dict[str, Any]] = {
     # the whole pipeline in minutes: tiny images, short episodes
-    "quick": {"image_size": 32, "max_steps": 200, "episodes": 6, "train_every": 4,
-              "seeds": 1, "test_episodes": 2, "occlusion_episodes": 2},
+    "quick": {
+        "image_size": 32,
+        "max_steps": 200,
+        "episodes": 6,
+        "train_every": 4,
+        "seeds": 1,
+        "test_episodes": 2,
+        "occlusion_episodes": 2,
+    },
     # what one CPU core affords for 3 seeds x 3 lambdas in an hour: 64 px, 20 episodes of
     # 1000 steps, an update every 4 steps
-    "full": {"image_size": 64, "max_steps": 1000, "episodes": 20, "train_every": 4,
-             "seeds": 3, "test_episodes": 20, "occlusion_episodes": 10},
+    "full": {
+        "image_size": 64,
+        "max_steps": 1000,
+        "episodes": 20,
+        "train_every": 4,
+        "seeds": 3,
+        "test_episodes": 20,
+        "occlusion_episodes": 10,
+    },
     # the thesis' episode length at 64 px in ~2.5 h on 2 cores (issue 12): 60 episodes of
     # 3000 steps, four environments per learner and bfloat16 (benchmarks/dqn: 1.8x)
-    "long": {"image_size": 64, "max_steps": 3000, "episodes": 60, "train_every": 4,
-             "envs": 4, "precision": "bfloat16", "seeds": 2, "test_episodes": 8,
-             "occlusion_episodes": 8},
+    "long": {
+        "image_size": 64,
+        "max_steps": 3000,
+        "episodes": 60,
+        "train_every": 4,
+        "envs": 4,
+        "precision": "bfloat16",
+        "seeds": 2,
+        "test_episodes": 8,
+        "occlusion_episodes": 8,
+    },
     # the thesis' episode length and its update ratio (one update per env step) at 32 px:
     # the one CPU preset whose DQN learns to travel (benchmarks/chapter5/probes); ~1 h a
     # trial on one core
-    "long32": {"image_size": 32, "max_steps": 3000, "episodes": 60, "train_every": 1,
-               "envs": 4, "precision": "bfloat16", "seeds": 2, "test_episodes": 8,
-               "occlusion_episodes": 8},
+    "long32": {
+        "image_size": 32,
+        "max_steps": 3000,
+        "episodes": 60,
+        "train_every": 1,
+        "envs": 4,
+        "precision": "bfloat16",
+        "seeds": 2,
+        "test_episodes": 8,
+        "occlusion_episodes": 8,
+    },
     # the thesis schedule (100 episodes of 3000 steps at 128 px, 5 trials): a GPU's job
-    "thesis": {"image_size": 128, "max_steps": 3000, "episodes": 100, "train_every": 1,
-               "seeds": 5, "test_episodes": 50, "occlusion_episodes": 30},
-}  # fmt: skip
+    "thesis": {
+        "image_size": 128,
+        "max_steps": 3000,
+        "episodes": 100,
+        "train_every": 1,
+        "seeds": 5,
+        "test_episodes": 50,
+        "occlusion_episodes": 30,
+    },
+}
 THESIS_MAX_ARRIVALS = {1.0: 74, 0.5: 81, 0.1: 69}  # Fig. 5.6, mean of 5 trials
 THESIS_REWARDS = {
     "A": "best arrivals; collisions low and stable",
@@ -90,20 +119,36 @@ def trial_config(
     p = PRESETS[preset]
     T, E, k = p["max_steps"], p.get("envs", 1), p["train_every"]
     robots = env_class("roundtrip").default_num_agents
-    parallel = [] if E == 1 else [
-        f"env.num_envs={E}", f"dqn.train_every={max(k // E, 1)}",
-        f"dqn.gradient_steps={max(E // k, 1)}", f"dqn.explore_episodes={1 / E}",
-        f"dqn.decay_episodes={8 / E}", f'dqn.precision="{p.get("precision", "float32")}"',
-    ]  # fmt: skip
+    parallel = (
+        []
+        if E == 1
+        else [
+            f"env.num_envs={E}",
+            f"dqn.train_every={max(k // E, 1)}",
+            f"dqn.gradient_steps={max(E // k, 1)}",
+            f"dqn.explore_episodes={1 / E}",
+            f"dqn.decay_episodes={8 / E}",
+            f'dqn.precision="{p.get("precision", "float32")}"',
+        ]
+    )
     return load_config(
         "roundtrip_dqn",
-        [f'run.name="ch5-{preset}-lambda{lam:g}-{reward}"', f'run.out_dir="{out}"',
-         f"run.total_agent_steps={p['episodes'] * T * robots}",
-         f"env.params.image_size={p['image_size']}", f"env.params.max_steps={T}",
-         f'env.params.reward="{reward}"', f"dqn.recon_lambda={lam}", f"dqn.episode_steps={T}",
-         f"dqn.learning_starts={T // E}", f"dqn.train_every={k}",
-         f"dqn.iteration_steps={max(T // 10 // E, 1)}", *parallel, *extra],
-    )  # fmt: skip
+        [
+            f'run.name="ch5-{preset}-lambda{lam:g}-{reward}"',
+            f'run.out_dir="{out}"',
+            f"run.total_agent_steps={p['episodes'] * T * robots}",
+            f"env.params.image_size={p['image_size']}",
+            f"env.params.max_steps={T}",
+            f'env.params.reward="{reward}"',
+            f"dqn.recon_lambda={lam}",
+            f"dqn.episode_steps={T}",
+            f"dqn.learning_starts={T // E}",
+            f"dqn.train_every={k}",
+            f"dqn.iteration_steps={max(T // 10 // E, 1)}",
+            *parallel,
+            *extra,
+        ],
+    )
 
 
 def snapshot_callback(learner: Any, run_dir: Path, episodes: list[dict[str, Any]]) -> None:
@@ -117,9 +162,13 @@ def snapshot_callback(learner: Any, run_dir: Path, episodes: list[dict[str, Any]
     # episodes as episodes.csv counts them: every environment's (they end together)
     k = learner.env_steps * learner.env.num_envs // learner.cfg.episode_steps - 1
     images = learner.obs["image"][0, :4].copy()
-    save_snapshot(learner.net, images, run_dir / "snapshots" / f"episode_{k:03d}.png",
-                  learner.env.current_frame,
-                  f"lambda = {learner.cfg.recon_lambda:g}, after episode {k}")  # fmt: skip
+    save_snapshot(
+        learner.net,
+        images,
+        run_dir / "snapshots" / f"episode_{k:03d}.png",
+        learner.env.current_frame,
+        f"lambda = {learner.cfg.recon_lambda:g}, after episode {k}",
+    )
 
 
 def reward_text(cfg: ExperimentConfig) -> str:
@@ -153,8 +202,9 @@ def _agent(run: Path, env: Any):
     return agent
 
 
-def evaluate_model(run: Path, episodes: int, seed: int, place: str | None = None,
-                  eps: float | None = None) -> list[dict[str, Any]]:  # fmt: skip
+def evaluate_model(
+    run: Path, episodes: int, seed: int, place: str | None = None, eps: float | None = None
+) -> list[dict[str, Any]]:
     """The metrics of ``episodes`` test episodes of a run's trained model (best, else
     final), its cameras occluded at ``place`` (or not), acting epsilon-greedily with
     ``eps`` (default: the run's ``dqn.eval_epsilon``)."""
@@ -196,41 +246,56 @@ def reproduce(part: str, req: Request) -> Outcome:
     else:
         seeds = req.seeds or 1
         cfgs = {"A": trial_config(preset, 0.5, "A", out, extra)}
-        rows, figures = _occlusion_report(_train(req, cfgs, seeds)["A"], report, preset,
-                                          req.workers)  # fmt: skip
+        rows, figures = _occlusion_report(
+            _train(req, cfgs, seeds)["A"], report, preset, req.workers
+        )
     cfg = next(iter(cfgs.values()))
     p = PRESETS[preset]
-    budget = describe_budget(cfg, seeds, f"episodes of {p['max_steps']} steps at "
-                             f"{p['image_size']} px")  # fmt: skip
+    budget = describe_budget(
+        cfg, seeds, f"episodes of {p['max_steps']} steps at {p['image_size']} px"
+    )
     share = p["episodes"] * p["max_steps"] / (THESIS_EPISODES * THESIS_STEPS)  # env-steps
-    return Outcome(report, report / f"chapter5_{part}.md", rows, figures, budget,
-                   thesis_share=share)  # fmt: skip
+    return Outcome(
+        report, report / f"chapter5_{part}.md", rows, figures, budget, thesis_share=share
+    )
 
 
-def _train(req: Request, cfgs: dict[Any, ExperimentConfig], seeds: int
-           ) -> dict[Any, ExperimentConfig]:  # fmt: skip
+def _train(
+    req: Request, cfgs: dict[Any, ExperimentConfig], seeds: int
+) -> dict[Any, ExperimentConfig]:
     req.train([(c, s) for s in range(seeds) for c in cfgs.values()], callback=snapshot_callback)
     return cfgs
 
 
 # -- reports ---------------------------------------------------------------------------------
-def _lambda_report(cfgs: dict[float, ExperimentConfig], report: Path, preset: str
-                   ) -> tuple[list[Row], list[Path]]:  # fmt: skip
+def _lambda_report(
+    cfgs: dict[float, ExperimentConfig], report: Path, preset: str
+) -> tuple[list[Row], list[Path]]:
     groups = {lam: run_dir_for(c).parent for lam, c in cfgs.items()}
     p = PRESETS[preset]
     # finished runs only: a study reported in parts has seeds still training
-    write_report(list(groups.values()), report, points=p["episodes"],
-                 metrics=("arrivals", "collisions", "reward"), finished=True,
-                 labels={g.name: f"lambda {lam:g}" for lam, g in groups.items()})  # fmt: skip
+    write_report(
+        list(groups.values()),
+        report,
+        points=p["episodes"],
+        metrics=("arrivals", "collisions", "reward"),
+        finished=True,
+        labels={g.name: f"lambda {lam:g}" for lam, g in groups.items()},
+    )
     every = "step" if p["train_every"] == 1 else f"{p['train_every']} steps"
-    lines = [f"# Chapter 5, lambda experiment ({preset} preset)", "",
-             f"{p['episodes']} episodes of {p['max_steps']} steps, {p['image_size']} px "
-             f"cameras, reward setting A under {reward_text(next(iter(cfgs.values())))}, "
-             f"an update every {every} (thesis: 100 "
-             "episodes of 3000 steps, 128 px, every step). Max arrivals: the highest "
-             "episode of the seed-mean arrivals curve (as the thesis).", "",
-             "| lambda | seeds | max arrivals (ours) | max arrivals (thesis) | "
-             "last-episode arrivals (ours) |", "|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"# Chapter 5, lambda experiment ({preset} preset)",
+        "",
+        f"{p['episodes']} episodes of {p['max_steps']} steps, {p['image_size']} px "
+        f"cameras, reward setting A under {reward_text(next(iter(cfgs.values())))}, "
+        f"an update every {every} (thesis: 100 "
+        "episodes of 3000 steps, 128 px, every step). Max arrivals: the highest "
+        "episode of the seed-mean arrivals curve (as the thesis).",
+        "",
+        "| lambda | seeds | max arrivals (ours) | max arrivals (thesis) | "
+        "last-episode arrivals (ours) |",
+        "|---|---|---|---|---|",
+    ]
     rows, per_episode = [], {}
     for lam, group in groups.items():
         runs = find_runs(group, finished=True)
@@ -239,33 +304,59 @@ def _lambda_report(cfgs: dict[float, ExperimentConfig], report: Path, preset: st
         per_episode[lam] = np.array([a[:n] for a in arr], float)  # [seeds, episodes]
         curve = per_episode[lam].mean(0)
         last = np.array([a[n - 1] for a in arr])
-        rows.append({"lambda": lam, "seeds": len(runs), "max_arrivals": float(curve.max()),
-                     "last_mean": float(last.mean()), "last_std": float(last.std())})  # fmt: skip
-        lines.append(f"| {lam:g} | {len(runs)} | {curve.max():.1f} | {THESIS_MAX_ARRIVALS[lam]} "
-                     f"| {last.mean():.1f} ± {last.std():.1f} |")  # fmt: skip
+        rows.append(
+            {
+                "lambda": lam,
+                "seeds": len(runs),
+                "max_arrivals": float(curve.max()),
+                "last_mean": float(last.mean()),
+                "last_std": float(last.std()),
+            }
+        )
+        lines.append(
+            f"| {lam:g} | {len(runs)} | {curve.max():.1f} | {THESIS_MAX_ARRIVALS[lam]} "
+            f"| {last.mean():.1f} ± {last.std():.1f} |"
+        )
         # the first seed that saved snapshots (a run placed in the study may have none)
         snaps = next((s for r in runs if (s := sorted(r.glob("snapshots/episode_*.png")))), [])
         for snap in snaps[:1] + snaps[-1:]:  # early and late, as Figs. 5.7-5.10
             shutil.copyfile(snap, report / f"reconstruction_lambda{lam:g}_{snap.name}")
     write_csv(report / "lambda.csv", rows, list(rows[0]))
     _fig_arrivals(per_episode, report / "arrivals.png")
-    lines += ["", "Figures: `arrivals.png` (arrivals per episode, the seed mean whose highest "
-              "point is the table's max: Fig. 5.6), `curves.png` (arrivals, collisions and "
-              "reward against agent-steps, mean ± std over seeds; with several environments "
-              "a point averages the episodes that end together, so it stays below the max), "
-              "`reconstruction_lambda*_episode_*.png` (input above reconstruction, early and "
-              "late in training: Figs. 5.7-5.10)."]  # fmt: skip
+    lines += [
+        "",
+        "Figures: `arrivals.png` (arrivals per episode, the seed mean whose highest "
+        "point is the table's max: Fig. 5.6), `curves.png` (arrivals, collisions and "
+        "reward against agent-steps, mean ± std over seeds; with several environments "
+        "a point averages the episodes that end together, so it stays below the max), "
+        "`reconstruction_lambda*_episode_*.png` (input above reconstruction, early and "
+        "late in training: Figs. 5.7-5.10).",
+    ]
     write_text(report / "chapter5_lambda.md", "\n".join(lines) + "\n")
     nothing = None if any(r["max_arrivals"] > 0 for r in rows) else "no arrival in any episode"
     thesis = [
-        compare("Fig. 5.6", f"lambda {r['lambda']:g}: max arrivals per episode",
-                THESIS_MAX_ARRIVALS[r["lambda"]], r["max_arrivals"], MAX_ARRIVALS_TOL, 1,
-                not_comparable=nothing)
+        compare(
+            "Fig. 5.6",
+            f"lambda {r['lambda']:g}: max arrivals per episode",
+            THESIS_MAX_ARRIVALS[r["lambda"]],
+            r["max_arrivals"],
+            MAX_ARRIVALS_TOL,
+            1,
+            not_comparable=nothing,
+        )
         for r in rows
-    ]  # fmt: skip
+    ]
     best = strict_best({r["lambda"]: r["max_arrivals"] for r in rows})
-    thesis.append(claim("Fig. 5.6", "lambda with the most arrivals", "0.5",
-                        "tie" if best is None else f"{best:g}", best == 0.5, nothing))  # fmt: skip
+    thesis.append(
+        claim(
+            "Fig. 5.6",
+            "lambda with the most arrivals",
+            "0.5",
+            "tie" if best is None else f"{best:g}",
+            best == 0.5,
+            nothing,
+        )
+    )
     return thesis, [report / "arrivals.png", report / "curves.png"]
 
 
@@ -307,19 +398,27 @@ def _rewards_report(
         )
     )
     keys = ("arrivals", "collisions", "near_steps")
-    rows = [{"setting": s, "episode": i, **{k: r[k] for k in keys}}
-            for s in SETTINGS for i, r in enumerate(tests[s])]  # fmt: skip
+    rows = [
+        {"setting": s, "episode": i, **{k: r[k] for k in keys}}
+        for s in SETTINGS
+        for i, r in enumerate(tests[s])
+    ]
     report.mkdir(parents=True, exist_ok=True)
     write_csv(report / "tests.csv", rows, list(rows[0]))
     _fig_tests(tests, report / "tests.png")
     for s in SETTINGS:
         _explain_model(best[s], s, report)
-    lines = [f"# Chapter 5, reward settings ({preset} preset)", "",
-             f"Best model of each setting (lambda 0.5; {reward_text(cfgs['A'])}), "
-             f"{p['test_episodes']} test episodes "
-             f"of {p['max_steps']} steps at epsilon 0.05 (thesis: 50 episodes).", "",
-             "| setting | (r_d, r_l, r_f, r_p) | arrivals (ours) | collisions (ours) | "
-             "r_p events (the thesis' count) | thesis |", "|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"# Chapter 5, reward settings ({preset} preset)",
+        "",
+        f"Best model of each setting (lambda 0.5; {reward_text(cfgs['A'])}), "
+        f"{p['test_episodes']} test episodes "
+        f"of {p['max_steps']} steps at epsilon 0.05 (thesis: 50 episodes).",
+        "",
+        "| setting | (r_d, r_l, r_f, r_p) | arrivals (ours) | collisions (ours) | "
+        "r_p events (the thesis' count) | thesis |",
+        "|---|---|---|---|---|---|",
+    ]
     from swarmdrl.envs.roundtrip.env import reward_weights
 
     for s in SETTINGS:
@@ -327,32 +426,65 @@ def _rewards_report(
         c = np.array([r["collisions"] for r in tests[s]], float)
         near = np.array([r["near_steps"] for r in tests[s]], float)
         w = ", ".join(f"{x:g}" for x in reward_weights(cfgs[s].env.typed_params())[:4])
-        lines.append(f"| {s} | ({w}) | {a.mean():.1f} ± {a.std():.1f} | "
-                     f"{c.mean():.0f} ± {c.std():.0f} | {near.mean():.0f} ± {near.std():.0f} | "
-                     f"{THESIS_REWARDS[s]} |")  # fmt: skip
-    lines += ["", "Collisions: onsets of contact (a robot's move refused after a free step); "
-              "r_p events: robot-steps with an IR distance below 0.5 m, what the thesis' "
-              "r_p counts. Figures: `tests.png` "
-              "(Fig. 5.12), `gradcam_<setting>.png` (Figs. 5.13-5.15), `swarm_<setting>.png` "
-              "(Figs. 5.16-5.18)."]  # fmt: skip
+        lines.append(
+            f"| {s} | ({w}) | {a.mean():.1f} ± {a.std():.1f} | "
+            f"{c.mean():.0f} ± {c.std():.0f} | {near.mean():.0f} ± {near.std():.0f} | "
+            f"{THESIS_REWARDS[s]} |"
+        )
+    lines += [
+        "",
+        "Collisions: onsets of contact (a robot's move refused after a free step); "
+        "r_p events: robot-steps with an IR distance below 0.5 m, what the thesis' "
+        "r_p counts. Figures: `tests.png` "
+        "(Fig. 5.12), `gradcam_<setting>.png` (Figs. 5.13-5.15), `swarm_<setting>.png` "
+        "(Figs. 5.16-5.18).",
+    ]
     write_text(report / "chapter5_rewards.md", "\n".join(lines) + "\n")
-    mean = {k: {s: np.mean([r[k] for r in tests[s]]) for s in SETTINGS}
-            for k in ("arrivals", "collisions")}  # fmt: skip
+    mean = {
+        k: {s: np.mean([r[k] for r in tests[s]]) for s in SETTINGS}
+        for k in ("arrivals", "collisions")
+    }
     ours = {k: ", ".join(f"{s} {v[s]:.1f}" for s in SETTINGS) for k, v in mean.items()}
     a, c = mean["arrivals"], mean["collisions"]
-    twins = [f"{x} and {y}" for i, x in enumerate(SETTINGS) for y in SETTINGS[i + 1:]
-             if tests[x] == tests[y]]  # fmt: skip
-    why = (f"settings {twins[0]} played identical test episodes" if twins
-           else None if sum(a.values()) > 0 else "no setting made an arrival in the tests")  # fmt: skip
+    twins = [
+        f"{x} and {y}"
+        for i, x in enumerate(SETTINGS)
+        for y in SETTINGS[i + 1 :]
+        if tests[x] == tests[y]
+    ]
+    why = (
+        f"settings {twins[0]} played identical test episodes"
+        if twins
+        else None
+        if sum(a.values()) > 0
+        else "no setting made an arrival in the tests"
+    )
     thesis = [
-        claim("Fig. 5.12", "setting with the most arrivals", "A", ours["arrivals"],
-              strict_best(a) == "A", why),
-        claim("Fig. 5.12", "setting with the fewest arrivals and most collisions", "B",
-              f"{ours['arrivals']}; collisions {ours['collisions']}",
-              strict_best(a, highest=False) == "B" and strict_best(c) == "B", why),
-        claim("Fig. 5.12", "setting with the fewest collisions", "C", ours["collisions"],
-              strict_best(c, highest=False) == "C", why),
-    ]  # fmt: skip
+        claim(
+            "Fig. 5.12",
+            "setting with the most arrivals",
+            "A",
+            ours["arrivals"],
+            strict_best(a) == "A",
+            why,
+        ),
+        claim(
+            "Fig. 5.12",
+            "setting with the fewest arrivals and most collisions",
+            "B",
+            f"{ours['arrivals']}; collisions {ours['collisions']}",
+            strict_best(a, highest=False) == "B" and strict_best(c) == "B",
+            why,
+        ),
+        claim(
+            "Fig. 5.12",
+            "setting with the fewest collisions",
+            "C",
+            ours["collisions"],
+            strict_best(c, highest=False) == "C",
+            why,
+        ),
+    ]
     return thesis, [report / "tests.png", report / "gradcam_A.png", report / "swarm_A.png"]
 
 
@@ -395,8 +527,11 @@ def _fig_tests(tests: dict[str, list[dict[str, Any]]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.2))
-    titles = {"arrivals": "arrivals", "collisions": "collisions (ours)",
-              "near_steps": "r_p events (IR < 0.5 m)"}  # fmt: skip
+    titles = {
+        "arrivals": "arrivals",
+        "collisions": "collisions (ours)",
+        "near_steps": "r_p events (IR < 0.5 m)",
+    }
     for ax, (key, title) in zip(axes, titles.items(), strict=True):
         ax.boxplot([[r[key] for r in tests[s]] for s in SETTINGS], tick_labels=list(SETTINGS))
         ax.set_title(f"{title} per test episode", fontsize=10)
@@ -406,8 +541,9 @@ def _fig_tests(tests: dict[str, list[dict[str, Any]]], path: Path) -> None:
     plt.close(fig)
 
 
-def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers: int
-                      ) -> tuple[list[Row], list[Path]]:  # fmt: skip
+def _occlusion_report(
+    cfg: ExperimentConfig, report: Path, preset: str, workers: int
+) -> tuple[list[Row], list[Path]]:
     import torch
 
     from swarmdrl.algos.dqn import vector_of
@@ -422,33 +558,49 @@ def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers:
     rows = []
     for place, eps in zip(places, results, strict=True):
         a = np.array([e["arrivals"] for e in eps], float)
-        rows.append({"occlusion": place or "none", "episodes": len(a), "max": a.max(),
-                     "min": a.min(), "median": float(np.median(a)), "std": a.std(),
-                     "mean": a.mean(), "reward": np.mean([e["reward"] for e in eps]),
-                     "collisions": np.mean([e["collisions"] for e in eps])})  # fmt: skip
+        rows.append(
+            {
+                "occlusion": place or "none",
+                "episodes": len(a),
+                "max": a.max(),
+                "min": a.min(),
+                "median": float(np.median(a)),
+                "std": a.std(),
+                "mean": a.mean(),
+                "reward": np.mean([e["reward"] for e in eps]),
+                "collisions": np.mean([e["collisions"] for e in eps]),
+            }
+        )
     write_csv(report / "occlusion.csv", rows, list(rows[0]))
     base = rows[0]["mean"]
     # no arrivals without occlusion: no change to measure
-    change = {r["occlusion"]: 100 * (r["mean"] - base) / base if base else np.nan
-              for r in rows[1:]}  # fmt: skip
-    lines = [f"# Chapter 5, occlusion ({preset} preset)", "",
-             f"Best setting-A model (lambda 0.5; {reward_text(cfg)}), a grey square of half "
-             "the image side over "
-             f"every robot's camera, {p['occlusion_episodes']} episodes per place (thesis: 30; "
-             f"Table 5.9). Thesis: {THESIS_OCCLUSION}.", "",
-             "Arrivals per episode (the thesis' measure), and the mean episode reward and "
-             "collisions (what the policy was trained on, and its side effect).", "",
-             "| occlusion | arrivals max | min | median | std | change of the mean | reward "
-             "| reward change | collisions |", "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    change = {r["occlusion"]: 100 * (r["mean"] - base) / base if base else np.nan for r in rows[1:]}
+    lines = [
+        f"# Chapter 5, occlusion ({preset} preset)",
+        "",
+        f"Best setting-A model (lambda 0.5; {reward_text(cfg)}), a grey square of half "
+        "the image side over "
+        f"every robot's camera, {p['occlusion_episodes']} episodes per place (thesis: 30; "
+        f"Table 5.9). Thesis: {THESIS_OCCLUSION}.",
+        "",
+        "Arrivals per episode (the thesis' measure), and the mean episode reward and "
+        "collisions (what the policy was trained on, and its side effect).",
+        "",
+        "| occlusion | arrivals max | min | median | std | change of the mean | reward "
+        "| reward change | collisions |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         first = r is rows[0]
         c = change.get(r["occlusion"], np.nan)
         text = "" if first else "n/a (none to cut)" if np.isnan(c) else f"{c:+.0f}%"
         ref = max(abs(rows[0]["reward"]), 1e-9)
         rchange = "" if first else f"{100 * (r['reward'] - rows[0]['reward']) / ref:+.0f}%"
-        lines.append(f"| {r['occlusion']} | {r['max']:.0f} | {r['min']:.0f} | "
-                     f"{r['median']:.1f} | {r['std']:.1f} | {text} | {r['reward']:.0f} | "
-                     f"{rchange} | {r['collisions']:.0f} |")  # fmt: skip
+        lines.append(
+            f"| {r['occlusion']} | {r['max']:.0f} | {r['min']:.0f} | "
+            f"{r['median']:.1f} | {r['std']:.1f} | {text} | {r['reward']:.0f} | "
+            f"{rchange} | {r['collisions']:.0f} |"
+        )
     # one frame: how much covering each place lowers the chosen action's Q-value
     from swarmdrl.experiments.rundir import load_run_config, make_env
     from swarmdrl.explain.gradcam import ImagePolicy
@@ -461,15 +613,26 @@ def _occlusion_report(cfg: ExperimentConfig, report: Path, preset: str, workers:
     size = image.shape[-1]
     drop = occlusion_map(ImagePolicy(agent.net, vec), image, max(size // 8, 1), max(size // 16, 1))
     _fig_occlusion_map(
-        obs["image"][0, 0, env.current_frame].transpose(1, 2, 0), drop,
-        report / "occlusion_map.png",
-    )  # fmt: skip
-    lines += ["", "Figure: `occlusion_map.png`, one frame and the drop of its chosen action's "
-              "Q-value when a grey patch covers each place."]  # fmt: skip
+        obs["image"][0, 0, env.current_frame].transpose(1, 2, 0), drop, report / "occlusion_map.png"
+    )
+    lines += [
+        "",
+        "Figure: `occlusion_map.png`, one frame and the drop of its chosen action's "
+        "Q-value when a grey patch covers each place.",
+    ]
     write_text(report / "chapter5_occlusion.md", "\n".join(lines) + "\n")
-    thesis = [compare("Table 5.9", f"occluded {place.replace('_', '-')}: change of the mean "
-                      "arrivals, %", -70.0, change[place], OCCLUSION_TOL, 0, "~-70%")
-              for place in ("upper_left", "centre")]  # fmt: skip
+    thesis = [
+        compare(
+            "Table 5.9",
+            f"occluded {place.replace('_', '-')}: change of the mean arrivals, %",
+            -70.0,
+            change[place],
+            OCCLUSION_TOL,
+            0,
+            "~-70%",
+        )
+        for place in ("upper_left", "centre")
+    ]
     return thesis, [report / "occlusion_map.png"]
 
 

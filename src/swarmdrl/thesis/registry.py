@@ -48,28 +48,43 @@ class Chapter:
 
 CHAPTERS: dict[str, Chapter] = {
     "walljump": Chapter(
-        3, "STACL: a self-teaching curriculum for collective wall jumping", ("curricula",),
-        ("quick", "full"), "swarmdrl.thesis.chapter3", "chapter3",
+        3,
+        "STACL: a self-teaching curriculum for collective wall jumping",
+        ("curricula",),
+        ("quick", "full"),
+        "swarmdrl.thesis.chapter3",
+        "chapter3",
         {"curricula": "none, manual, random and STACL curricula"},
     ),
     "merge": Chapter(
-        4, "Time-to-collision features and the Safety Check on the highway merge",
-        ("simple", "hard"), ("quick", "full"), "swarmdrl.thesis.chapter4",
-        "chapter4-{part}", {"simple": "simple task (4 AVs)", "hard": "hard task (8 AVs)"},
+        4,
+        "Time-to-collision features and the Safety Check on the highway merge",
+        ("simple", "hard"),
+        ("quick", "full"),
+        "swarmdrl.thesis.chapter4",
+        "chapter4-{part}",
+        {"simple": "simple task (4 AVs)", "hard": "hard task (8 AVs)"},
     ),
     "roundtrip": Chapter(
-        5, "Explainable DQN for a camera-driven swarm on the round trip",
-        ("lambda", "rewards", "occlusion"), ("quick", "full", "long", "long32", "thesis"),
-        "swarmdrl.thesis.chapter5", "chapter5",
-        {"lambda": "the deconvnet loss weight", "rewards": "reward settings A, B, C",
-         "occlusion": "occlusion test"},
+        5,
+        "Explainable DQN for a camera-driven swarm on the round trip",
+        ("lambda", "rewards", "occlusion"),
+        ("quick", "full", "long", "long32", "thesis"),
+        "swarmdrl.thesis.chapter5",
+        "chapter5",
+        {
+            "lambda": "the deconvnet loss weight",
+            "rewards": "reward settings A, B, C",
+            "occlusion": "occlusion test",
+        },
     ),
-}  # fmt: skip
+}
 
 
 # the presets every chapter has (``reproduce all``), and those any chapter has (the CLI)
-ALL_PRESETS = tuple(p for p in CHAPTERS["walljump"].presets
-                    if all(p in c.presets for c in CHAPTERS.values()))  # fmt: skip
+ALL_PRESETS = tuple(
+    p for p in CHAPTERS["walljump"].presets if all(p in c.presets for c in CHAPTERS.values())
+)
 
 
 ANY_PRESETS = tuple(dict.fromkeys(p for c in CHAPTERS.values() for p in c.presets))
@@ -123,8 +138,10 @@ def machine() -> str:
         memory = ""
     cores, usable = os.cpu_count(), usable_cores()
     mine = "" if usable == cores else f" ({usable} usable by this process)"
-    return (f"{cpu}, {cores} cores{mine}{memory}; Python {platform.python_version()}, "
-            f"torch {torch.__version__}")  # fmt: skip
+    return (
+        f"{cpu}, {cores} cores{mine}{memory}; Python {platform.python_version()}, "
+        f"torch {torch.__version__}"
+    )
 
 
 def _percent(share: float) -> str:
@@ -137,40 +154,56 @@ def _minutes(seconds: float) -> str:
     return f"{seconds / 60:.1f} min"
 
 
-def thesis_markdown(outcomes: dict[tuple[str, str], Outcome], request: Request,
-                    wall_s: float) -> str:  # fmt: skip
+def thesis_markdown(
+    outcomes: dict[tuple[str, str], Outcome], request: Request, wall_s: float
+) -> str:
     """The whole-thesis report: a header (preset, seeds, machine, wall time), a verdict
     count, then per chapter part its budget, the thesis-beside-ours table and figures."""
     out = Path(request.out)
     rows = [r for o in outcomes.values() for r in o.rows]
-    shares = [f"chapter {CHAPTERS[k].number} {p}: {_percent(o.thesis_share)}"
-              for (k, p), o in outcomes.items() if o.thesis_share is not None]  # fmt: skip
+    shares = [
+        f"chapter {CHAPTERS[k].number} {p}: {_percent(o.thesis_share)}"
+        for (k, p), o in outcomes.items()
+        if o.thesis_share is not None
+    ]
     seeds = request.seeds or "each preset's"
     executor = type(request.executor or ProcessExecutor(1)).__name__
     lines = [
-        f"# The thesis reproduced ({request.preset} preset)", "",
+        f"# The thesis reproduced ({request.preset} preset)",
+        "",
         f"- Seeds per method: {seeds}; executor: "
         f"{executor.removesuffix('Executor').lower()}, {plural(request.workers, 'worker')}.",
         f"- Machine: {machine()}.",
         f"- Wall time: {_minutes(wall_s)} in all"
         + ("" if not request.report_only else " (reporting only: the runs were trained before)")
         + ".",
-        *([f"- Budget per trial, as a share of the thesis': {'; '.join(shares)}."]
-          if shares else []),
+        *(
+            [f"- Budget per trial, as a share of the thesis': {'; '.join(shares)}."]
+            if shares
+            else []
+        ),
         f"- {verdict_counts(rows)}"
-        + (" The quick budgets check the pipeline; its verdicts say nothing about the "
-           "thesis." if request.preset == "quick" else ""),
+        + (
+            " The quick budgets check the pipeline; its verdicts say nothing about the thesis."
+            if request.preset == "quick"
+            else ""
+        ),
         "",
-    ]  # fmt: skip
+    ]
     for (key, part), o in outcomes.items():
         chapter = CHAPTERS[key]
         rel = o.markdown.relative_to(out) if o.markdown.is_relative_to(out) else o.markdown
-        lines += [f"## Chapter {chapter.number}: {chapter.title} ({chapter.part_titles[part]})",
-                  "", f"{o.budget}. Wall time {_minutes(o.wall_s)}. Details: [{rel}]({rel}).",
-                  "", "| thesis | quantity | thesis value | ours | verdict |",
-                  "|---|---|---|---|---|"]  # fmt: skip
-        lines += [f"| {r.table} | {r.quantity} | {r.thesis} | {r.ours} | {r.verdict} |"
-                  for r in o.rows]  # fmt: skip
+        lines += [
+            f"## Chapter {chapter.number}: {chapter.title} ({chapter.part_titles[part]})",
+            "",
+            f"{o.budget}. Wall time {_minutes(o.wall_s)}. Details: [{rel}]({rel}).",
+            "",
+            "| thesis | quantity | thesis value | ours | verdict |",
+            "|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r.table} | {r.quantity} | {r.thesis} | {r.ours} | {r.verdict} |" for r in o.rows
+        ]
         lines.append("")
         for fig in o.figures:
             if fig.exists():
@@ -221,9 +254,13 @@ def to_html(markdown_text: str, folder: Path) -> str:
         path = folder / rel
         inner = _embed_images(render(path.read_text()), path.parent)
         body += f'\n<details id="{anchor}"><summary>{rel}</summary>\n{inner}\n</details>'
-    style = ("body{font-family:sans-serif;max-width:70em;margin:2em auto;padding:0 1em}"
-             "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:.2em .5em}"
-             "img{max-width:100%}summary{cursor:pointer;font-weight:bold;margin:1em 0}")  # fmt: skip
-    return (f"<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>swarmdrl: the "
-            f"thesis reproduced</title><style>{style}</style></head><body>\n{body}\n"
-            "</body></html>\n")  # fmt: skip
+    style = (
+        "body{font-family:sans-serif;max-width:70em;margin:2em auto;padding:0 1em}"
+        "table{border-collapse:collapse}td,th{border:1px solid #bbb;padding:.2em .5em}"
+        "img{max-width:100%}summary{cursor:pointer;font-weight:bold;margin:1em 0}"
+    )
+    return (
+        f'<!DOCTYPE html>\n<html><head><meta charset="utf-8"><title>swarmdrl: the '
+        f"thesis reproduced</title><style>{style}</style></head><body>\n{body}\n"
+        "</body></html>\n"
+    )

@@ -28,9 +28,9 @@ PROBES = {
     "target copy every 2,000 gradient steps (base: 500)": HERE / "target2000",
     "Huber Bellman loss (base: squared, Eq. 5.2)": HERE / "huber",
     "learning rate 1e-4 (base: 2.5e-4)": HERE / "lr1e-4",
-    "one gradient step per env step of the learner (4 envs; base: one per env step of each)":
-        HERE / "perlearner",
-}  # fmt: skip
+    "one gradient step per env step of the learner (4 envs; base: one per env step of each)": HERE
+    / "perlearner",
+}
 _ARRIVALS = re.compile(r"\| \[([0-9, ]+)\] \| ([0-9.]+) \|")
 
 
@@ -43,8 +43,10 @@ def frozen(run: Path) -> str:
 
 
 def main() -> None:
-    print("| probe | arrivals per training episode | max | mean, episodes 11-20 | frozen test "
-          "at epsilon 0.05 (4 episodes) | gradient steps | wall time |")  # fmt: skip
+    print(
+        "| probe | arrivals per training episode | max | mean, episodes 11-20 | frozen test "
+        "at epsilon 0.05 (4 episodes) | gradient steps | wall time |"
+    )
     print("|---|---|---|---|---|---|---|")
     for label, run in PROBES.items():
         if not (run / "summary.json").exists():

@@ -83,14 +83,17 @@ class MergeParams:
         default_factory=lambda: [20.0, 25.0], ge=0, doc="range of every vehicle's start speed, m/s"
     )
     ev_target_speeds: list[float] = param(
-        default_factory=lambda: [22.0, 28.0], ge=0,
+        default_factory=lambda: [22.0, 28.0],
+        ge=0,
         doc="range of the environmental vehicles' target (IDM desired) speeds, m/s",
-    )  # fmt: skip
+    )
     max_steps: int = param(50, ge=1, doc="decision steps before truncation")
     simulation_frequency: int = param(15, ge=1, doc="highway-env frames per second")
     policy_frequency: int = param(1, ge=1, doc="decisions per second")
-    target_speeds: list[float] = param(default_factory=lambda: [20.0, 25.0, 30.0],
-                                       doc="speeds the AVs' faster / slower actions track")  # fmt: skip
+    target_speeds: list[float] = param(
+        default_factory=lambda: [20.0, 25.0, 30.0],
+        doc="speeds the AVs' faster / slower actions track",
+    )
     collision_reward: float = param(-50.0, doc="reward when an AV crashes")
     arrival_reward: float = param(100.0, doc="reward when an AV reaches the off-ramp's end")
     high_speed_reward: float = param(0.2, doc="r_s: see speed_reward")
@@ -166,13 +169,19 @@ class MergeEnv(BatchedEnv):
         self.num_obstacles = 1 + int(p.obstacle)
         self.K = N + p.num_evs + self.num_obstacles
         if p.backend == "fast":
-            self.sim = FastMerge(E, N, p.num_evs, config["obstacle_x"],
-                                 target_speeds=tuple(p.target_speeds),
-                                 simulation_frequency=p.simulation_frequency,
-                                 policy_frequency=p.policy_frequency,
-                                 ev_exit_prob=p.ev_exit_prob, spawn_spacing=SPAWN_SPACING,
-                                 speed_range=tuple(p.initial_speeds),
-                                 ev_target_speed_range=tuple(p.ev_target_speeds))  # fmt: skip
+            self.sim = FastMerge(
+                E,
+                N,
+                p.num_evs,
+                config["obstacle_x"],
+                target_speeds=tuple(p.target_speeds),
+                simulation_frequency=p.simulation_frequency,
+                policy_frequency=p.policy_frequency,
+                ev_exit_prob=p.ev_exit_prob,
+                spawn_spacing=SPAWN_SPACING,
+                speed_range=tuple(p.initial_speeds),
+                ev_target_speed_range=tuple(p.ev_target_speeds),
+            )
         else:
             self.sim = HighwayBatch(E, config, N, p.num_evs, self.num_obstacles)
         self.speeds = np.asarray(p.target_speeds, float)
@@ -229,8 +238,17 @@ class MergeEnv(BatchedEnv):
         speed_before = self.traffic.v[:, :N].copy() if p.speed_reward == "rose" else None
         executed, replaced = chosen, np.zeros((E, N), bool)
         if p.safety is not None:
-            res = safety_check(self.traffic, chosen, act, *self.options, ACTION_OPTIONS,
-                               p.safety, self.model, self.grid, p.safety_undecided)  # fmt: skip
+            res = safety_check(
+                self.traffic,
+                chosen,
+                act,
+                *self.options,
+                ACTION_OPTIONS,
+                p.safety,
+                self.model,
+                self.grid,
+                p.safety_undecided,
+            )
             executed, replaced = np.where(act, res.actions, chosen), res.replaced & act
         events = self.sim.advance(np.where(act, executed, IDLE))[:, :N]
         crashed, arrived, missed = ((events == code) & act for code in (1, 2, 3))
@@ -249,8 +267,12 @@ class MergeEnv(BatchedEnv):
         self.ep["return"] += reward
         self.ep["speed"] += np.where(driving, speed, 0.0)
         self.ep["driving"] += driving
-        for key, flags in (("arrived", arrived), ("crashed", crashed), ("missed", missed),
-                           ("replaced", replaced)):  # fmt: skip
+        for key, flags in (
+            ("arrived", arrived),
+            ("crashed", crashed),
+            ("missed", missed),
+            ("replaced", replaced),
+        ):
             self.ep_count[key] += flags.sum(1)
         self.t += 1
         timeout = self.t >= p.max_steps
@@ -298,9 +320,16 @@ class MergeEnv(BatchedEnv):
         """A snapshot (fast backend only: highway-env's objects have no state arrays)."""
         if not isinstance(self.sim, FastMerge):
             raise NotImplementedError("merge-v0: get_state() needs backend='fast'")
-        return copy.deepcopy({"sim": self.sim.get_state(), "rng": self.rng.bit_generator.state,
-                              "active": self._active, "t": self.t, "ep": self.ep,
-                              "ep_count": self.ep_count})  # fmt: skip
+        return copy.deepcopy(
+            {
+                "sim": self.sim.get_state(),
+                "rng": self.rng.bit_generator.state,
+                "active": self._active,
+                "t": self.t,
+                "ep": self.ep,
+                "ep_count": self.ep_count,
+            }
+        )
 
     def set_state(self, state: dict[str, Any]) -> None:
         if not isinstance(self.sim, FastMerge):
@@ -339,8 +368,9 @@ class MergeEnv(BatchedEnv):
         lane_ok = np.stack([lane_id > 0, np.ones_like(right_ok), right_ok], -1)
         idx = np.abs(vx[:, :N, None] - self.speeds).argmin(-1)  # MDPVehicle.speed_to_index
         top = len(self.speeds) - 1
-        speeds = np.stack([self.speeds[np.maximum(idx - 1, 0)], target,
-                           self.speeds[np.minimum(idx + 1, top)]], -1)  # fmt: skip
+        speeds = np.stack(
+            [self.speeds[np.maximum(idx - 1, 0)], target, self.speeds[np.minimum(idx + 1, top)]], -1
+        )
         self.options = (lanes, speeds, lane_ok)
         self.grid = None  # the option TTCs [E, N, 3, 3], kept for the Safety Check
         if self.p.obs == "ttc":
@@ -364,8 +394,16 @@ class MergeEnv(BatchedEnv):
         rel_near = np.take_along_axis(rel, near[..., None], 2) / [KIN_X, KIN_Y, KIN_V, KIN_V]
         valid = np.isfinite(np.take_along_axis(dist, near, 2))[..., None]
         obs = np.zeros((E, N, KIN_ROWS, 5), np.float32)
-        obs[:, :, 0] = np.stack([present[:, :N], x[:, :N] / X_H, y[:, :N] / KIN_Y,
-                                 vx[:, :N] / KIN_V, vy[:, :N] / KIN_V], -1)  # fmt: skip
+        obs[:, :, 0] = np.stack(
+            [
+                present[:, :N],
+                x[:, :N] / X_H,
+                y[:, :N] / KIN_Y,
+                vx[:, :N] / KIN_V,
+                vy[:, :N] / KIN_V,
+            ],
+            -1,
+        )
         rows = np.concatenate([np.ones_like(valid, float), np.clip(rel_near, -1, 1)], -1)
         obs[:, :, 1 : 1 + near.shape[-1]] = np.where(valid, rows, 0.0)
         return obs

@@ -294,8 +294,13 @@ def _idm(f, i, caller: int, ego: int, front: int) -> float:
     ``front`` (-1: none), or creeping if ``caller`` leaves an obstacle's lane, m/s^2."""
     if ego < 0 or i[ego, KIND] == OBSTACLE:
         return 0.0
-    if (ego == caller and front >= 0 and i[front, KIND] == OBSTACLE
-            and i[ego, LANE] != i[ego, TARGET_LANE] and i[front, LANE] == i[ego, LANE]):  # fmt: skip
+    if (
+        ego == caller
+        and front >= 0
+        and i[front, KIND] == OBSTACLE
+        and i[ego, LANE] != i[ego, TARGET_LANE]
+        and i[front, LANE] == i[ego, LANE]
+    ):
         gap = _lane_distance(f, i, ego, front) - (f[ego, LENGTH] + f[front, LENGTH]) / 2
         if gap < CREEP_GAP:
             return COMFORT_MIN
@@ -346,8 +351,13 @@ def _change_lane(f, i, route, k: int, n_rows: int) -> None:
     if lane != target:  # abort if someone closer is changing into the same lane
         if LANE_ROAD[lane] == LANE_ROAD[target]:
             for o in range(n_rows):
-                if (o != k and i[o, PRESENT] != 0 and i[o, KIND] != OBSTACLE
-                        and i[o, LANE] != target and i[o, TARGET_LANE] == target):  # fmt: skip
+                if (
+                    o != k
+                    and i[o, PRESENT] != 0
+                    and i[o, KIND] != OBSTACLE
+                    and i[o, LANE] != target
+                    and i[o, TARGET_LANE] == target
+                ):
                     d = _lane_distance(f, i, k, o)
                     if 0 < d < _desired_gap(f, k, o):
                         i[k, TARGET_LANE] = lane
@@ -689,17 +699,27 @@ class FastMerge:
         avs = {id(v) for v in sim.controlled_vehicles}
         n_av = sum(id(v) in avs for v in vehicles)
         cfg = sim.config
-        out = cls(1, n_av, len(vehicles) - n_av, target_speeds=target_speeds,
-                  simulation_frequency=cfg["simulation_frequency"],
-                  policy_frequency=cfg["policy_frequency"])  # fmt: skip
+        out = cls(
+            1,
+            n_av,
+            len(vehicles) - n_av,
+            target_speeds=target_speeds,
+            simulation_frequency=cfg["simulation_frequency"],
+            policy_frequency=cfg["policy_frequency"],
+        )
         out.obstacles = [tuple(o.position) for o in objects]
         out.K = len(vehicles) + len(objects)
         out._init_arrays()
         f, i, route = out.f[0], out.i[0], out.route[0]
         i[:, AVOID] = -1
         for k, v in enumerate(vehicles + objects):
-            f[k, [X, Y, HEADING, SPEED, LENGTH, VWIDTH]] = (*v.position, v.heading, v.speed,
-                                                            v.LENGTH, v.WIDTH)  # fmt: skip
+            f[k, [X, Y, HEADING, SPEED, LENGTH, VWIDTH]] = (
+                *v.position,
+                v.heading,
+                v.speed,
+                v.LENGTH,
+                v.WIDTH,
+            )
             i[k, PRESENT], i[k, CRASHED] = 1, int(v.crashed)
             i[k, LANE] = LANE_ROW[v.lane_index]
             if k >= len(vehicles):
@@ -733,21 +753,42 @@ class FastMerge:
         if actions is not None:
             act[:, : self.n_av] = actions
         self.events[:] = NONE
-        _run(self.f, self.i, self.route, act, self.speeds,
-             self.frames if frames is None else frames, self.dt, self.events)  # fmt: skip
+        _run(
+            self.f,
+            self.i,
+            self.route,
+            act,
+            self.speeds,
+            self.frames if frames is None else frames,
+            self.dt,
+            self.events,
+        )
         return self.events
 
     def scene(self) -> Scene:
         """The state as :class:`Scene` arrays."""
         f, i = self.f, self.i
         v, h = f[..., SPEED], f[..., HEADING]
-        return Scene(f[..., X], f[..., Y], v * np.cos(h), v * np.sin(h), LANE_SLOT[i[..., LANE]],
-                     f[..., LENGTH], i[..., PRESENT] != 0, i[..., LANE], f[..., TARGET_SPEED])  # fmt: skip
+        return Scene(
+            f[..., X],
+            f[..., Y],
+            v * np.cos(h),
+            v * np.sin(h),
+            LANE_SLOT[i[..., LANE]],
+            f[..., LENGTH],
+            i[..., PRESENT] != 0,
+            i[..., LANE],
+            f[..., TARGET_SPEED],
+        )
 
     def get_state(self) -> dict:
         """The scenes' arrays and generators (copies)."""
-        return {"f": self.f.copy(), "i": self.i.copy(), "route": self.route.copy(),
-                "rngs": [copy.deepcopy(g.bit_generator.state) for g in self.rngs]}  # fmt: skip
+        return {
+            "f": self.f.copy(),
+            "i": self.i.copy(),
+            "route": self.route.copy(),
+            "rngs": [copy.deepcopy(g.bit_generator.state) for g in self.rngs],
+        }
 
     def set_state(self, state: dict) -> None:
         for key in ("f", "i", "route"):
@@ -780,8 +821,11 @@ class FastMerge:
         inside = (abs(c * dx + s * dy) <= f[rows, LENGTH] / 2) & (
             abs(-s * dx + c * dy) <= f[rows, VWIDTH] / 2
         )
-        colour = np.where((i[rows, KIND] == OBSTACLE) | (i[rows, CRASHED] != 0), 0,
-                          np.where(i[rows, KIND] == AV, 1, 2))  # fmt: skip
+        colour = np.where(
+            (i[rows, KIND] == OBSTACLE) | (i[rows, CRASHED] != 0),
+            0,
+            np.where(i[rows, KIND] == AV, 1, 2),
+        )
         palette = np.array([(200, 50, 50), (50, 200, 50), (50, 100, 220)], np.uint8)
         hit = inside.any(-1)
         img[hit] = palette[colour[inside[hit].argmax(-1)]]

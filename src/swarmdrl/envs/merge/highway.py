@@ -151,8 +151,9 @@ class MultiAgentMerge(MergeEnv):
         c, s, n = LineType.CONTINUOUS_LINE, LineType.STRIPED, LineType.NONE
 
         def straight(a, b, x0, x1, y, lines, forbidden=False):
-            lane = StraightLane([x0, y], [x1, y], line_types=lines, forbidden=forbidden,
-                                speed_limit=SPEED_LIMIT)  # fmt: skip
+            lane = StraightLane(
+                [x0, y], [x1, y], line_types=lines, forbidden=forbidden, speed_limit=SPEED_LIMIT
+            )
             net.add_lane(a, b, lane)
             return lane
 
@@ -169,15 +170,38 @@ class MultiAgentMerge(MergeEnv):
         straight("j", "k", 0.0, X_K, RAMP_Y, [c, c], forbidden=True)
         mid = 2 * WIDTH + AMPLITUDE
         pulsation = np.pi / (X_B - X_K)
-        net.add_lane("k", "b", SineLane([X_K, mid], [X_B, mid], AMPLITUDE, pulsation, np.pi / 2,
-                                        line_types=[c, c], forbidden=True,
-                                        speed_limit=SPEED_LIMIT))  # fmt: skip
-        net.add_lane("e", "f", SineLane([X_E, mid], [X_F, mid], AMPLITUDE, np.pi / (X_F - X_E),
-                                        -np.pi / 2, line_types=[c, c], forbidden=True,
-                                        speed_limit=SPEED_LIMIT))  # fmt: skip
+        net.add_lane(
+            "k",
+            "b",
+            SineLane(
+                [X_K, mid],
+                [X_B, mid],
+                AMPLITUDE,
+                pulsation,
+                np.pi / 2,
+                line_types=[c, c],
+                forbidden=True,
+                speed_limit=SPEED_LIMIT,
+            ),
+        )
+        net.add_lane(
+            "e",
+            "f",
+            SineLane(
+                [X_E, mid],
+                [X_F, mid],
+                AMPLITUDE,
+                np.pi / (X_F - X_E),
+                -np.pi / 2,
+                line_types=[c, c],
+                forbidden=True,
+                speed_limit=SPEED_LIMIT,
+            ),
+        )
         straight("f", "g", X_F, X_G, RAMP_Y, [c, c], forbidden=True)
-        road = Road(network=net, np_random=self.np_random,
-                    record_history=self.config["show_trajectories"])  # fmt: skip
+        road = Road(
+            network=net, np_random=self.np_random, record_history=self.config["show_trajectories"]
+        )
         road.objects.append(Obstacle(road, merge.position(merge.length, 0)))
         if self.config["obstacle_x"] is not None:  # main lanes are straight: y = lane x width
             y = self.config["obstacle_lane"] * WIDTH
@@ -197,8 +221,10 @@ class MultiAgentMerge(MergeEnv):
         jitter = rng.uniform(-0.2 * gap, 0.2 * gap, n_av + n_ev)
         speeds = rng.uniform(*cfg["speed_range"], n_av + n_ev)
         exits = rng.random(n_ev) < cfg["ev_exit_prob"]
-        place = [Placement(slots[k][0], slots[k][1] + j, v)
-                 for k, j, v in zip(pick, jitter, speeds, strict=True)]  # fmt: skip
+        place = [
+            Placement(slots[k][0], slots[k][1] + j, v)
+            for k, j, v in zip(pick, jitter, speeds, strict=True)
+        ]
         for p, e in zip(place[n_av:], exits, strict=True):
             p.exits = bool(e)
         return place[:n_av], place[n_av:]
@@ -222,8 +248,7 @@ class MultiAgentMerge(MergeEnv):
             v.plan_route_to("g" if p.exits else "h")
             # Lane wishes along the route steer MOBIL: an exiting car heads for the exit
             # lane; no other wish (plan_route_to pins the first road's lane: no change).
-            v.route = [(*r[:2], 2 if p.exits and r[:2] == EXIT_LANE[:2] else None)
-                       for r in v.route]  # fmt: skip
+            v.route = [(*r[:2], 2 if p.exits and r[:2] == EXIT_LANE[:2] else None) for r in v.route]
             v.avoid = frozenset() if p.exits else frozenset({EXIT_LANE})
             road.vehicles.append(v)
         self.define_spaces()  # bind the action and observation types to the new AVs
@@ -271,8 +296,10 @@ class MultiAgentMerge(MergeEnv):
 
     # -- plain highway-env interface (the benchmark baseline) -------------------------------
     def _rewards(self, action) -> dict[str, float]:
-        return {"arrived": sum(e == "arrived" for e in self.events.values()),
-                "crashed": sum(e == "crashed" for e in self.events.values())}  # fmt: skip
+        return {
+            "arrived": sum(e == "arrived" for e in self.events.values()),
+            "crashed": sum(e == "crashed" for e in self.events.values()),
+        }
 
     def _reward(self, action) -> float:
         r = self._rewards(action)

@@ -40,8 +40,11 @@ SPAWN_LANES: tuple[LaneIndex, ...] = (("a", "b", 0), ("a", "b", 1), ("j", "k", 0
 def start_slots(spacing: float) -> list[tuple[LaneIndex, float]]:
     """Random starts are drawn from these (lane, x) slots, ``spacing`` m apart on the two
     main lanes before the merge and on the on-ramp's straight part."""
-    return [(lane, float(x)) for lane in SPAWN_LANES
-            for x in np.arange(spacing / 2, (X_K if lane[0] == "j" else X_B) - spacing, spacing)]  # fmt: skip
+    return [
+        (lane, float(x))
+        for lane in SPAWN_LANES
+        for x in np.arange(spacing / 2, (X_K if lane[0] == "j" else X_B) - spacing, spacing)
+    ]
 
 
 @dataclass
@@ -57,8 +60,17 @@ class Placement:
 
 # -- road -------------------------------------------------------------------------------
 #: roads (from node, to node); a road id is its position here
-ROADS = (("a", "b"), ("b", "c"), ("c", "d"), ("d", "e"), ("e", "h"),
-         ("j", "k"), ("k", "b"), ("e", "f"), ("f", "g"))  # fmt: skip
+ROADS = (
+    ("a", "b"),
+    ("b", "c"),
+    ("c", "d"),
+    ("d", "e"),
+    ("e", "h"),
+    ("j", "k"),
+    ("k", "b"),
+    ("e", "f"),
+    ("f", "g"),
+)
 _MID = 2 * WIDTH + AMPLITUDE  # centre line of the two sine lanes, m
 _XS = {"a": 0.0, "b": X_B, "c": X_C, "d": X_D, "e": X_E, "h": X_H}
 #: lanes as in highway-env's network order: (road, id, x0, y0, length, amplitude,
@@ -66,14 +78,19 @@ _XS = {"a": 0.0, "b": X_B, "c": X_C, "d": X_D, "e": X_E, "h": X_H}
 _LANE_ROWS = (
     # main lanes 0, 1 on every main road; lane 2 beside them on b-c (the merge lane, which
     # one may not change into, as in highway-env) and d-e (the exit lane)
-    [(r, j, _XS[a], j * WIDTH, _XS[b] - _XS[a], 0.0, 0.0, 0.0, float((a, b, j) == ("b", "c", 2)))
-     for r, (a, b) in enumerate(ROADS[:5]) for j in range(3 if (a, b) in (("b", "c"), ("d", "e")) else 2)]
+    [
+        (r, j, _XS[a], j * WIDTH, _XS[b] - _XS[a], 0.0, 0.0, 0.0, float((a, b, j) == ("b", "c", 2)))
+        for r, (a, b) in enumerate(ROADS[:5])
+        for j in range(3 if (a, b) in (("b", "c"), ("d", "e")) else 2)
+    ]
     # the ramps: on-ramp, its sine down to lane 2, the off-ramp's sine, the off-ramp
-    + [(5, 0, 0.0, RAMP_Y, X_K, 0.0, 0.0, 0.0, 1.0),
-       (6, 0, X_K, _MID, X_B - X_K, AMPLITUDE, np.pi / (X_B - X_K), np.pi / 2, 1.0),
-       (7, 0, X_E, _MID, X_F - X_E, AMPLITUDE, np.pi / (X_F - X_E), -np.pi / 2, 1.0),
-       (8, 0, X_F, RAMP_Y, X_G - X_F, 0.0, 0.0, 0.0, 1.0)]
-)  # fmt: skip
+    + [
+        (5, 0, 0.0, RAMP_Y, X_K, 0.0, 0.0, 0.0, 1.0),
+        (6, 0, X_K, _MID, X_B - X_K, AMPLITUDE, np.pi / (X_B - X_K), np.pi / 2, 1.0),
+        (7, 0, X_E, _MID, X_F - X_E, AMPLITUDE, np.pi / (X_F - X_E), -np.pi / 2, 1.0),
+        (8, 0, X_F, RAMP_Y, X_G - X_F, 0.0, 0.0, 0.0, 1.0),
+    ]
+)
 # highway-env orders lanes by the network's dict: e's roads are e-h (added first), e-f
 _LANE_ROWS.sort(key=lambda row: [0, 1, 2, 3, 4, 6, 7, 5, 8][row[0]] * 10 + row[1])
 LANES = np.array([row[2:] for row in _LANE_ROWS])  # [L, 7] float
@@ -87,8 +104,10 @@ ROAD_FIRST_LANE = np.array([int(np.flatnonzero(r == LANE_ROAD)[0]) for r in rang
 #: roads leaving each road's end node, in highway-env's order (-1: none)
 ROAD_NEXT = np.full((len(ROADS), 2), -1)
 for _r, (_, _to) in enumerate(ROADS):
-    _nxt = sorted({LANE_ROAD[k] for k in range(len(LANES)) if ROADS[LANE_ROAD[k]][0] == _to},
-                  key=lambda q: int(np.flatnonzero(q == LANE_ROAD)[0]))  # fmt: skip
+    _nxt = sorted(
+        {LANE_ROAD[k] for k in range(len(LANES)) if ROADS[LANE_ROAD[k]][0] == _to},
+        key=lambda q: int(np.flatnonzero(q == LANE_ROAD)[0]),
+    )
     ROAD_NEXT[_r, : len(_nxt)] = _nxt
 _NODES = sorted({n for road in ROADS for n in road})
 ROAD_START_NODE = np.array([_NODES.index(a) for a, _ in ROADS])

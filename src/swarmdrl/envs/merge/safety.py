@@ -38,9 +38,32 @@ class SafetyResult:
 
 
 @nb.njit(cache=True)
-def _safety_batch(x, v, lane, length, present, actions, active, lanes, speeds, lane_ok,
-                  opt_s, opt_l, threshold, order, t, dt, accel, decel, change_time,
-                  see_undecided, out_actions, replaced, ttc_chosen, ttc_executed):  # fmt: skip
+def _safety_batch(
+    x,
+    v,
+    lane,
+    length,
+    present,
+    actions,
+    active,
+    lanes,
+    speeds,
+    lane_ok,
+    opt_s,
+    opt_l,
+    threshold,
+    order,
+    t,
+    dt,
+    accel,
+    decel,
+    change_time,
+    see_undecided,
+    out_actions,
+    replaced,
+    ttc_chosen,
+    ttc_executed,
+):
     """Step 2 of :func:`safety_check` for every scene ``b``, writing its ``[B, N]``
     outputs; ``order [B, N]`` is step 1's. Sequential over the ranks by definition: each
     AV sees the decisions of those before it."""
@@ -56,9 +79,24 @@ def _safety_batch(x, v, lane, length, present, actions, active, lanes, speeds, l
             decided[k] &= present[b, k]
         for rank in range(N):
             ego = order[b, rank]
-            ego_option_ttc(x[b], v_b, lane_b, length[b], decided, ego, lanes[b, ego],
-                            speeds[b, ego], lane_ok[b, ego], t, dt, accel, decel,
-                            change_time, extra, grid)  # fmt: skip
+            ego_option_ttc(
+                x[b],
+                v_b,
+                lane_b,
+                length[b],
+                decided,
+                ego,
+                lanes[b, ego],
+                speeds[b, ego],
+                lane_ok[b, ego],
+                t,
+                dt,
+                accel,
+                decel,
+                change_time,
+                extra,
+                grid,
+            )
             chosen = actions[b, ego]
             t_chosen = grid[opt_s[chosen], opt_l[chosen]]
             best, t_best = 0, -np.inf  # the first action of the highest TTC
@@ -122,13 +160,29 @@ def safety_check(
     opt_s, opt_l = action_options[:, 0], action_options[:, 1]
     ttc0 = np.take_along_axis(grid[..., opt_s, opt_l], actions[..., None], -1)[..., 0]
     order = np.argsort(np.where(active, ttc0, np.inf), axis=1, kind="stable")
-    out = SafetyResult(np.array(actions, np.int64), np.zeros(actions.shape, bool), ttc0.copy(),
-                       ttc0.copy(), order)  # fmt: skip
-    _safety_batch(*traffic_arrays(traffic), np.ascontiguousarray(actions, np.int64),
-                  np.ascontiguousarray(active, np.bool_), np.ascontiguousarray(lanes, np.int64),
-                  np.ascontiguousarray(speeds, np.float64), np.ascontiguousarray(lane_ok, np.bool_),
-                  np.ascontiguousarray(opt_s, np.int64), np.ascontiguousarray(opt_l, np.int64),
-                  float(threshold), order, sample_times(model), model.dt, model.accel, model.decel,
-                  model.change_time, undecided == "current", out.actions, out.replaced,
-                  out.ttc_chosen, out.ttc_executed)  # fmt: skip
+    out = SafetyResult(
+        np.array(actions, np.int64), np.zeros(actions.shape, bool), ttc0.copy(), ttc0.copy(), order
+    )
+    _safety_batch(
+        *traffic_arrays(traffic),
+        np.ascontiguousarray(actions, np.int64),
+        np.ascontiguousarray(active, np.bool_),
+        np.ascontiguousarray(lanes, np.int64),
+        np.ascontiguousarray(speeds, np.float64),
+        np.ascontiguousarray(lane_ok, np.bool_),
+        np.ascontiguousarray(opt_s, np.int64),
+        np.ascontiguousarray(opt_l, np.int64),
+        float(threshold),
+        order,
+        sample_times(model),
+        model.dt,
+        model.accel,
+        model.decel,
+        model.change_time,
+        undecided == "current",
+        out.actions,
+        out.replaced,
+        out.ttc_chosen,
+        out.ttc_executed,
+    )
     return out

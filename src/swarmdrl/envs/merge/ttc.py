@@ -78,8 +78,9 @@ class Traffic:
 
 
 @nb.njit(cache=True)
-def _contact(d0: float, dv: float, reach: float, extra: np.ndarray, t: np.ndarray,
-             dt: float, t_end: float) -> float:  # fmt: skip
+def _contact(
+    d0: float, dv: float, reach: float, extra: np.ndarray, t: np.ndarray, dt: float, t_end: float
+) -> float:
     """First time (s) the gap ``|d0 + dv t - extra[t]| - reach`` (m) closes to <= 0 at the
     samples ``t``, linearly interpolated between the last sample apart and the first in
     contact; 0 if in contact at ``t = 0``; inf if none before a sample past ``t_end``."""
@@ -98,8 +99,9 @@ def _contact(d0: float, dv: float, reach: float, extra: np.ndarray, t: np.ndarra
 
 
 @nb.njit(cache=True)
-def _may_touch(d0: float, dv: float, reach: float, acc: float, t_ramp: float,
-               t_last: float) -> bool:  # fmt: skip
+def _may_touch(
+    d0: float, dv: float, reach: float, acc: float, t_ramp: float, t_last: float
+) -> bool:
     """Whether the gap of :func:`_contact` can close at all within ``[0, t_last]`` s: the
     range of the relative position (quadratic while the ego's speed ramps for ``t_ramp``
     s at ``acc`` m/s^2, then linear) meets ``[-reach, reach]``. A bound taken at the
@@ -116,8 +118,24 @@ def _may_touch(d0: float, dv: float, reach: float, acc: float, t_ramp: float,
 
 
 @nb.njit(cache=True)
-def ego_option_ttc(x, v, lane, length, seen, ego, lanes, speeds, lane_ok, t, dt, accel,
-                    decel, change_time, extra, out):  # fmt: skip
+def ego_option_ttc(
+    x,
+    v,
+    lane,
+    length,
+    seen,
+    ego,
+    lanes,
+    speeds,
+    lane_ok,
+    t,
+    dt,
+    accel,
+    decel,
+    change_time,
+    extra,
+    out,
+):
     """:func:`option_ttc` of one ego in one scene: vehicles ``[K]`` (``seen``: bool, which
     it takes into account besides itself), its options ``lanes [L]``, ``speeds [S]``,
     ``lane_ok [L]``; writes ``out [S, L]`` (s), using ``extra [T]`` as scratch."""
@@ -148,8 +166,9 @@ def ego_option_ttc(x, v, lane, length, seen, ego, lanes, speeds, lane_ok, t, dt,
             reach = (length[k] + length[ego]) / 2
             if not _may_touch(x[k] - xe, v[k] - ve, reach, acc, t_ramp, t[-1]):
                 continue
-            when = _contact(x[k] - xe, v[k] - ve, reach, extra, t, dt,
-                            np.inf if target else change_time)  # fmt: skip
+            when = _contact(
+                x[k] - xe, v[k] - ve, reach, extra, t, dt, np.inf if target else change_time
+            )
             for q in range(lanes.shape[0]):
                 if lanes[q] == lane[k] or (lane[k] == lane_e and when <= change_time):
                     out[s, q] = min(out[s, q], when)
@@ -159,8 +178,24 @@ def ego_option_ttc(x, v, lane, length, seen, ego, lanes, speeds, lane_ok, t, dt,
 
 
 @nb.njit(cache=True)
-def _option_ttc_batch(x, v, lane, length, present, visible, egos, lanes, speeds, lane_ok,
-                      t, dt, accel, decel, change_time, out):  # fmt: skip
+def _option_ttc_batch(
+    x,
+    v,
+    lane,
+    length,
+    present,
+    visible,
+    egos,
+    lanes,
+    speeds,
+    lane_ok,
+    t,
+    dt,
+    accel,
+    decel,
+    change_time,
+    out,
+):
     """:func:`ego_option_ttc` for every scene ``b`` and ego ``i``: ``out [B, n, S, L]``."""
     extra = np.empty(t.shape[0])
     seen = np.empty(x.shape[1], np.bool_)
@@ -168,9 +203,24 @@ def _option_ttc_batch(x, v, lane, length, present, visible, egos, lanes, speeds,
         for i in range(egos.shape[1]):
             for k in range(x.shape[1]):
                 seen[k] = present[b, k] and visible[b, i, k]
-            ego_option_ttc(x[b], v[b], lane[b], length[b], seen, egos[b, i], lanes[b, i],
-                            speeds[b, i], lane_ok[b, i], t, dt, accel, decel, change_time,
-                            extra, out[b, i])  # fmt: skip
+            ego_option_ttc(
+                x[b],
+                v[b],
+                lane[b],
+                length[b],
+                seen,
+                egos[b, i],
+                lanes[b, i],
+                speeds[b, i],
+                lane_ok[b, i],
+                t,
+                dt,
+                accel,
+                decel,
+                change_time,
+                extra,
+                out[b, i],
+            )
 
 
 def sample_times(model: MotionModel) -> np.ndarray:
@@ -180,9 +230,16 @@ def sample_times(model: MotionModel) -> np.ndarray:
 
 def traffic_arrays(traffic: Traffic) -> tuple[np.ndarray, ...]:
     """The kernels' contiguous arrays of ``traffic`` (one dtype each: one compilation)."""
-    return tuple(np.ascontiguousarray(a, dtype) for a, dtype in (
-        (traffic.x, np.float64), (traffic.v, np.float64), (traffic.lane, np.int64),
-        (traffic.length, np.float64), (traffic.present, np.bool_)))  # fmt: skip
+    return tuple(
+        np.ascontiguousarray(a, dtype)
+        for a, dtype in (
+            (traffic.x, np.float64),
+            (traffic.v, np.float64),
+            (traffic.lane, np.int64),
+            (traffic.length, np.float64),
+            (traffic.present, np.bool_),
+        )
+    )
 
 
 def option_ttc(
@@ -227,11 +284,20 @@ def option_ttc(
     egos = np.broadcast_to(np.arange(n), (B, n)) if egos is None else egos
     visible = np.ones((B, n, K), bool) if visible is None else visible
     out = np.empty((B, n, speeds.shape[2], lanes.shape[2]))
-    _option_ttc_batch(*traffic_arrays(traffic), np.ascontiguousarray(visible, np.bool_),
-                      np.ascontiguousarray(egos, np.int64), np.ascontiguousarray(lanes, np.int64),
-                      np.ascontiguousarray(speeds, np.float64),
-                      np.ascontiguousarray(lane_ok, np.bool_), sample_times(model), model.dt,
-                      model.accel, model.decel, model.change_time, out)  # fmt: skip
+    _option_ttc_batch(
+        *traffic_arrays(traffic),
+        np.ascontiguousarray(visible, np.bool_),
+        np.ascontiguousarray(egos, np.int64),
+        np.ascontiguousarray(lanes, np.int64),
+        np.ascontiguousarray(speeds, np.float64),
+        np.ascontiguousarray(lane_ok, np.bool_),
+        sample_times(model),
+        model.dt,
+        model.accel,
+        model.decel,
+        model.change_time,
+        out,
+    )
     return out
 
 

@@ -205,8 +205,12 @@ class RoundTripEnv(BatchedEnv):
         self.p = p = params or RoundTripParams()
         self.num_envs, self.num_agents = E, N = num_envs, p.num_agents
         # two RGB frames per robot, and a trainer's copy of each observation
-        check_memory(self.env_id, 2.0 * E * N * 6 * p.image_size**2, "camera images",
-                     "lower image_size, num_agents or num_envs")  # fmt: skip
+        check_memory(
+            self.env_id,
+            2.0 * E * N * 6 * p.image_size**2,
+            "camera images",
+            "lower image_size, num_agents or num_envs",
+        )
         threads = p.threads or len(os.sched_getaffinity(0))
         numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
         self.scene = self._scene(p)
@@ -263,8 +267,17 @@ class RoundTripEnv(BatchedEnv):
     def step(self, actions: np.ndarray):
         p, sc = self.p, self.scene
         actions = self.check_actions(actions)[..., 0]
-        K.physics_step(sc, self.pos, self.heading, WHEELS, actions, p.max_speed,
-                       p.robot_diameter, p.dt, self.blocked)  # fmt: skip
+        K.physics_step(
+            sc,
+            self.pos,
+            self.heading,
+            WHEELS,
+            actions,
+            p.max_speed,
+            p.robot_diameter,
+            p.dt,
+            self.blocked,
+        )
         centre_x = np.where(self.dest == 0, -sc.hx, sc.hx)
         arrived = (self.pos[..., 0] - centre_x) ** 2 + self.pos[..., 1] ** 2 < sc.land_r**2
         # progress towards the destination sought during the step (0 left on arrival)
@@ -278,12 +291,22 @@ class RoundTripEnv(BatchedEnv):
         contact = self.blocked & ~self.was_blocked
         if p.reward_mode == "thesis":
             # a robot whose destination just switched compares counts of different things
-            terms = (arrived, ~arrived & (self.land_px > land_before),
-                     ~arrived & (self.led_px > led_before), self.near, progress)  # fmt: skip
+            terms = (
+                arrived,
+                ~arrived & (self.land_px > land_before),
+                ~arrived & (self.led_px > led_before),
+                self.near,
+                progress,
+            )
         else:  # potential-based: Phi = share of the image in view; r_p once per contact
             g, px = p.shaping_gamma, float(p.image_size**2)
-            terms = (arrived, (g * self.land_px - land_before) / px,
-                     (g * self.led_px - led_before) / px, contact, progress)  # fmt: skip
+            terms = (
+                arrived,
+                (g * self.land_px - land_before) / px,
+                (g * self.led_px - led_before) / px,
+                contact,
+                progress,
+            )
         terms = np.stack(terms, -1) * self.rewards  # [E, N, 5]
         reward = terms.sum(-1).astype(np.float32)
         self.ep_terms += terms
@@ -305,18 +328,36 @@ class RoundTripEnv(BatchedEnv):
                 "arrivals": self.ep_arrivals.copy(),
                 "collisions": self.ep_collisions.copy(),
                 "near_steps": self.ep_near.copy(),
-                **{f"return_{k}": self.ep_terms[..., i].mean(1).astype(np.float32)
-                   for i, k in enumerate(("d", "l", "f", "p", "g"))},
-            }  # fmt: skip
+                **{
+                    f"return_{k}": self.ep_terms[..., i].mean(1).astype(np.float32)
+                    for i, k in enumerate(("d", "l", "f", "p", "g"))
+                },
+            }
             final_obs = {k: v.copy() for k, v in obs.items()}
             self._reset(np.flatnonzero(done))
             obs = self._obs()
         info = wrap_step_info({}, done, final_obs, metrics)
         return obs, reward, terminated, truncated, info
 
-    _STATE = ("pos", "heading", "dest", "images", "ir", "land_px", "led_px", "blocked",
-              "was_blocked", "near", "t", "ep_return", "ep_arrivals", "ep_collisions",
-              "ep_terms", "ep_near", "dist")  # fmt: skip
+    _STATE = (
+        "pos",
+        "heading",
+        "dest",
+        "images",
+        "ir",
+        "land_px",
+        "led_px",
+        "blocked",
+        "was_blocked",
+        "near",
+        "t",
+        "ep_return",
+        "ep_arrivals",
+        "ep_collisions",
+        "ep_terms",
+        "ep_near",
+        "dist",
+    )
 
     def get_state(self) -> dict[str, Any]:
         state = {k: getattr(self, k).copy() for k in self._STATE}
@@ -386,15 +427,24 @@ class RoundTripEnv(BatchedEnv):
         if p.obstacle_block > 0:
             span, th = p.obstacle_block * p.field_width, p.obstacle_thickness / 2
             x = p.obstacle_x
-            boxes = [[-x - th, -x + th, -hy, -hy + span, p.obstacle_height],  # from the bottom
-                     [x - th, x + th, hy - span, hy, p.obstacle_height]]  # from the top  # fmt: skip
+            boxes = [
+                [-x - th, -x + th, -hy, -hy + span, p.obstacle_height],  # from the bottom
+                [x - th, x + th, hy - span, hy, p.obstacle_height],
+            ]  # from the top
         return K.Scene(
-            hx=hx, hy=hy, wall_h=p.wall_height, land_r=p.landmark_radius,
-            land_h=p.landmark_height, obstacles=np.array(boxes, np.float64).reshape(-1, 5),
-            radius=p.robot_diameter / 2, body_h=p.robot_height,
-            led_h=p.robot_height + p.led_height, cam_h=p.camera_height, ir_range=p.ir_range,
+            hx=hx,
+            hy=hy,
+            wall_h=p.wall_height,
+            land_r=p.landmark_radius,
+            land_h=p.landmark_height,
+            obstacles=np.array(boxes, np.float64).reshape(-1, 5),
+            radius=p.robot_diameter / 2,
+            body_h=p.robot_height,
+            led_h=p.robot_height + p.led_height,
+            cam_h=p.camera_height,
+            ir_range=p.ir_range,
             colours=COLOURS,
-        )  # fmt: skip
+        )
 
     def _reset(self, ids: np.ndarray) -> None:
         """New episodes in environments ``ids``: robots on random cells of a grid in the
@@ -430,13 +480,36 @@ class RoundTripEnv(BatchedEnv):
 
     def _sense_kernel(self, fov: float, shift: bool, ids: np.ndarray | None) -> None:
         if ids is None or len(ids) == self.num_envs:
-            sense(self.scene, self.pos, self.heading, self.dest, fov, fov, self.images,
-                    shift, self.ir, self.land_px, self.led_px)  # fmt: skip
+            sense(
+                self.scene,
+                self.pos,
+                self.heading,
+                self.dest,
+                fov,
+                fov,
+                self.images,
+                shift,
+                self.ir,
+                self.land_px,
+                self.led_px,
+            )
             return
-        sub = [np.ascontiguousarray(a[ids]) for a in (self.images, self.ir, self.land_px,
-                                                       self.led_px)]  # fmt: skip
-        sense(self.scene, self.pos[ids], self.heading[ids], self.dest[ids], fov, fov,
-                sub[0], shift, sub[1], sub[2], sub[3])  # fmt: skip
+        sub = [
+            np.ascontiguousarray(a[ids]) for a in (self.images, self.ir, self.land_px, self.led_px)
+        ]
+        sense(
+            self.scene,
+            self.pos[ids],
+            self.heading[ids],
+            self.dest[ids],
+            fov,
+            fov,
+            sub[0],
+            shift,
+            sub[1],
+            sub[2],
+            sub[3],
+        )
         self.images[ids], self.ir[ids], self.land_px[ids], self.led_px[ids] = sub
 
     def _obs(self) -> dict[str, np.ndarray]:

@@ -21,8 +21,12 @@ from swarmdrl.envs.roundtrip.kernels import Scene
 
 #: (row, column) steps of the 16-neighbour relaxation (the 8 neighbours and the knight's
 #: moves), in units of the grid spacing
-_MOVES = [(di, dj, math.hypot(di, dj)) for di in range(-2, 3) for dj in range(-2, 3)
-          if (di or dj) and math.gcd(di, dj) == 1]  # fmt: skip
+_MOVES = [
+    (di, dj, math.hypot(di, dj))
+    for di in range(-2, 3)
+    for dj in range(-2, 3)
+    if (di or dj) and math.gcd(di, dj) == 1
+]
 
 
 def grid_spacing(scene: Scene) -> float:

@@ -189,10 +189,12 @@ class WaypointFollower:
         x = self.env.pos[..., 0]
         blue = obs["destination"][..., 1] > 0.5
         ox = self.ox
-        wx = np.where(blue, np.where(x < -ox, -ox, np.where(x < ox, ox, self.hx)),
-                      np.where(x > ox, ox, np.where(x > -ox, -ox, -self.hx)))  # fmt: skip
-        wy = np.where(np.abs(wx) == self.hx, 0.0,
-                      np.where(wx < 0, self.gap_left, self.gap_right))  # fmt: skip
+        wx = np.where(
+            blue,
+            np.where(x < -ox, -ox, np.where(x < ox, ox, self.hx)),
+            np.where(x > ox, ox, np.where(x > -ox, -ox, -self.hx)),
+        )
+        wy = np.where(np.abs(wx) == self.hx, 0.0, np.where(wx < 0, self.gap_left, self.gap_right))
         wy = wy + np.where(blue, -self.lane, self.lane)  # towards +x, the right is -y
         # aim past the gap, not at its edge: a point 2 m beyond the obstacle's plane
         wx = np.where(np.abs(wx) == ox, wx + np.where(blue, 2.0, -2.0), wx)

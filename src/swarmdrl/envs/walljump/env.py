@@ -114,8 +114,12 @@ class WallJumpEnv(BatchedEnv):
     env_id = "walljump-v0"
     Params = WallJumpParams
     default_num_agents = 24
-    action_names = (("back", "none", "forward"), ("right", "none", "left"),
-                    ("clockwise", "none", "anticlockwise"), ("no jump", "jump"))  # fmt: skip
+    action_names = (
+        ("back", "none", "forward"),
+        ("right", "none", "left"),
+        ("clockwise", "none", "anticlockwise"),
+        ("no jump", "jump"),
+    )
     pickle_by_rebuild = True  # a mujoco.batch.Batch cannot be pickled
 
     def __init__(
@@ -125,10 +129,16 @@ class WallJumpEnv(BatchedEnv):
         self.num_envs, self.num_agents = E, N = num_envs, p.num_agents
         self.lx, self.ly = p.arena_length / 2, p.arena_width / 2
         self.model, self.ids = build_model(
-            N, (p.arena_length, p.arena_width), p.wall_thickness, (p.goal_width, p.goal_depth),
-            SIZE, p.robot_mass, p.timestep, servo_gain=50 * p.robot_mass,
+            N,
+            (p.arena_length, p.arena_width),
+            p.wall_thickness,
+            (p.goal_width, p.goal_depth),
+            SIZE,
+            p.robot_mass,
+            p.timestep,
+            servo_gain=50 * p.robot_mass,
             max_force=15 * p.robot_mass,
-        )  # fmt: skip
+        )
         self.batch = mujoco.batch.Batch(self.model, nsim=E, nthread=p.threads)
         self.qpos = self.batch.bind("qpos")  # [E, 4N]: x, y, z, yaw per robot
         self.qvel = self.batch.bind("qvel")
@@ -281,8 +291,19 @@ class WallJumpEnv(BatchedEnv):
         return obs, reward, terminated, truncated, wrap_step_info({}, done, final_obs, metrics)
 
     def get_state(self) -> dict[str, Any]:
-        names = ("wall_height", "next_wall_height", "goal_xy", "_active", "t", "ep_return",
-                 "arrivals", "on_ground", "overhead", "grounded", "failed")  # fmt: skip
+        names = (
+            "wall_height",
+            "next_wall_height",
+            "goal_xy",
+            "_active",
+            "t",
+            "ep_return",
+            "arrivals",
+            "on_ground",
+            "overhead",
+            "grounded",
+            "failed",
+        )
         state = {k: getattr(self, k).copy() for k in names}
         state.update(qpos=self.qpos.copy(), qvel=self.qvel.copy(), mocap=self.mocap.copy())
         state["rng"] = self.rng.bit_generator.state
@@ -422,9 +443,12 @@ class WallJumpEnv(BatchedEnv):
         pnt[:, :, R + 1, 2] += HALF - 0.01
         vec[:, :, R + 1, 2] = 1.0
         dist, geom = self.batch.ray(
-            pnt.reshape(n, -1, 3), vec.reshape(n, -1, 3), geomgroup=GEOM_GROUPS,
-            bodyexclude=self.ray_exclude, ids=None if ids is None else np.asarray(ids),
-        )  # fmt: skip
+            pnt.reshape(n, -1, 3),
+            vec.reshape(n, -1, 3),
+            geomgroup=GEOM_GROUPS,
+            bodyexclude=self.ray_exclude,
+            ids=None if ids is None else np.asarray(ids),
+        )
         dist = dist.reshape(n, N, R + 2)
         cat = self.ids.category[geom.reshape(n, N, R + 2)]  # -1 (miss) -> last entry
         # support below: anything solid within reach of the bottom face

@@ -18,8 +18,9 @@ def staircase_positions(layers: tuple[int, ...], wall_face: float, y: float = 0.
     """Centres ``[sum(layers), 3]`` of a staircase against the wall face at ``x =
     wall_face``: layer k (from the floor) holds ``layers[k]`` robots in a row, nearest the
     wall first (4-3-2-1: the 4 m high step needed for a 5 m wall)."""
-    return np.array([[wall_face - 0.5 - 1.01 * i, y, 0.5 + k]
-                     for k, n in enumerate(layers) for i in range(n)])  # fmt: skip
+    return np.array(
+        [[wall_face - 0.5 - 1.01 * i, y, 0.5 + k] for k, n in enumerate(layers) for i in range(n)]
+    )
 
 
 def staircase_demo(env: WallJumpEnv, e: int = 0) -> Callable[[np.ndarray], np.ndarray]:
