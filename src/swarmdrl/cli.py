@@ -10,6 +10,10 @@ swarmdrl sweep CONFIG --grid key=[v1,v2] [--grid ...] [--seeds K] [--set ...] [E
 swarmdrl envs | configs
   EXECUTOR: [--executor process|serial|ray] [--address auto|ray://HOST:PORT]
             [--cpus-per-trial C] [--gpus-per-trial G] [--storage-path PATH]
+
+Each command imports what it needs when it runs (the imports inside the command
+functions ``_train`` ... ``_configs``): ``swarmdrl --help`` and a mistyped option answer at once, without importing
+torch (~2 s).
 """
 
 from __future__ import annotations
@@ -18,7 +22,9 @@ import argparse
 import errno
 import json
 import shlex
+import shutil
 import sys
+import textwrap
 from dataclasses import replace
 from pathlib import Path
 
@@ -245,9 +251,6 @@ def _envs(args: argparse.Namespace) -> int:
 
 
 def _configs(args: argparse.Namespace) -> int:
-    import shutil
-    import textwrap
-
     from swarmdrl.experiments.config import config_description, packaged_configs
 
     names = packaged_configs()

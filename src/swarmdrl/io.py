@@ -68,3 +68,15 @@ def truncate_csv(path: str | Path, rows: int) -> None:
         return
     lines = path.read_bytes().splitlines(keepends=True)  # bytes: line endings kept as written
     atomic_write(path, lambda f: f.write(b"".join(lines[: rows + 1])))
+
+
+def pyplot() -> Any:
+    """matplotlib's pyplot on the Agg backend: figures are written to files, on any
+    machine, with or without a display. Imported on first use (matplotlib takes ~0.5 s
+    to import; most commands draw nothing)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt

@@ -109,7 +109,7 @@ def make_pettingzoo(
     """One environment of ``name`` as a PettingZoo ``ParallelEnv`` (see :func:`make`;
     ``render_mode``, ``keep_departed`` and ``discrete_actions``: see
     :class:`~swarmdrl.envs.pettingzoo.PettingZooEnv`)."""
-    from swarmdrl.envs.pettingzoo import PettingZooEnv
+    from swarmdrl.envs.pettingzoo import PettingZooEnv  # pettingzoo only when asked for
 
     env = make(name, num_envs=1, seed=seed, **params)
     return PettingZooEnv(env, render_mode, keep_departed, discrete_actions)

@@ -45,6 +45,8 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium import spaces
 
+from swarmdrl.validation import ConfigError
+
 Info = dict[str, Any]
 
 
@@ -464,8 +466,6 @@ def check_memory(env_id: str, nbytes: float, what: str, hint: str) -> None:
     """Raise a :class:`~swarmdrl.validation.ConfigError` if ``nbytes`` (the arrays
     ``what`` of ``env_id``) exceed :data:`MEMORY_LIMIT`; ``hint`` says which parameters
     to lower."""
-    from swarmdrl.validation import ConfigError
-
     if nbytes > MEMORY_LIMIT:
         raise ConfigError(
             f"{env_id} params: {what} would need {nbytes / 2**30:.1f} GiB, allowed: at most "

@@ -17,6 +17,8 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, wait
 from typing import Any, Protocol, TypeVar
 
+from tqdm import tqdm
+
 from swarmdrl.experiments import stop
 
 T = TypeVar("T")
@@ -32,8 +34,6 @@ class Executor(Protocol):
 def _bar(desc: str | None, total: int) -> Any:
     """A progress bar over finished items, labelled ``desc`` (None: no bar); shown on a
     terminal only, so logs and CI stay clean."""
-    from tqdm import tqdm
-
     return tqdm(total=total, desc=desc, unit="job", disable=None if desc else True, leave=False)
 
 
@@ -98,7 +98,7 @@ class ProcessExecutor:
 
 def _ray_trial(config: dict[str, Any], fn: Callable, items: Sequence, cwd: str) -> None:
     """One Tune trial: ``fn(items[config["index"]])``, its outcome reported pickled."""
-    from ray import tune
+    from ray import tune  # ray only with --executor ray (an extra)
 
     # Tune starts trials in their own folder; relative run folders (run.out_dir = "runs")
     # mean the driver's, as with the other executors (on a cluster: a shared filesystem
@@ -149,7 +149,7 @@ class RayExecutor:
         """``desc`` is ignored: Tune reports its trials itself."""
         if not items:
             return []
-        import ray
+        import ray  # ray only with --executor ray (an extra)
         from ray import tune
 
         started = not ray.is_initialized()

@@ -75,7 +75,7 @@ class Recorder:
         self.updates = _CsvLog(run_dir / UPDATES_CSV, rows_kept and rows_kept["updates"])
         self.tb = None
         if tensorboard:
-            from torch.utils.tensorboard import SummaryWriter
+            from torch.utils.tensorboard import SummaryWriter  # slow: only when logging
 
             # TensorBoard drops events at or after purge_step: keep the checkpointed update's
             self.tb = SummaryWriter(str(run_dir / "tb"), purge_step=step + 1 if rows_kept else None)

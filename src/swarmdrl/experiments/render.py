@@ -7,8 +7,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from PIL import Image
 
+from swarmdrl.checkpoint import load_checkpoint, require
+from swarmdrl.envs import BatchedEnv, env_class, make, registered
 from swarmdrl.envs.core import episode_metrics
+from swarmdrl.experiments.evaluate import policy_for
+from swarmdrl.experiments.rundir import FINAL, LATEST, checkpoint_path, load_run_config, make_env
 from swarmdrl.io import atomic_write
 
 
@@ -27,7 +32,6 @@ def demo_policy(spec: str, env: Any, seed: int = 0):
 
 def renderable() -> list[str]:
     """Registered environments that draw themselves."""
-    from swarmdrl.envs import BatchedEnv, env_class, registered
 
     base = getattr(BatchedEnv, "render", None)  # the protocol's "cannot render", if any
     return [e for e in registered() if getattr(env_class(e), "render", None) not in (None, base)]
@@ -37,15 +41,6 @@ def run_policy(run: Path, seed: int, params: dict[str, Any], checkpoint: str | N
     """One environment as run ``run`` trained in (``params`` fixed in every episode, its
     curriculum off) and the run's stochastic policy (``checkpoint``: ``final``,
     ``latest`` or ``best``; None: final, else latest)."""
-    from swarmdrl.checkpoint import load_checkpoint, require
-    from swarmdrl.experiments.evaluate import policy_for
-    from swarmdrl.experiments.rundir import (
-        FINAL,
-        LATEST,
-        checkpoint_path,
-        load_run_config,
-        make_env,
-    )
 
     if not (run / "config.toml").exists():
         raise FileNotFoundError(
@@ -80,9 +75,6 @@ def render_clip(
     to ``out`` (.gif); ``view`` is passed to the environment's ``render`` (None: its
     default view); ``checkpoint``: a run policy's (:func:`run_policy`). Returns the
     episode's metrics (or the partial ones)."""
-    from PIL import Image
-
-    from swarmdrl.envs import make
 
     out = Path(out)
     for name, value in (("steps", steps), ("every", every)):

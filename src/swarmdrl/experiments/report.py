@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from swarmdrl.io import atomic_write, write_csv, write_text
+from swarmdrl.io import atomic_write, pyplot, write_csv, write_text
 
 SKIP = {"update", "agent_step", "env"}
 
@@ -136,11 +136,8 @@ def write_report(
     ``metrics``: the episode metrics to show (default: all); ``finished``: only runs
     that completed; ``labels``: names for the groups (folder name -> label, e.g. the
     method a run folder holds) in legends and tables."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import EngFormatter
+    plt = pyplot()
+    from matplotlib.ticker import EngFormatter  # matplotlib on use (see io.pyplot)
 
     out = Path(out)
     labels = labels or {}

@@ -10,7 +10,7 @@ import torch
 from captum.attr import LayerAttribution, LayerGradCam
 from torch import nn
 
-from swarmdrl.io import atomic_write
+from swarmdrl.io import atomic_write, pyplot
 
 
 class ImagePolicy(nn.Module):
@@ -44,7 +44,7 @@ def gradcam(
 def overlay(frame: np.ndarray, heat: np.ndarray, alpha: float = 0.5) -> np.ndarray:
     """``frame`` (uint8 ``[H, W, 3]``) blended with ``heat`` (``[H, W]`` in [0, 1]) in the
     jet colour map; uint8 ``[H, W, 3]``."""
-    import matplotlib
+    import matplotlib  # slow to import: on use (see io.pyplot)
 
     colours = matplotlib.colormaps["jet"](np.clip(heat, 0, 1))[..., :3]
     mixed = (1 - alpha) * frame / 255.0 + alpha * colours
@@ -59,10 +59,7 @@ def save_gallery(
 ) -> Path:
     """A figure of frames (top row) above their Grad-CAM overlays (bottom row) with a
     colour bar, saved as PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     n = len(frames)
     fig, axes = plt.subplots(2, n, figsize=(2.2 * n + 0.8, 4.6), squeeze=False)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from swarmdrl.io import atomic_write
+from swarmdrl.io import atomic_write, pyplot
 
 
 @torch.no_grad()
@@ -27,10 +27,7 @@ def save_snapshot(
 ) -> Path:
     """PNG of the current frames (channels ``current_frame`` of ``images [B, C, H, W]``:
     the environment's ``current_frame``) above their reconstructions."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     rec = reconstruct(net, images)
     n = len(images)

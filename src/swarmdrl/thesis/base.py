@@ -49,7 +49,7 @@ class Request:
     ) -> None:
         """Train ``(config, seed offset)`` trials on the executor, resuming unfinished and
         reusing finished runs; nothing with ``report_only``."""
-        from swarmdrl.experiments.seeds import train_trials
+        from swarmdrl.experiments.seeds import train_trials  # torch: not at CLI start-up
 
         if not self.report_only:
             executor = self.executor or ProcessExecutor(self.workers)

@@ -17,14 +17,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.experiments.config import load_config
+from swarmdrl.experiments.evaluate import evaluate_run, saved_evaluation
 from swarmdrl.experiments.executors import get_executor
+from swarmdrl.experiments.render import render_clip
 from swarmdrl.experiments.report import find_runs, read_episodes, relative_runs, write_report
-from swarmdrl.experiments.rundir import BEST, FINAL, run_dir_for
+from swarmdrl.experiments.rundir import BEST, FINAL, checkpoint_path, run_dir_for
 from swarmdrl.experiments.stats import bootstrap_diff_ci, permutation_p
-from swarmdrl.io import atomic_write, write_csv, write_text
+from swarmdrl.io import atomic_write, pyplot, write_csv, write_text
 from swarmdrl.thesis.base import Outcome, Request, Row, claim, compare, describe_budget, strict_best
 
 METHODS = ("none", "manual", "random", "stacl", "stacl_share")
@@ -91,9 +94,6 @@ def _eval_job(job: tuple[str, dict[str, Any], int, str, tuple[str, ...]]) -> dic
     final; ``("final",)``: the final) with ``params`` for ``episodes`` stochastic episodes, or
     read the result an earlier call saved in the run folder (``eval_<checkpoint><tag>``
     ``.json`` / ``.csv``: committed runs keep no checkpoints)."""
-    import torch
-
-    from swarmdrl.experiments.evaluate import evaluate_run, saved_evaluation
 
     run_dir, params, episodes, tag, order = job
     for ckpt in order:
@@ -315,8 +315,6 @@ def fault_clip(flex: list[dict[str, Any]], wall: dict[str, Any], report: Path) -
     start (drawn red), seen from above, a frame every 20 decisions; None (an earlier
     clip kept) where the run's checkpoint is not here (committed runs keep none). A clip
     newer than its checkpoint is kept: rebuilding a report does not render it again."""
-    from swarmdrl.experiments.render import render_clip
-    from swarmdrl.experiments.rundir import checkpoint_path
 
     best = best_on_wall(flex, wall["wall_height"])
     try:
@@ -344,10 +342,7 @@ def _union_fields(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def fig_lessons(runs: dict[str, list[Path]], lessons: int, report: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     methods = [m for m in METHODS if m != "none" and m in runs]
     fig, axes = plt.subplots(1, len(methods), figsize=(4.5 * len(methods), 3.2), squeeze=False)
@@ -365,10 +360,7 @@ def fig_lessons(runs: dict[str, list[Path]], lessons: int, report: Path) -> None
 
 
 def fig_flexibility(rows: list[dict[str, Any]], report: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(7, 3.4))
     width = 0.8 / len(METHODS)
@@ -403,10 +395,7 @@ def fig_robustness(
     robots: int,
     report: Path,
 ) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     base = {r["method"]: r for r in flex if r["wall_height"] == height}
     trained = f"{robots} robots (trained)"

@@ -22,12 +22,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from swarmdrl.experiments.config import load_config
+from swarmdrl.experiments.evaluate import evaluate_run
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import final_values, find_runs, relative_runs, write_report
 from swarmdrl.experiments.rundir import run_dir_for
-from swarmdrl.io import atomic_write, write_csv, write_text
+from swarmdrl.io import atomic_write, pyplot, write_csv, write_text
 from swarmdrl.thesis.base import Outcome, Request, Row, claim, compare, describe_budget, strict_best
 
 METHODS = ("kinematic", "ttc", "ttc_scs")  # the thesis' ablation
@@ -138,10 +140,6 @@ def method_config(task: str, preset: str, method: str, out: Path, extra: list[st
 
 
 def _sweep_job(job: tuple[str, float, int]) -> dict[str, Any]:
-    import torch
-
-    from swarmdrl.experiments.evaluate import evaluate_run
-
     torch.set_num_threads(1)
     run_dir, threshold, episodes = job
     res = evaluate_run(
@@ -226,9 +224,6 @@ def reproduce(part: str, req: Request) -> Outcome:
 def _episodes_job(job: tuple[str, dict[str, Any], str, int]) -> list[dict[str, float]]:
     """A run's final controller, greedy, ``episodes`` episodes with env ``params``: the
     per-episode metrics (saved as ``eval_final<tag>.csv``; a saved one is reused)."""
-    import torch
-
-    from swarmdrl.experiments.evaluate import evaluate_run
 
     torch.set_num_threads(1)
     run_dir, params, tag, episodes = job
@@ -403,10 +398,7 @@ def thesis_rows(
 
 def fig_sweep(rows: list[dict[str, Any]], report: Path) -> None:
     """Fig. 4.8: collisions (and arrivals) per Safety Check threshold."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(8, 3.2))
     methods = list(dict.fromkeys(r["method"] for r in rows))

@@ -22,12 +22,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
+from PIL import Image
 
+from swarmdrl.algos.dqn import DQN, vector_of
+from swarmdrl.checkpoint import load_checkpoint
+from swarmdrl.envs import env_class
+from swarmdrl.envs.roundtrip.env import reward_weights
 from swarmdrl.experiments.config import ExperimentConfig, load_config
+from swarmdrl.experiments.evaluate import evaluate
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, write_report
-from swarmdrl.experiments.rundir import BEST, FINAL, run_dir_for
-from swarmdrl.io import atomic_write, write_csv, write_text
+from swarmdrl.experiments.rundir import BEST, FINAL, load_run_config, make_env, run_dir_for
+from swarmdrl.explain.gradcam import ImagePolicy, gradcam, save_gallery
+from swarmdrl.explain.occlusion import PLACES, Occluded, occlusion_map
+from swarmdrl.explain.reconstruction import save_snapshot
+from swarmdrl.io import atomic_write, pyplot, write_csv, write_text
 from swarmdrl.thesis.base import Outcome, Request, Row, claim, compare, describe_budget, strict_best
 
 LAMBDAS = (1.0, 0.5, 0.1)
@@ -114,7 +124,6 @@ def trial_config(
     schedule and the start of learning are scaled so that they happen after the same
     number of environment steps (transitions) as the thesis', and the updates per
     environment step stay the same."""
-    from swarmdrl.envs import env_class
 
     p = PRESETS[preset]
     T, E, k = p["max_steps"], p.get("envs", 1), p["train_every"]
@@ -155,7 +164,6 @@ def snapshot_callback(learner: Any, run_dir: Path, episodes: list[dict[str, Any]
     """After each round of finished episodes: the decoder's reconstruction of four robots'
     current frames in the first environment, ``snapshots/episode_K.png``, K the last
     episode finished (Figs. 5.7-5.10)."""
-    from swarmdrl.explain.reconstruction import save_snapshot
 
     if not episodes or not hasattr(learner.net, "reconstruct"):  # an MLP Q-net has no decoder
         return
@@ -191,9 +199,6 @@ def best_model(cfg: ExperimentConfig) -> Path:
 
 def _agent(run: Path, env: Any):
     """A DQN on ``env`` holding the run's trained Q-network (best, else final)."""
-    from swarmdrl.algos.dqn import DQN
-    from swarmdrl.checkpoint import load_checkpoint
-    from swarmdrl.experiments.rundir import load_run_config
 
     cfg = load_run_config(run)
     agent = DQN(env, cfg.dqn, seed=cfg.run.seed)
@@ -208,9 +213,6 @@ def evaluate_model(
     """The metrics of ``episodes`` test episodes of a run's trained model (best, else
     final), its cameras occluded at ``place`` (or not), acting epsilon-greedily with
     ``eps`` (default: the run's ``dqn.eval_epsilon``)."""
-    from swarmdrl.experiments.evaluate import evaluate
-    from swarmdrl.experiments.rundir import load_run_config, make_env
-    from swarmdrl.explain.occlusion import Occluded
 
     cfg = load_run_config(run)
     eps = cfg.dqn.eval_epsilon if eps is None else eps
@@ -223,7 +225,6 @@ def evaluate_model(
 
 def _test_job(job: tuple[str, str | None, int, int]) -> list[dict[str, Any]]:
     """:func:`evaluate_model` of ``(run, place, episodes, seed)`` in a worker process."""
-    import torch
 
     torch.set_num_threads(1)  # one process per core
     run, place, episodes, seed = job
@@ -363,10 +364,7 @@ def _lambda_report(
 def _fig_arrivals(per_episode: dict[float, np.ndarray], path: Path) -> None:
     """Arrivals per episode (``[seeds, episodes]`` per lambda): each seed faint, the
     seed mean bold, its max marked (Fig. 5.6)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for lam, arr in per_episode.items():
@@ -419,7 +417,6 @@ def _rewards_report(
         "r_p events (the thesis' count) | thesis |",
         "|---|---|---|---|---|---|",
     ]
-    from swarmdrl.envs.roundtrip.env import reward_weights
 
     for s in SETTINGS:
         a = np.array([r["arrivals"] for r in tests[s]], float)
@@ -490,12 +487,6 @@ def _rewards_report(
 
 def _explain_model(run: Path, setting: str, report: Path, steps: int = 120) -> None:
     """Grad-CAM gallery of six robots' frames and a top-down snapshot after ``steps``."""
-    import torch
-    from PIL import Image
-
-    from swarmdrl.algos.dqn import vector_of
-    from swarmdrl.experiments.rundir import load_run_config, make_env
-    from swarmdrl.explain.gradcam import ImagePolicy, gradcam, save_gallery
 
     cfg = load_run_config(run)
     env = make_env(cfg, 20_000)
@@ -521,10 +512,7 @@ def _explain_model(run: Path, setting: str, report: Path, steps: int = 120) -> N
 
 
 def _fig_tests(tests: dict[str, list[dict[str, Any]]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.2))
     titles = {
@@ -544,11 +532,6 @@ def _fig_tests(tests: dict[str, list[dict[str, Any]]], path: Path) -> None:
 def _occlusion_report(
     cfg: ExperimentConfig, report: Path, preset: str, workers: int
 ) -> tuple[list[Row], list[Path]]:
-    import torch
-
-    from swarmdrl.algos.dqn import vector_of
-    from swarmdrl.explain.occlusion import PLACES, occlusion_map
-
     p = PRESETS[preset]
     run = best_model(cfg)
     places: list[str | None] = [None, *PLACES]
@@ -602,8 +585,6 @@ def _occlusion_report(
             f"{rchange} | {r['collisions']:.0f} |"
         )
     # one frame: how much covering each place lowers the chosen action's Q-value
-    from swarmdrl.experiments.rundir import load_run_config, make_env
-    from swarmdrl.explain.gradcam import ImagePolicy
 
     env = make_env(load_run_config(run), 40_000)
     agent = _agent(run, env)
@@ -637,10 +618,7 @@ def _occlusion_report(
 
 
 def _fig_occlusion_map(frame: np.ndarray, drop: np.ndarray, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(7, 3.2))
     axes[0].imshow(frame)

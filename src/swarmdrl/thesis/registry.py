@@ -17,14 +17,11 @@ import re
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+
+import markdown
 
 from swarmdrl.experiments.executors import ProcessExecutor, usable_cores
 from swarmdrl.io import write_text
-
-if TYPE_CHECKING:  # the CLI imports this module: no torch at start-up
-    pass
-
 from swarmdrl.thesis.base import Outcome, Request, check_choice, plural, verdict_counts
 
 
@@ -124,7 +121,7 @@ def reproduce_all(request: Request) -> Path:
 
 def machine() -> str:
     """One line: CPU, cores, memory, Python and torch."""
-    import torch
+    import torch  # not at start-up: the CLI imports this module for --help
 
     cpu = platform.processor() or platform.machine()
     try:
@@ -236,7 +233,6 @@ def to_html(markdown_text: str, folder: Path) -> str:
     ``folder``) embedded as data URIs, and each linked Markdown file (a chapter's
     details) appended as a collapsible section the link jumps to, so the page works when
     moved or opened on its own."""
-    import markdown
 
     def render(text: str) -> str:
         return markdown.markdown(text, extensions=["tables"])
