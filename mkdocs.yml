@@ -46,6 +46,7 @@ nav:
   - DQN and explanations: dqn.md
   - Other trainers (SB3, RLlib): trainers.md
   - Reproducing the thesis: reproduce.md
+  - Architecture: architecture.md
   - Results:
       - results/index.md
       - Chapter 3, wall jump: results/chapter3.md

@@ -28,8 +28,10 @@ import textwrap
 from dataclasses import replace
 from pathlib import Path
 
-from swarmdrl.experiments.executors import EXECUTORS, Executor, get_executor
+from swarmdrl.experiments.executors import EXECUTORS, Executor, get_executor, usable_cores
 from swarmdrl.experiments.stop import Interrupted
+from swarmdrl.thesis import registry
+from swarmdrl.thesis.base import Request, check_choice, verdict_counts
 from swarmdrl.thesis.registry import ANY_PRESETS
 from swarmdrl.validation import ConfigError
 
@@ -190,10 +192,6 @@ def _render(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from swarmdrl.experiments.executors import usable_cores
-    from swarmdrl.thesis import registry
-    from swarmdrl.thesis.base import Request, check_choice, verdict_counts
-
     workers = args.workers or usable_cores()
     executor = executor_from(args, args.executor or "process", workers)
     request = Request(

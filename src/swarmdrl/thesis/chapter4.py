@@ -68,6 +68,7 @@ SAFETY_METHODS = ("ttc_scs", "ttc_scs_proposed", "ttc_scs_both")
 # the methods whose threshold is swept (Fig. 4.8) -> the name prefix of their controllers
 # trained at the other thresholds (``scs_5``: the thesis' method at 5 s)
 SWEPT = {"ttc_scs": "scs", "ttc_scs_both": "both"}
+SWEPT_BY_PREFIX = {prefix: method for method, prefix in SWEPT.items()}
 METRICS = ("arrivals", "collisions", "speed")
 EXTRA_METRICS = ("missed", "replaced")  # ours only: missed exits, replaced actions
 THRESHOLDS = (1.0, 3.0, 5.0, 7.0, 9.0)
@@ -119,7 +120,7 @@ def method_config(task: str, preset: str, method: str, out: Path, extra: list[st
     or a sweep controller's :func:`sweep_name` (e.g. ``scs_5``: the thesis' Safety Check
     at 5 s)."""
     prefix, _, threshold = method.rpartition("_")
-    base = {v: k for k, v in SWEPT.items()}.get(prefix)
+    base = SWEPT_BY_PREFIX.get(prefix)
     if base is None:
         params = METHOD_PARAMS[method]
     else:
