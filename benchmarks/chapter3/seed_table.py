@@ -1,6 +1,6 @@
 """The chapter-3 study's per-seed table for the README (seeds as rows, methods as columns).
 
-    python benchmarks/chapter3/seed_table.py benchmarks/chapter3/full   # or the run folder
+    python benchmarks/chapter3/seed_table.py results/chapter3   # or the run folder
 
 Per seed, over the last 10% of its target-lesson (5 m) episodes: mean reward, the share
 that met the arrival target (bold where the seed solves the wall) and, in brackets, the

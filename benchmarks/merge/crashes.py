@@ -1,8 +1,8 @@
 """Whom the AVs of trained chapter-4 controllers crash into (issue 11: why collisions differ).
 
     OMP_NUM_THREADS=1 taskset -c 1 python benchmarks/merge/crashes.py \
-        --groups /work/ch4out/hard/ch4-hard-full-ttc /work/ch4out/hard/ch4-hard-full-ttc_scs_proposed \
-        --out benchmarks/merge/full-hard/report
+        --groups OUT/hard/ch4-hard-full-ttc OUT/hard/ch4-hard-full-ttc_scs_proposed \
+        --out results/chapter4-hard/report
 
 Every seed's final controller of each run group (checkpoints needed), greedy, on the fast
 backend, ``--envs`` environments x ``--decisions`` decisions from the evaluation seed. Each

@@ -1,9 +1,9 @@
 """What trained Safety Check controllers propose, and what the check executes (issue 11).
 
     OMP_NUM_THREADS=1 taskset -c 1 python benchmarks/merge/proposals.py \
-        --groups /work/ch4out/simple/ch4-simple-full-ttc_scs \
-                 /work/ch4out/simple/ch4-simple-full-ttc_scs_proposed \
-        --out benchmarks/merge/full-simple/report
+        --groups OUT/simple/ch4-simple-full-ttc_scs \
+                 OUT/simple/ch4-simple-full-ttc_scs_proposed \
+        --out results/chapter4-simple/report
 
 Every seed's final controller of each run group (folders ``GROUP/seed_*`` with their
 checkpoints), greedy, ``--envs`` environments x ``--decisions`` decisions from the

@@ -7,6 +7,7 @@ swarmdrl bench ENV --envs E --steps S [--set param=value ...] [--json]
 swarmdrl reproduce walljump|merge|roundtrip|all [--part P] [--preset quick|full] [--seeds K]
                    [--report-only] [EXECUTOR]
 swarmdrl sweep CONFIG --grid key=[v1,v2] [--grid ...] [--seeds K] [--set ...] [EXECUTOR]
+swarmdrl results [--root results] [--check]
 swarmdrl envs | configs
   EXECUTOR: [--executor process|serial|ray] [--address auto|ray://HOST:PORT]
             [--cpus-per-trial C] [--gpus-per-trial G] [--storage-path PATH]
@@ -30,7 +31,7 @@ from pathlib import Path
 
 from swarmdrl.experiments.executors import EXECUTORS, Executor, get_executor, usable_cores
 from swarmdrl.experiments.stop import Interrupted
-from swarmdrl.thesis import registry
+from swarmdrl.thesis import registry, results
 from swarmdrl.thesis.base import Request, check_choice, verdict_counts
 from swarmdrl.thesis.registry import ANY_PRESETS
 from swarmdrl.validation import ConfigError
@@ -218,6 +219,20 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _results(args: argparse.Namespace) -> int:
+    root = Path(args.root)
+    if not root.is_dir():
+        raise ConfigError(f"--root: {root} is not a folder, allowed: the committed studies' folder")
+    if args.check:
+        differ = results.check(root)
+        print("\n".join(differ) or f"{root}: rebuilt byte for byte")
+        return 1 if differ else 0
+    md = results.build(root)
+    verdicts = next(x for x in md.read_text().splitlines() if x.startswith("- Verdicts:"))
+    print(f"{verdicts.removeprefix('- ')}\nreport: {md} (and {md.with_suffix('.html')})")
+    return 0
+
+
 def _sweep(args: argparse.Namespace) -> int:
     from swarmdrl.experiments.config import load_config
     from swarmdrl.experiments.sweep import parse_grid, sweep
@@ -380,6 +395,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_executor_args(x)
     x.set_defaults(fn=_reproduce)
+
+    r = sub.add_parser(
+        "results",
+        help="the results page (ROOT/thesis.md, .html) from the committed studies, no training",
+    )
+    r.add_argument("--root", default="results", help="the studies' folder (default: results)")
+    r.add_argument(
+        "--check",
+        action="store_true",
+        help="rebuild a copy and list the files that differ from ROOT (exit 1 if any)",
+    )
+    r.set_defaults(fn=_results)
 
     w = sub.add_parser("sweep", help="a grid over config keys, seeds per point, with a report")
     w.add_argument("config")

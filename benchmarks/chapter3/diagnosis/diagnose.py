@@ -1,7 +1,7 @@
 """Where do the chapter-3 study's failing seeds part from the solving ones? Read from the
 committed per-trial files only (no training):
 
-    python benchmarks/chapter3/diagnosis/diagnose.py benchmarks/chapter3/full
+    python benchmarks/chapter3/diagnosis/diagnose.py results/chapter3
 
 Per method and seed: whether it solves the 5 m wall (as the report), the agent-step of its
 first episode with the arrival target met on each lesson, its lesson shares in the first
@@ -63,7 +63,7 @@ def seed_row(run: Path, target: int, needed: int, lessons: int) -> dict[str, flo
 
 
 def main() -> None:
-    root = Path(sys.argv[1] if len(sys.argv) > 1 else "benchmarks/chapter3/full")
+    root = Path(sys.argv[1] if len(sys.argv) > 1 else "results/chapter3")
     rows = []
     for m in METHODS:
         runs = sorted((root / f"ch3-full-{m}").glob("seed_*"), key=lambda p: int(p.name[5:]))

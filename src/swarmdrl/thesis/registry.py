@@ -141,7 +141,7 @@ def machine() -> str:
     )
 
 
-def _percent(share: float) -> str:
+def percent(share: float) -> str:
     """``0.004`` -> ``0.4%``, ``0.05`` -> ``5%``, ``1.0`` -> ``100%``."""
     pct = 100 * share
     return f"{pct:.1f}%" if pct < 1 else f"{pct:.0f}%"
@@ -159,7 +159,7 @@ def thesis_markdown(
     out = Path(request.out)
     rows = [r for o in outcomes.values() for r in o.rows]
     shares = [
-        f"chapter {CHAPTERS[k].number} {p}: {_percent(o.thesis_share)}"
+        f"chapter {CHAPTERS[k].number} {p}: {percent(o.thesis_share)}"
         for (k, p), o in outcomes.items()
         if o.thesis_share is not None
     ]
@@ -187,13 +187,25 @@ def thesis_markdown(
         ),
         "",
     ]
+    lines += chapter_sections(outcomes, out, wall_times=True)
+    return "\n".join(lines)
+
+
+def chapter_sections(
+    outcomes: dict[tuple[str, str], Outcome], out: Path, wall_times: bool
+) -> list[str]:
+    """Per chapter part: its budget (and wall time), a link to its details, the
+    thesis-beside-ours table and its figures, paths relative to ``out``."""
+    lines: list[str] = []
     for (key, part), o in outcomes.items():
         chapter = CHAPTERS[key]
         rel = o.markdown.relative_to(out) if o.markdown.is_relative_to(out) else o.markdown
         lines += [
             f"## Chapter {chapter.number}: {chapter.title} ({chapter.part_titles[part]})",
             "",
-            f"{o.budget}. Wall time {_minutes(o.wall_s)}. Details: [{rel}]({rel}).",
+            f"{o.budget}."
+            + (f" Wall time {_minutes(o.wall_s)}." if wall_times else "")
+            + f" Details: [{rel}]({rel}).",
             "",
             "| thesis | quantity | thesis value | ours | verdict |",
             "|---|---|---|---|---|",
@@ -206,7 +218,7 @@ def thesis_markdown(
             if fig.exists():
                 rel_fig = fig.relative_to(out) if fig.is_relative_to(out) else fig
                 lines += [f"![{fig.stem}]({rel_fig})", ""]
-    return "\n".join(lines)
+    return lines
 
 
 _IMG = re.compile(r'<img alt="([^"]*)" src="([^"]+\.png)" />')

@@ -1,0 +1,131 @@
+"""The results page: the thesis' numbers beside ours from the committed studies.
+
+``swarmdrl results`` reports every study of :data:`STUDIES` with its chapter's
+``--report-only`` (no training: the committed run files are all it reads) and writes
+``ROOT/thesis.md`` and the self-contained ``ROOT/thesis.html``. Nothing in the page
+depends on the machine that builds it (no wall time, no machine line), so the committed
+page is rebuilt byte for byte from the committed runs (``--check``, and a CI test).
+"""
+
+from __future__ import annotations
+
+import filecmp
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from swarmdrl.io import write_text
+from swarmdrl.thesis.base import Outcome, Request, verdict_counts
+from swarmdrl.thesis.registry import CHAPTERS, chapter_sections, percent, reproduce, to_html
+
+ROOT = Path("results")
+
+
+@dataclass(frozen=True)
+class Study:
+    """One committed study: chapter ``key``'s ``part``, run with ``preset`` and ``seeds``
+    per method (and ``extra`` overrides) into ``ROOT/folder``."""
+
+    key: str
+    part: str
+    folder: str
+    preset: str
+    seeds: int
+    extra: tuple[str, ...] = ()
+
+
+#: The studies at the thesis' budget (chapter 5: the longest a CPU affords, ``long32``).
+STUDIES = (
+    Study("walljump", "curricula", "chapter3", "full", 10),
+    Study("merge", "simple", "chapter4-simple", "full", 10),
+    Study("merge", "hard", "chapter4-hard", "full", 10),
+    Study("roundtrip", "lambda", "chapter5", "long32", 2),
+)
+#: Committed reports that need the trained checkpoints (not committed) to rebuild.
+FROM_CHECKPOINTS = {
+    "chapter 5, reward settings A, B, C": "chapter5/report-rewards/chapter5_rewards.md",
+    "chapter 5, occlusion test": "chapter5/report-occlusion/chapter5_occlusion.md",
+}
+
+
+def build(root: Path = ROOT, studies: tuple[Study, ...] = STUDIES) -> Path:
+    """Report every study under ``root`` and write ``root/thesis.md`` and
+    ``root/thesis.html``; returns the Markdown's path."""
+    root = Path(root)
+    outcomes: dict[tuple[str, str], Outcome] = {}
+    for st in studies:
+        request = Request(
+            st.preset,
+            root / st.folder,
+            seeds=st.seeds,
+            workers=1,
+            extra=st.extra,
+            progress=False,
+            report_only=True,
+        )
+        outcomes[st.key, st.part] = reproduce(st.key, st.part, request)
+    md = page(outcomes, studies, root)
+    write_text(root / "thesis.md", md)
+    write_text(root / "thesis.html", to_html(md, root))
+    return root / "thesis.md"
+
+
+def page(outcomes: dict[tuple[str, str], Outcome], studies: tuple[Study, ...], root: Path) -> str:
+    """The page's Markdown: how it was built, the verdict count, each study's section."""
+    rows = [r for o in outcomes.values() for r in o.rows]
+    shares = [
+        f"chapter {CHAPTERS[k].number} {p}: {percent(o.thesis_share)}"
+        for (k, p), o in outcomes.items()
+        if o.thesis_share is not None
+    ]
+    presets = "; ".join(
+        f"chapter {CHAPTERS[st.key].number} {st.part}: `{st.preset}`, {st.seeds} seeds"
+        for st in studies
+    )
+    kept = [
+        f"[{what}]({path})" for what, path in FROM_CHECKPOINTS.items() if (root / path).exists()
+    ]
+    lines = [
+        "# The thesis reproduced: our results beside the thesis'",
+        "",
+        "- Built by `swarmdrl results` from the committed studies (each chapter's "
+        "`--report-only` over the run files in its folder; nothing is trained). Each "
+        "study's README gives its command, machine and wall time.",
+        f"- Presets and seeds per method: {presets}.",
+        f"- Budget per trial, as a share of the thesis': {'; '.join(shares)}.",
+        f"- {verdict_counts(rows)}",
+        "- What is the thesis', what is a reading of it and what is ours: each chapter's "
+        "details page.",
+        *(
+            [
+                "- Reports that need the trained checkpoints to rebuild (committed as "
+                f"written): {', '.join(kept)}."
+            ]
+            if kept
+            else []
+        ),
+        "",
+    ]
+    return "\n".join(lines + chapter_sections(outcomes, root, wall_times=False))
+
+
+def check(root: Path = ROOT, studies: tuple[Study, ...] = STUDIES) -> list[str]:
+    """Rebuild a copy of ``root`` and compare it with ``root``; returns the files that
+    differ or are missing on either side (empty: rebuilt byte for byte)."""
+    root = Path(root)
+    with tempfile.TemporaryDirectory() as tmp:
+        copy = Path(tmp) / root.name
+        shutil.copytree(root, copy)
+        build(copy, studies)
+        return _differences(root, copy)
+
+
+def _differences(a: Path, b: Path) -> list[str]:
+    names = {p.relative_to(a) for p in a.rglob("*") if p.is_file()}
+    names |= {p.relative_to(b) for p in b.rglob("*") if p.is_file()}
+    return sorted(
+        str(n)
+        for n in names
+        if not ((a / n).is_file() and (b / n).is_file() and filecmp.cmp(a / n, b / n, False))
+    )

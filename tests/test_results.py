@@ -1,0 +1,28 @@
+"""The committed results page (results/thesis.md, .html) and every study's report are
+what today's code writes from the committed run files, byte for byte."""
+
+import shutil
+from pathlib import Path
+
+from swarmdrl.cli import main
+from swarmdrl.thesis import results
+
+ROOT = Path(__file__).resolve().parents[1] / "results"
+
+
+def test_the_results_page_rebuilds_byte_for_byte_from_the_committed_studies():
+    assert (ROOT / "thesis.md").is_file() and (ROOT / "thesis.html").is_file()
+    assert results.check(ROOT) == []
+
+
+def test_check_names_a_file_that_differs(tmp_path, capsys):
+    study = next(s for s in results.STUDIES if s.key == "roundtrip")
+    root = tmp_path / "results"
+    (root / study.folder).parent.mkdir(parents=True)
+    shutil.copytree(ROOT / study.folder, root / study.folder)
+    results.build(root, (study,))
+    table = next((root / study.folder).glob("report-lambda/*.md"))
+    table.write_text(table.read_text() + "edited\n")
+    assert results.check(root, (study,)) == [str(table.relative_to(root))]
+    assert main(["results", "--root", str(tmp_path / "missing")]) == 2
+    assert "--root:" in capsys.readouterr().err
