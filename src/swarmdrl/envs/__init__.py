@@ -3,6 +3,7 @@
 >>> env = make("reach-v0", num_envs=16, seed=0, num_agents=8)
 >>> pz = make_pettingzoo("reach", num_agents=4)      # latest version, PettingZoo form
 >>> cart = make("gym:CartPole-v1", num_envs=8)        # any discrete Gymnasium env, N = 1
+>>> trl = make_torchrl("merge", num_envs=8, obs="ttc")  # a TorchRL EnvBase, batch [8]
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ __all__ = [
     "check_batched_env",
     "make",
     "make_pettingzoo",
+    "make_torchrl",
     "register",
     "registered",
 ]
@@ -101,6 +103,25 @@ def make_pettingzoo(
 
     env = make(name, num_envs=1, seed=seed, **params)
     return PettingZooEnv(env, render_mode, keep_departed, discrete_actions)
+
+
+def make_torchrl(
+    name: str,
+    num_envs: int = 1,
+    seed: int | None = None,
+    discrete_actions: bool = False,
+    metrics: tuple[str, ...] = ("reward", "length"),
+    group: str = "agents",
+    device: str = "cpu",
+    **params: Any,
+):
+    """``num_envs`` environments of ``name`` as one TorchRL environment of batch size
+    ``[num_envs]`` (see :func:`make`; the other arguments: see
+    :class:`~swarmdrl.envs.torchrl.TorchRLEnv`; needs ``.[torchrl]``)."""
+    from swarmdrl.envs.torchrl import TorchRLEnv
+
+    env = make(name, num_envs=num_envs, seed=seed, **params)
+    return TorchRLEnv(env, group, discrete_actions, metrics, device)
 
 
 register("merge-v0", "swarmdrl.envs.merge.env:MergeEnv")
