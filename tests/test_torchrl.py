@@ -215,3 +215,63 @@ def test_reset_output_is_not_the_environments_buffer():
     env.step(env.rand_action(td))
     assert torch.equal(td["agents", "observation"], kept)
     assert isinstance(td, TensorDict)
+
+
+# -- BenchMARL ------------------------------------------------------------------------------
+TASK_PARAMS = {  # small versions of each task's environment
+    "MERGE_SIMPLE": {"max_steps": 8},
+    "MERGE_SIMPLE_SAFETY": {"max_steps": 8},
+    "MERGE_HARD": {"max_steps": 8},
+    "MERGE_HARD_SAFETY": {"max_steps": 8},
+    "WALLJUMP": ENVS["walljump-v0"],
+    "ROUNDTRIP": ENVS["roundtrip-v0"],
+}
+
+
+@pytest.mark.parametrize("name", list(TASK_PARAMS))
+def test_each_benchmarl_task_gives_flat_observations_within_its_specs(name):
+    from torchrl.envs import Compose, TransformedEnv
+
+    from swarmdrl.envs.benchmarl import SwarmTask
+
+    task = SwarmTask[name].get_task({"params": TASK_PARAMS[name]})
+    base = task.get_env_fun(num_envs=2, continuous_actions=False, seed=0, device="cpu")()
+    env = TransformedEnv(base, Compose(*task.get_env_transforms(base)))
+    check_env_specs(env, seed=0)
+    N = base.env.num_agents
+    spec = task.observation_spec(env)["agents", "observation"]
+    for leaf in spec.values(True, True) if isinstance(spec, Composite) else [spec]:
+        assert len(leaf.shape) == 2 and leaf.shape[0] == N, leaf.shape
+        assert leaf.dtype == torch.float32
+    assert task.group_map(env) == {"agents": [f"agent_{i}" for i in range(N)]}
+    assert task.max_steps(env) == base.env.p.max_steps
+    assert task.action_spec(env)["agents", "action"].shape == (N,)
+
+
+@pytest.mark.parametrize("algorithm", ["mappo", "ippo"])
+def test_benchmarl_trains_on_the_merge_task_with_the_safety_check(algorithm, tmp_path):
+    from benchmarl.algorithms import IppoConfig, MappoConfig
+    from benchmarl.experiment import Experiment, ExperimentConfig
+    from benchmarl.models import MlpConfig
+
+    from swarmdrl.envs.benchmarl import SwarmTask
+
+    cfg = ExperimentConfig.get_from_yaml()
+    cfg.max_n_frames, cfg.on_policy_collected_frames_per_batch = 2000, 1000
+    cfg.on_policy_n_envs_per_worker, cfg.on_policy_n_minibatch_iters = 8, 2
+    cfg.on_policy_minibatch_size = 250
+    cfg.evaluation, cfg.evaluation_interval, cfg.evaluation_episodes = True, 1000, 2
+    cfg.loggers, cfg.render, cfg.create_json, cfg.save_folder = ["csv"], False, False, tmp_path
+    algo = (MappoConfig if algorithm == "mappo" else IppoConfig).get_from_yaml()
+    task = SwarmTask.MERGE_SIMPLE_SAFETY.get_task({"params": {"max_steps": 20}})
+    exp = Experiment(task=task, algorithm_config=algo, model_config=MlpConfig.get_from_yaml(),
+                     critic_model_config=MlpConfig.get_from_yaml(), seed=0, config=cfg)  # fmt: skip
+    before = [p.detach().clone() for p in exp.policy.parameters()]
+    exp.run()
+    assert exp.total_frames == 2000 and exp.n_iters_performed == 2
+    assert any(not torch.equal(a, b) for a, b in zip(before, exp.policy.parameters(), strict=True))
+    logged = {p.stem: p for p in tmp_path.rglob("*.csv")}
+    for metric in ("arrivals", "collisions", "speed", "replaced"):  # our episode metrics
+        rows = logged[f"collection_swarmdrl_{metric}"].read_text().split()
+        assert rows and all(np.isfinite(float(r.split(",")[1])) for r in rows)
+    assert "eval_reward_episode_reward_mean" in logged
