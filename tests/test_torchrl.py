@@ -275,3 +275,22 @@ def test_benchmarl_trains_on_the_merge_task_with_the_safety_check(algorithm, tmp
         rows = logged[f"collection_swarmdrl_{metric}"].read_text().split()
         assert rows and all(np.isfinite(float(r.split(",")[1])) for r in rows)
     assert "eval_reward_episode_reward_mean" in logged
+
+
+def test_a_torchrl_policy_runs_in_our_evaluation_loop():
+    from swarmdrl.experiments.evaluate import evaluate
+
+    env = make_torchrl("walljump", num_envs=2, seed=0, discrete_actions=True, **ENVS["walljump-v0"])
+    seen = []
+
+    def policy(td):  # action 7 everywhere: branches (0, 1, 0, 1) of nvec (3, 3, 3, 2)
+        seen.append(td["agents", "observation"].clone())
+        td["agents", "action"] = torch.full(td["agents", "mask"].shape, 7)
+        return td
+
+    act = env.protocol_policy(policy)
+    obs, _ = env.env.reset(seed=0)
+    assert act(obs).tolist() == [[[0, 1, 0, 1]] * 3] * 2
+    assert torch.equal(seen[0], torch.from_numpy(obs))
+    rows = evaluate(act, env.env, episodes=2, seed=0)
+    assert len(rows) == 2 and all(r["length"] <= 8 for r in rows)

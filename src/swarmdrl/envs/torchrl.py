@@ -35,7 +35,7 @@ restarts. An environment finished but not yet reset is stepped from its next epi
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -199,6 +199,27 @@ class TorchRLEnv(EnvBase):
         metrics = {k: torch.zeros(E, device=self.device) for k in self.metrics}
         return TensorDict({self.group: agents, "episode_metrics": metrics},
                           batch_size=self.batch_size, device=self.device)  # fmt: skip
+
+    def protocol_policy(
+        self, policy: Callable[[TensorDictBase], TensorDictBase], transform: Any = None
+    ) -> Callable[[Any], np.ndarray]:
+        """A TorchRL ``policy`` (reads ``(group, "observation")``, writes ``(group,
+        "action")``; ``transform``, e.g. a ``Compose``, applied first) as our protocol's
+        ``obs -> actions [E, N, B]`` on this environment's batched env, for
+        :func:`swarmdrl.experiments.evaluate.evaluate`. Run it under TorchRL's
+        ``set_exploration_type`` of your choice (deterministic: the most likely action)."""
+
+        def act(obs: Any) -> np.ndarray:
+            active = self.env.active
+            agents = TensorDict({"observation": self._obs_td(zero_inactive(obs, active)),
+                                 "mask": self._tensor(active)},
+                                batch_size=self.batch_size + (self.env.num_agents,))  # fmt: skip
+            td = TensorDict({self.group: agents}, batch_size=self.batch_size, device=self.device)
+            if transform is not None:
+                td = transform(td)
+            return self._branches(policy(td).get((self.group, "action")))
+
+        return act
 
     # -- EnvBase --------------------------------------------------------------------------
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
