@@ -44,7 +44,7 @@ nav:
   - Merge and the Safety Check: merge.md
   - Round trip: roundtrip.md
   - DQN and explanations: dqn.md
-  - Other trainers (SB3, RLlib): trainers.md
+  - Other trainers (SB3, RLlib, TorchRL, BenchMARL): trainers.md
   - Reproducing the thesis: reproduce.md
   - Results:
       - results/index.md
