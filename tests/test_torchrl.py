@@ -294,3 +294,11 @@ def test_a_torchrl_policy_runs_in_our_evaluation_loop():
     assert torch.equal(seen[0], torch.from_numpy(obs))
     rows = evaluate(act, env.env, episodes=2, seed=0)
     assert len(rows) == 2 and all(r["length"] <= 8 for r in rows)
+
+
+def test_a_metric_the_environment_does_not_report_is_named():
+    env = make_torchrl("reach", num_envs=1, seed=0, num_agents=3, max_steps=2, metrics=("speed",))
+    td = env.reset()
+    with pytest.raises(ValueError, match=r"reports no \['speed'\].*'arrivals'"):
+        for _ in range(3):
+            td = env.step_and_maybe_reset(env.rand_action(td))[1]

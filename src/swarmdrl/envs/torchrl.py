@@ -272,6 +272,10 @@ class TorchRLEnv(EnvBase):
                        "terminated": self._tensor((done & ~trunc)[..., None]),
                        "truncated": self._tensor(trunc[..., None])})  # fmt: skip
         values = info.get(METRICS) if ended.any() else None
+        missing = [] if values is None else sorted(set(self.metrics) - set(values))
+        if missing:
+            raise ValueError(f"metrics: {self.env.env_id} reports no {missing}, allowed: "
+                             f"{sorted(values)}")  # fmt: skip
         metrics = {
             k: self._tensor(np.where(ended, values[k], 0).astype(np.float32))
             if values is not None else torch.zeros(E, device=self.device)
