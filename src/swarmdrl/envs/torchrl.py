@@ -150,9 +150,9 @@ class TorchRLEnv(EnvBase):
             shape=(E,),
         )  # fmt: skip
         self._seed: int | None = None
-        # our env's current observation and mask (after its auto-reset), what _reset hands
-        # out; the environments it already restarted that TorchRL has not reset yet; the
-        # agents truncated so far this episode (done and truncated stay set once left)
+        # our env's current observation (after its auto-reset), what _reset hands out; the
+        # environments it already restarted that TorchRL has not reset yet; the agents
+        # truncated so far this episode (done and truncated stay set once left)
         self._obs: Any = None
         self._pending = np.zeros(E, bool)
         self._truncated = np.zeros((E, N), bool)
@@ -194,8 +194,8 @@ class TorchRLEnv(EnvBase):
         """The current observations, as ``_reset`` returns them (done entries: False)."""
         E, N, B = self.env.num_envs, self.env.num_agents, len(self._nvec)
         active = self.env.active
-        agents = self._agents_td(zero_inactive(self._obs, active), active, np.zeros((E, N, B), np.int64),
-                                 np.zeros((E, N), bool))  # fmt: skip
+        agents = self._agents_td(zero_inactive(self._obs, active), active,
+                                 np.zeros((E, N, B), np.int64), np.zeros((E, N), bool))  # fmt: skip
         metrics = {k: torch.zeros(E, device=self.device) for k in self.metrics}
         return TensorDict({self.group: agents, "episode_metrics": metrics},
                           batch_size=self.batch_size, device=self.device)  # fmt: skip
