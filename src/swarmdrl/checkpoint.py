@@ -42,7 +42,11 @@ def encode(obj: Any, where: str = "state") -> Any:
         if obj.dtype.hasobject:
             raise TypeError(f"{where}: object arrays cannot be checkpointed safely")
         arr = np.ascontiguousarray(obj)
-        out = {_ARRAY: arr.tobytes(), "dtype": arr.dtype.str, "shape": list(arr.shape)}
+        out: dict[str, Any] = {
+            _ARRAY: arr.tobytes(),
+            "dtype": arr.dtype.str,
+            "shape": list(arr.shape),
+        }
         if arr.dtype == np.uint8 and arr.nbytes >= COMPRESS_MIN_BYTES:
             out.update({_ARRAY: zlib.compress(out[_ARRAY], 1), "codec": "zlib"})
         return out

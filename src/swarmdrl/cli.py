@@ -212,8 +212,8 @@ def _reproduce(args: argparse.Namespace) -> int:
     check_choice("experiment", args.experiment, [*registry.CHAPTERS, "all"])
     chapter = registry.CHAPTERS[args.experiment]
     part = args.part or chapter.parts[0]
-    out = args.out or f"runs/{chapter.folder_for(part)}-{args.preset}"
-    outcome = registry.reproduce(args.experiment, part, replace(request, out=Path(out)))
+    out = Path(args.out or f"runs/{chapter.folder_for(part)}-{args.preset}")
+    outcome = registry.reproduce(args.experiment, part, replace(request, out=out))
     print(f"\n{verdict_counts(outcome.rows)}\nreport: {outcome.markdown}")
     return 0
 

@@ -37,7 +37,7 @@ from typing import Any, Literal
 import numpy as np
 from gymnasium import spaces
 
-from swarmdrl.envs.core import METRICS, BatchedEnv, BatchedWrapper, Info, obs_map, zeros_obs
+from swarmdrl.envs.core import METRICS, BatchedEnv, BatchedWrapper, Info, Obs, obs_map, zeros_obs
 from swarmdrl.validation import ConfigError, param
 
 
@@ -135,8 +135,8 @@ class ManualCurriculum(Teacher):
         seed: int | None = None,
     ):
         super().__init__(num_lessons, target, seed)
-        steps = np.asarray(steps, float)
-        self.ends = np.cumsum(steps) * total_agent_steps / steps.sum()
+        sizes = np.asarray(steps, float)
+        self.ends = np.cumsum(sizes) * total_agent_steps / sizes.sum()
 
     def choose(self, votes: np.ndarray, agent_steps: int) -> np.ndarray:
         k = min(int(np.searchsorted(self.ends, agent_steps, side="right")), self.num_lessons - 1)
@@ -249,7 +249,7 @@ class CurriculumWrapper(BatchedWrapper):
         self.progress.votes[ids] = 0.0
         return obs
 
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, Info]:
+    def reset(self, seed: int | None = None) -> tuple[Obs, Info]:
         obs, info = self.env.reset(seed=seed)
         if seed is not None:
             self.teacher.rng = np.random.default_rng(seed + 1)

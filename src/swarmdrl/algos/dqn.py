@@ -24,7 +24,14 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from torch import nn
 
-from swarmdrl.envs.core import BatchedEnv, finished_episodes, obs_map, restore_env, snapshot_env
+from swarmdrl.envs.core import (
+    BatchedEnv,
+    finished_episodes,
+    obs_map,
+    restore_env,
+    shape_of,
+    snapshot_env,
+)
 from swarmdrl.validation import param
 
 
@@ -175,9 +182,9 @@ class CameraQNet(nn.Module):
 def make_qnet(obs_space: spaces.Space, n_actions: int, cfg: DQNConfig) -> nn.Module:
     """The Q-network for an observation space (camera net if it has an ``"image"``)."""
     if isinstance(obs_space, spaces.Dict):
-        vec = sum(int(np.prod(s.shape)) for k, s in obs_space.spaces.items() if k != "image")
-        return CameraQNet(obs_space["image"].shape, vec, n_actions, cfg)
-    return MLPQNet(int(np.prod(obs_space.shape)), n_actions, cfg)
+        vec = sum(int(np.prod(shape_of(s))) for k, s in obs_space.spaces.items() if k != "image")
+        return CameraQNet(shape_of(obs_space["image"]), vec, n_actions, cfg)
+    return MLPQNet(int(np.prod(shape_of(obs_space))), n_actions, cfg)
 
 
 def q_values(net: nn.Module, obs: Any) -> torch.Tensor:
@@ -269,6 +276,7 @@ def combined_loss(
     stats = {"bellman": float(bellman.detach())}
     if lam >= 1.0 or recon_logits is None:
         return bellman, stats
+    assert image is not None  # the reconstruction's target comes with its logits
     rec = reconstruction_loss(recon_logits, image)
     stats["reconstruction"] = float(rec.detach())
     if lam <= 0.0:
@@ -300,7 +308,7 @@ class Replay:
         self.capacity, self.size, self.pos = capacity, 0, 0
         parts = obs_space.spaces if isinstance(obs_space, spaces.Dict) else {"obs": obs_space}
         self.keys = list(parts)
-        self.obs = {k: np.zeros((capacity, *s.shape), s.dtype) for k, s in parts.items()}
+        self.obs = {k: np.zeros((capacity, *shape_of(s)), s.dtype) for k, s in parts.items()}
         self.next_obs = {k: np.zeros_like(v) for k, v in self.obs.items()}
         self.action = np.zeros(capacity, np.int64)
         self.reward = np.zeros(capacity, np.float32)
@@ -381,8 +389,9 @@ class DQN:
         self.net = make_qnet(env.observation_space, self.n_actions, cfg).to(self.device)
         self.target = make_qnet(env.observation_space, self.n_actions, cfg).to(self.device)
         if cfg.channels_last:
-            self.net = self.net.to(memory_format=torch.channels_last)
-            self.target = self.target.to(memory_format=torch.channels_last)
+            # Module.to takes memory_format (as Tensor.to does); torch's overloads omit it
+            self.net = self.net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+            self.target = self.target.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.target.load_state_dict(self.net.state_dict())
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
         self.replay = Replay(env.observation_space, cfg.buffer_size, cfg.prioritized, cfg.per_alpha)

@@ -25,15 +25,16 @@ environment's ``info["episode_metrics"]``, so wrappers decide what is reported.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
 
-from swarmdrl.envs.core import BatchedEnv, finished_episodes, restore_env, snapshot_env
+from swarmdrl.envs.core import BatchedEnv, finished_episodes, restore_env, shape_of, snapshot_env
 from swarmdrl.validation import param
 
 
@@ -77,6 +78,12 @@ def _mlp(sizes: list[int]) -> nn.ModuleList:
     return layers
 
 
+def _linears(layers: nn.ModuleList) -> Iterable[nn.Linear]:
+    """A trunk of :func:`_mlp` as the ``nn.Linear`` layers it holds (to a type checker an
+    ``nn.ModuleList`` holds any ``nn.Module``)."""
+    return cast("Iterable[nn.Linear]", layers)
+
+
 def _linear(n_in: int, n_out: int, gain: float) -> nn.Linear:
     """Orthogonal initialisation with zero bias, as in SB3 and CleanRL."""
     lin = nn.Linear(n_in, n_out)
@@ -91,6 +98,8 @@ class ActorCritic(nn.Module):
     ``forward(obs[M, obs_dim]) -> (logits[M, B, max(nvec)], value[M])``; padded logit
     entries of shorter branches are ``-1e9`` (probability exactly 0).
     """
+
+    pad_index: torch.Tensor | None  # a buffer, or None
 
     def __init__(self, obs_dim: int, nvec: list[int], cfg: PPOConfig):
         super().__init__()
@@ -116,7 +125,7 @@ class ActorCritic(nn.Module):
 
     def _trunk(self, layers: nn.ModuleList, x: torch.Tensor) -> torch.Tensor:
         # Functional calls: Module.__call__ overhead dominates for these small layers.
-        for lin in layers:
+        for lin in _linears(layers):
             x = self.activation(F.linear(x, lin.weight, lin.bias))
         return x
 
@@ -148,14 +157,16 @@ class ActorCritic(nn.Module):
         logits then the value. Same outputs as :meth:`forward` with half the kernel
         launches, which dominate at acting batch sizes. Rebuild after each update."""
         heads = (self.actor_head, self.critic_head)
+        layers: list[tuple[torch.Tensor, torch.Tensor]]
         if self.critic_trunk is None:
-            layers = [(lin.weight, lin.bias) for lin in self.actor_trunk]
+            layers = [(lin.weight, lin.bias) for lin in _linears(self.actor_trunk)]
             layers.append(
                 (torch.cat([h.weight for h in heads]), torch.cat([h.bias for h in heads]))
             )
         else:
             layers = []
-            for i, (la, lc) in enumerate(zip(self.actor_trunk, self.critic_trunk, strict=True)):
+            trunks = zip(_linears(self.actor_trunk), _linears(self.critic_trunk), strict=True)
+            for i, (la, lc) in enumerate(trunks):
                 pair = (la.weight, lc.weight)  # layer 0 shares its input: stack, else block
                 w = torch.cat(pair) if i == 0 else torch.block_diag(*pair)
                 layers.append((w, torch.cat([la.bias, lc.bias])))
@@ -247,7 +258,7 @@ class PPO:
         self.total_agent_steps = total_agent_steps
         self.E, self.N = env.num_envs, env.num_agents
         self.M = self.E * self.N
-        self.obs_shape = env.observation_space.shape
+        self.obs_shape = shape_of(env.observation_space)
         self.obs_dim = int(np.prod(self.obs_shape))
         self.nvec = [int(n) for n in env.action_space.nvec]
         torch.manual_seed(seed)  # network initialisation

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import copy
 from abc import ABC, abstractmethod
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
@@ -48,6 +48,9 @@ from gymnasium import spaces
 from swarmdrl.validation import ConfigError
 
 Info = dict[str, Any]
+#: a batch of observations: an array for a ``Box`` space, a dict of arrays for a ``Dict``
+#: (``Any``, not their union: a caller knows which its environment gives)
+Obs = Any
 
 
 class BatchedEnv(ABC):
@@ -71,18 +74,20 @@ class BatchedEnv(ABC):
     that state.
     """
 
+    # The metadata: class attributes (not ClassVar: a wrapper or an adapter sets its own
+    # on the instance).
     #: ``name-vN`` under which the environment is registered.
-    env_id: ClassVar[str] = ""
+    env_id: str = ""
     #: the dataclass of the environment's parameters.
     Params: ClassVar[type]
     #: agents per environment under the default parameters.
-    default_num_agents: ClassVar[int] = 1
+    default_num_agents: int = 1
     #: names of each action branch's values, e.g. ``(("back", "none", "forward"), ...)``
     #: (empty: unnamed).
-    action_names: ClassVar[tuple[tuple[str, ...], ...]] = ()
+    action_names: tuple[tuple[str, ...], ...] = ()
     #: for a ``Dict`` observation with a stacked camera ``"image"`` ``[C, H, W]``: the
     #: channels holding the current RGB frame (None: no camera).
-    current_frame: ClassVar[slice | None] = None
+    current_frame: slice | None = None
     #: see the class docstring.
     pickle_by_rebuild: ClassVar[bool] = False
     num_envs: int
@@ -93,14 +98,18 @@ class BatchedEnv(ABC):
     #: ``"same_step"`` or ``"next_step"`` (see the module docstring).
     autoreset: str = "same_step"
 
+    if TYPE_CHECKING:  # the registered environments' constructor (wrappers take others)
+
+        def __init__(
+            self, num_envs: int = 1, seed: int | None = None, params: Any = None
+        ) -> None: ...
+
     @abstractmethod
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, Info]:
+    def reset(self, seed: int | None = None) -> tuple[Obs, Info]:
         """Reset all ``E`` environments; ``seed`` makes the whole batch reproducible."""
 
     @abstractmethod
-    def step(
-        self, actions: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Info]:
+    def step(self, actions: np.ndarray) -> tuple[Obs, np.ndarray, np.ndarray, np.ndarray, Info]:
         """Advance all environments by one decision step (see module docstring)."""
 
     @property
@@ -108,7 +117,7 @@ class BatchedEnv(ABC):
     def active(self) -> np.ndarray:
         """bool ``[E, N]``: agents that act on the current observation."""
 
-    def reset_envs(self, env_ids: np.ndarray, **params: Any) -> np.ndarray:
+    def reset_envs(self, env_ids: np.ndarray, **params: Any) -> Obs:
         """Start new episodes now in environments ``env_ids`` (int ``[n]``), with the
         given reset-time parameters for them from now on (a curriculum's lesson, e.g.
         ``wall_height=2.0``); returns their first observations ``[n, N, *obs_shape]``."""
@@ -214,15 +223,13 @@ class BatchedWrapper(BatchedEnv):
     def active(self) -> np.ndarray:
         return self.env.active
 
-    def reset(self, seed: int | None = None) -> tuple[np.ndarray, Info]:
+    def reset(self, seed: int | None = None) -> tuple[Obs, Info]:
         return self.env.reset(seed=seed)
 
-    def step(
-        self, actions: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Info]:
+    def step(self, actions: np.ndarray) -> tuple[Obs, np.ndarray, np.ndarray, np.ndarray, Info]:
         return self.env.step(actions)
 
-    def reset_envs(self, env_ids: np.ndarray, **params: Any) -> np.ndarray:
+    def reset_envs(self, env_ids: np.ndarray, **params: Any) -> Obs:
         return self.env.reset_envs(env_ids, **params)
 
     def render(self, *args: Any, **kwargs: Any) -> np.ndarray:
@@ -251,7 +258,7 @@ METRICS = "episode_metrics"
 def wrap_step_info(
     info: Info,
     done: np.ndarray,
-    final_obs: np.ndarray | None,
+    final_obs: Obs | None,
     metrics: dict[str, np.ndarray] | None,
 ) -> Info:
     """Add the protocol's ``final_obs`` / ``episode_metrics`` / ``_episode`` keys to ``info``."""
@@ -292,7 +299,14 @@ def zeros_obs(space: spaces.Space, lead: tuple[int, ...] = ()) -> Any:
     """All-zero observations ``[*lead, *shape]`` of a ``Box`` or ``Dict`` of ``Box`` space."""
     if isinstance(space, spaces.Dict):
         return {k: zeros_obs(s, lead) for k, s in space.spaces.items()}
-    return np.zeros((*lead, *space.shape), space.dtype)
+    return np.zeros((*lead, *shape_of(space)), space.dtype)
+
+
+def shape_of(space: spaces.Space) -> tuple[int, ...]:
+    """The shape of a ``Box`` (or any other space with one: gymnasium types
+    ``Space.shape`` as optional, None for composite spaces such as a ``Dict``)."""
+    assert space.shape is not None, f"{space} has no shape: a Box or a Dict of Boxes expected"
+    return space.shape
 
 
 def episode_metrics(info: Info, env: int) -> dict[str, float]:
@@ -304,7 +318,7 @@ def finished_episodes(info: Info) -> list[tuple[int, dict[str, float]]]:
     """``(env, metrics)`` of every episode that ended on this step."""
     if "_episode" not in info:
         return []
-    return [(int(e), episode_metrics(info, e)) for e in np.flatnonzero(info["_episode"])]
+    return [(int(e), episode_metrics(info, int(e))) for e in np.flatnonzero(info["_episode"])]
 
 
 def _check_obs(space: spaces.Space, obs: Any, lead: tuple[int, ...], what: str) -> None:
@@ -316,6 +330,7 @@ def _check_obs(space: spaces.Space, obs: Any, lead: tuple[int, ...], what: str) 
         for k, sub in space.spaces.items():
             _check_obs(sub, obs[k], lead, f"{what}[{k!r}]")
         return
+    assert isinstance(space, spaces.Box)  # check_batched_env checked: a Box or a Dict of Boxes
     expected = (*lead, *space.shape)
     assert obs.shape == expected, f"{what} shape {obs.shape} != {expected}"
     assert obs.dtype == space.dtype, f"{what} dtype {obs.dtype} != {space.dtype}"
@@ -384,7 +399,9 @@ def _check_metadata(env: BatchedEnv) -> None:
         assert isinstance(space, spaces.Dict) and "image" in space.spaces, (
             "current_frame needs a Dict observation with an 'image'"
         )
-        channels = range(space["image"].shape[0])[env.current_frame]
+        image = space["image"]
+        assert isinstance(image, spaces.Box)  # check_batched_env checked: a Dict of Boxes
+        channels = range(image.shape[0])[env.current_frame]
         assert len(channels) == 3, f"current_frame {env.current_frame} must select 3 channels"
 
 
