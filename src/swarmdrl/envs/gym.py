@@ -86,7 +86,7 @@ class GymnasiumEnv(BatchedEnv):
         )
         if isinstance(act_space, spaces.Discrete):
             self._start = np.array([act_space.start])
-            self.action_space = spaces.MultiDiscrete([act_space.n])
+            self.action_space = spaces.MultiDiscrete([int(act_space.n)])
         elif isinstance(act_space, spaces.MultiDiscrete):
             self._start = np.asarray(act_space.start).ravel()
             self.action_space = spaces.MultiDiscrete(np.asarray(act_space.nvec).ravel())
@@ -122,7 +122,8 @@ class GymnasiumEnv(BatchedEnv):
         self.ep_return += rew
         self.ep_length += live
         done = (term | trunc) & live
-        metrics = final_obs = None
+        metrics: dict[str, np.ndarray] | None = None
+        final_obs = None
         obs = obs.astype(np.float32)[:, None]
         if done.any():
             metrics = {"reward": self.ep_return.astype(np.float32), "length": self.ep_length.copy()}

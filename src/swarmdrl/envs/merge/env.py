@@ -114,6 +114,7 @@ class MergeParams:
         for key in ("num_agents", "num_evs", "obstacle"):
             if getattr(self, key) is None:
                 setattr(self, key, task[key])
+        assert self.num_agents is not None and self.num_evs is not None  # the task's, or set
         slots = len(start_slots(SPAWN_SPACING))
         if self.num_agents + self.num_evs > slots:
             raise ConfigError(
@@ -149,15 +150,20 @@ class MergeEnv(BatchedEnv):
         self, num_envs: int = 1, seed: int | None = None, params: MergeParams | None = None
     ):
         self.p = p = params or build(MergeParams, {}, "merge-v0 params")
+        # MergeParams.validate filled in the task's
+        assert p.num_agents is not None and p.num_evs is not None and p.obstacle is not None
         self.num_envs, self.num_agents = E, N = num_envs, p.num_agents
-        config = {
+        # [low, high] pairs (MergeParams.validate checked)
+        speed_range = (p.initial_speeds[0], p.initial_speeds[1])
+        ev_target_speed_range = (p.ev_target_speeds[0], p.ev_target_speeds[1])
+        config: dict[str, Any] = {
             "controlled_vehicles": N,
             "ev_count": p.num_evs,
             "ev_exit_prob": p.ev_exit_prob,
             "obstacle_x": p.obstacle_x if p.obstacle else None,
             "spawn_spacing": SPAWN_SPACING,
-            "speed_range": tuple(p.initial_speeds),
-            "ev_target_speed_range": tuple(p.ev_target_speeds),
+            "speed_range": speed_range,
+            "ev_target_speed_range": ev_target_speed_range,
             "simulation_frequency": p.simulation_frequency,
             "policy_frequency": p.policy_frequency,
             "action": {
@@ -168,6 +174,7 @@ class MergeEnv(BatchedEnv):
         }
         self.num_obstacles = 1 + int(p.obstacle)
         self.K = N + p.num_evs + self.num_obstacles
+        self.sim: FastMerge | HighwayBatch
         if p.backend == "fast":
             self.sim = FastMerge(
                 E,
@@ -179,8 +186,8 @@ class MergeEnv(BatchedEnv):
                 policy_frequency=p.policy_frequency,
                 ev_exit_prob=p.ev_exit_prob,
                 spawn_spacing=SPAWN_SPACING,
-                speed_range=tuple(p.initial_speeds),
-                ev_target_speed_range=tuple(p.ev_target_speeds),
+                speed_range=speed_range,
+                ev_target_speed_range=ev_target_speed_range,
             )
         else:
             self.sim = HighwayBatch(E, config, N, p.num_evs, self.num_obstacles)
@@ -195,8 +202,10 @@ class MergeEnv(BatchedEnv):
         self.rng = np.random.default_rng(seed)
         self._active = np.ones((E, N), bool)
         self.t = np.zeros(E, np.int64)
-        self.ep = {k: np.zeros((E, N)) for k in ("return", "speed", "driving")}
-        self.ep_count = {
+        self.ep: dict[str, np.ndarray] = {
+            k: np.zeros((E, N)) for k in ("return", "speed", "driving")
+        }
+        self.ep_count: dict[str, np.ndarray] = {
             k: np.zeros(E, np.int64) for k in ("arrived", "crashed", "missed", "replaced")
         }
         self._reset_envs(np.arange(E))
@@ -303,6 +312,7 @@ class MergeEnv(BatchedEnv):
         if self.p.speed_reward == "faster":
             return (executed == FASTER).astype(float)
         if self.p.speed_reward == "rose":
+            assert before is not None  # step keeps the speeds before it for this reading
             return (speed > before + 1e-6).astype(float)
         lo, hi = self.speeds[0], self.speeds[-1]
         return np.clip((speed - lo) / (hi - lo), 0, 1)

@@ -628,7 +628,7 @@ class FastMerge:
         self._init_arrays()
 
     # -- scenes ---------------------------------------------------------------------------
-    def reset(self, env_ids: np.ndarray, seeds: np.ndarray) -> None:
+    def reset(self, env_ids: np.ndarray, seeds: np.ndarray | list[int]) -> None:
         """New random scenes in ``env_ids``, each drawn from ``np.random.default_rng(seed)``
         exactly as :class:`MultiAgentMerge` draws its scene from the same seed."""
         for e, seed in zip(np.asarray(env_ids), np.asarray(seeds), strict=True):

@@ -70,6 +70,9 @@ class PatientIDMVehicle(IDMVehicle):
     CREEP_SPEED = 5.0  # m/s
     CREEP_GAP = 1.0  # m, bumper to bumper
     avoid: frozenset = frozenset()
+    # IDMVehicle's attributes that this class assigns (highway-env has no type information)
+    timer: float
+    target_lane_index: LaneIndex
 
     def change_lane_policy(self) -> None:
         if abs(self.speed) >= 1 or self.lane_index != self.target_lane_index:
@@ -323,7 +326,7 @@ class HighwayBatch:
         self.sims = [MultiAgentMerge(config=config) for _ in range(num_envs)]
         self.E, self.n_av, self.K = num_envs, n_av, n_av + n_ev + n_obstacles
 
-    def reset(self, env_ids: np.ndarray, seeds: np.ndarray) -> None:
+    def reset(self, env_ids: np.ndarray, seeds: np.ndarray | list[int]) -> None:
         for e, seed in zip(env_ids, seeds, strict=True):
             self.sims[e].reset(seed=int(seed))
 

@@ -228,17 +228,17 @@ def sample_times(model: MotionModel) -> np.ndarray:
     return np.arange(0.0, model.horizon + model.dt / 2, model.dt)
 
 
-def traffic_arrays(traffic: Traffic) -> tuple[np.ndarray, ...]:
-    """The kernels' contiguous arrays of ``traffic`` (one dtype each: one compilation)."""
-    return tuple(
-        np.ascontiguousarray(a, dtype)
-        for a, dtype in (
-            (traffic.x, np.float64),
-            (traffic.v, np.float64),
-            (traffic.lane, np.int64),
-            (traffic.length, np.float64),
-            (traffic.present, np.bool_),
-        )
+def traffic_arrays(
+    traffic: Traffic,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The kernels' contiguous arrays of ``traffic`` (one dtype each: one compilation):
+    ``x, v, lane, length, present`` (five: a type checker counts the kernels' arguments)."""
+    return (
+        np.ascontiguousarray(traffic.x, np.float64),
+        np.ascontiguousarray(traffic.v, np.float64),
+        np.ascontiguousarray(traffic.lane, np.int64),
+        np.ascontiguousarray(traffic.length, np.float64),
+        np.ascontiguousarray(traffic.present, np.bool_),
     )
 
 

@@ -212,7 +212,8 @@ class RoundTripEnv(BatchedEnv):
             "lower image_size, num_agents or num_envs",
         )
         threads = p.threads or len(os.sched_getaffinity(0))
-        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+        # numba.config sets its options at import (from the environment): none is typed
+        numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
         self.scene = self._scene(p)
         self.rewards = np.array(reward_weights(p))
         S = p.image_size

@@ -48,7 +48,8 @@ class _Detour:
     swarm dithers in place for ever."""
 
     def __init__(self, steps: int = 12, clear: float = 0.5):
-        self.steps, self.clear, self.left = steps, clear, None
+        self.steps, self.clear = steps, clear
+        self.left: np.ndarray | None = None  # steps left to drive on, per robot
 
     def __call__(self, obs: dict[str, np.ndarray], act: np.ndarray) -> np.ndarray:
         if self.left is None:
@@ -113,7 +114,8 @@ class Navigator:
 
     def __init__(self, memory: bool = False, follow: int = 120, clear: float = 0.6):
         self.memory, self.follow, self.clear = memory, follow, clear
-        self.left = self.side = None
+        self.left: np.ndarray | None = None
+        self.side: np.ndarray | None = None
         self.detour = _Detour(clear=clear)
 
     def __call__(self, obs: dict[str, np.ndarray]) -> np.ndarray:
@@ -127,6 +129,7 @@ class Navigator:
         if self.left is None:
             self.left = np.zeros(shape, np.int64)  # steps of wall following left
             self.side = np.zeros(shape, np.int64)  # +1: obstacle on the right, -1: left
+        assert self.side is not None  # set with self.left
         ir = obs["ir"]
         blocked = ir[..., FRONT].min(-1) < self.clear
         start = blocked & (self.left == 0)
