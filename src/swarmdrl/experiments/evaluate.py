@@ -13,7 +13,7 @@ import torch
 from swarmdrl.algos.dqn import DQN
 from swarmdrl.algos.ppo import ActorCritic
 from swarmdrl.checkpoint import load_checkpoint, require
-from swarmdrl.envs.core import BatchedEnv, finished_episodes
+from swarmdrl.envs.core import BatchedEnv, finished_episodes, shape_of
 from swarmdrl.experiments.rundir import checkpoint_path, load_run_config, make_env
 from swarmdrl.io import write_csv, write_json
 
@@ -32,7 +32,7 @@ def evaluate(policy: Policy, env: BatchedEnv, episodes: int, seed: int = 0) -> l
     torch.manual_seed(seed)
     obs, _ = env.reset(seed=seed)
     per_env = -(-episodes // env.num_envs)
-    done = [[] for _ in range(env.num_envs)]
+    done: list[list[dict[str, float]]] = [[] for _ in range(env.num_envs)]
     while any(len(d) < per_env for d in done):
         obs, _, _, _, info = env.step(policy(obs))
         for e, metrics in finished_episodes(info):
@@ -138,7 +138,7 @@ def policy_for(
         agent.net.load_state_dict(state["dqn"]["policy"])
         eps = 0.0 if deterministic else cfg.dqn.eval_epsilon
         return lambda obs: agent.act(obs, eps)
-    obs_dim = int(np.prod(env.observation_space.shape))
+    obs_dim = int(np.prod(shape_of(env.observation_space)))
     net = ActorCritic(obs_dim, [int(n) for n in env.action_space.nvec], cfg.ppo).to(device)
     net.load_state_dict(state["ppo"]["policy"])
 

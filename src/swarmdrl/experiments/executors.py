@@ -154,7 +154,7 @@ class RayExecutor:
 
         started = not ray.is_initialized()
         if started:
-            local = {"num_cpus": self.workers} if self.address is None else {}
+            local: dict[str, Any] = {"num_cpus": self.workers} if self.address is None else {}
             ray.init(address=self.address, include_dashboard=False, **local)
         storage = self.storage_path or tempfile.mkdtemp(prefix="swarmdrl-tune-")
         try:
@@ -176,7 +176,8 @@ class RayExecutor:
             if self.storage_path is None:
                 shutil.rmtree(storage, ignore_errors=True)
         outcomes: list[Any] = [None] * len(items)
-        for result in grid:
+        # ResultGrid iterates by __getitem__ (the sequence protocol), which mypy does not model
+        for result in grid:  # type: ignore[attr-defined]
             if result.error is not None:  # the worker died more than max_failures times
                 raise RuntimeError(f"ray trial {result.config}: {result.error}")
             if "outcome" not in result.metrics:  # Ctrl-C: Tune stopped the trials

@@ -33,6 +33,7 @@ class _CsvLog:
         self.writer = self._writer() if self.fields else None
 
     def _writer(self) -> csv.DictWriter:
+        assert self.fields is not None  # from the kept file's header, or the first rows
         return csv.DictWriter(
             self.file, fieldnames=self.fields, extrasaction="ignore", lineterminator=CSV_LINE_END
         )
@@ -71,8 +72,9 @@ class Recorder:
         tensorboard: bool = True,
         step: int = 0,
     ):
-        self.episodes = _CsvLog(run_dir / EPISODES_CSV, rows_kept and rows_kept["episodes"])
-        self.updates = _CsvLog(run_dir / UPDATES_CSV, rows_kept and rows_kept["updates"])
+        kept = (None, None) if rows_kept is None else (rows_kept["episodes"], rows_kept["updates"])
+        self.episodes = _CsvLog(run_dir / EPISODES_CSV, kept[0])
+        self.updates = _CsvLog(run_dir / UPDATES_CSV, kept[1])
         self.tb = None
         if tensorboard:
             from torch.utils.tensorboard import SummaryWriter  # slow: only when logging

@@ -143,11 +143,11 @@ def write_report(
     labels = labels or {}
     groups = {labels.get(Path(f).name, Path(f).name): find_runs(Path(f), finished) for f in folders}
     curves = {name: group_curves(runs, points) for name, runs in groups.items()}
-    metrics = [m for m in next(iter(curves.values()))[1] if metrics is None or m in metrics]
-    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.4), squeeze=False)
+    shown = [m for m in next(iter(curves.values()))[1] if metrics is None or m in metrics]
+    fig, axes = plt.subplots(1, len(shown), figsize=(4.2 * len(shown), 3.4), squeeze=False)
     curve_rows = []
     for name, (grid, per_metric) in curves.items():
-        for ax, m in zip(axes[0], metrics, strict=True):
+        for ax, m in zip(axes[0], shown, strict=True):
             if m not in per_metric:
                 continue
             mean, std = np.nanmean(per_metric[m], 0), np.nanstd(per_metric[m], 0)
@@ -182,15 +182,15 @@ def write_report(
     for name, runs in groups.items():
         finals = [final_values(r) for r in runs]
         row = {"group": name, "seeds": len(runs)}
-        for m in metrics:
+        for m in shown:
             vals = np.array([f[m] for f in finals if m in f])
             row[f"{m}_mean"], row[f"{m}_std"] = float(vals.mean()), float(vals.std())
         rows.append(row)
-    fields = ["group", "seeds"] + [f"{m}_{s}" for m in metrics for s in ("mean", "std")]
+    fields = ["group", "seeds"] + [f"{m}_{s}" for m in shown for s in ("mean", "std")]
     write_csv(out / "summary.csv", rows, fields)
-    md = ["| group | seeds | " + " | ".join(metrics) + " |", "|---" * (len(metrics) + 2) + "|"]
+    md = ["| group | seeds | " + " | ".join(shown) + " |", "|---" * (len(shown) + 2) + "|"]
     for r in rows:
-        cells = [f"{r[f'{m}_mean']:.4g} ± {r[f'{m}_std']:.2g}" for m in metrics]
+        cells = [f"{r[f'{m}_mean']:.4g} ± {r[f'{m}_std']:.2g}" for m in shown]
         md.append(f"| {r['group']} | {r['seeds']} | " + " | ".join(cells) + " |")
     note = "Final values: mean over the last 10% of each seed's episodes; ± is the std over seeds."
     write_text(out / "summary.md", "\n".join(md) + "\n\n" + note + "\n")

@@ -49,7 +49,8 @@ class BestTracker:
     def __init__(self, cfg: ExperimentConfig, window: int = 50):
         cur = cfg.curriculum
         self.target = None if cur is None else cur.target_index
-        self.window, self.best, self.recent = window, -np.inf, []
+        self.window, self.best = window, -np.inf
+        self.recent: list[float] = []
 
     def add(self, episodes: list[dict[str, Any]]) -> None:
         rs = [
@@ -199,14 +200,23 @@ def train(
     torch.set_num_threads(cfg.run.threads)
     seed_everything(cfg.run.seed)
     env = make_env(cfg, cfg.run.seed)
-    algo_class, hyper = (PPO, cfg.ppo) if cfg.dqn is None else (DQN, cfg.dqn)
-    learner: Learner = algo_class(
-        env,
-        hyper,
-        seed=cfg.run.seed,
-        device=cfg.run.device,
-        total_agent_steps=cfg.run.total_agent_steps,
-    )
+    learner: Learner
+    if cfg.dqn is None:
+        learner = PPO(
+            env,
+            cfg.ppo,
+            seed=cfg.run.seed,
+            device=cfg.run.device,
+            total_agent_steps=cfg.run.total_agent_steps,
+        )
+    else:
+        learner = DQN(
+            env,
+            cfg.dqn,
+            seed=cfg.run.seed,
+            device=cfg.run.device,
+            total_agent_steps=cfg.run.total_agent_steps,
+        )
     run = RunState(cfg)
     if resuming:
         run.load_state_dict(
