@@ -7,9 +7,10 @@ from typing import Any
 
 import numpy as np
 import torch
+from gymnasium import spaces
 from torch import nn
 
-from swarmdrl.envs.core import BatchedEnv, BatchedWrapper
+from swarmdrl.envs.core import BatchedEnv, BatchedWrapper, shape_of
 
 PLACES = ("centre", "upper_left", "upper_right", "lower_left", "lower_right")
 GREY = 128
@@ -38,9 +39,15 @@ class Occluded(BatchedWrapper):
     """Every robot's camera (both stacked frames) covered by a grey square at ``place``
     whose side is ``fraction`` of the image side (thesis: 64 of 128 px, 0.5)."""
 
+    # The square's place. It shadows BatchedEnv.place() (a scene by hand), so mypy is
+    # right: Occluded(env).place(...) raises TypeError. Kept: renaming changes behaviour.
+    place: str  # type: ignore[assignment]
+
     def __init__(self, env: BatchedEnv, place: str, fraction: float = 0.5):
         super().__init__(env)
-        size = env.observation_space["image"].shape[-1]
+        space = env.observation_space
+        assert isinstance(space, spaces.Dict)  # a camera: a Dict observation with an "image"
+        size = shape_of(space["image"])[-1]
         self.place, self.side = place, max(1, round(fraction * size))
         square(place, size, self.side)  # validates
 

@@ -4,6 +4,7 @@ from the conv features (thesis Figs. 5.7-5.10)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -11,15 +12,21 @@ import torch
 from swarmdrl.io import atomic_write, pyplot
 
 
+class Reconstructor(Protocol):
+    """A network with a decoder (:class:`~swarmdrl.algos.dqn.CameraQNet`)."""
+
+    def reconstruct(self, image: torch.Tensor) -> torch.Tensor: ...
+
+
 @torch.no_grad()
-def reconstruct(net: torch.nn.Module, images: np.ndarray) -> np.ndarray:
+def reconstruct(net: Reconstructor, images: np.ndarray) -> np.ndarray:
     """``net.reconstruct`` of uint8 images ``[B, C, H, W]`` as uint8, same shape."""
     rec = net.reconstruct(torch.as_tensor(images))
     return (rec.clamp(0, 1) * 255).round().to(torch.uint8).numpy()
 
 
 def save_snapshot(
-    net: torch.nn.Module,
+    net: Reconstructor,
     images: np.ndarray,
     path: str | Path,
     current_frame: slice,
