@@ -317,6 +317,7 @@ def fault_clip(flex: list[dict[str, Any]], wall: dict[str, Any], report: Path) -
     newer than its checkpoint is kept: rebuilding a report does not render it again."""
 
     best = best_on_wall(flex, wall["wall_height"])
+    assert best is not None  # the flexibility test covers the target wall's height
     try:
         ckpt = checkpoint_path(Path(best["run"]), best["checkpoint"])
     except FileNotFoundError:
@@ -624,8 +625,10 @@ def summary_markdown(
         "|---" * (len(labels) + 1) + "|",
     ]
     for m in METHODS:
-        rs = {r["condition"]: r for r in robust_rows if r["method"] == m}
-        cells = [f"{rs[k]['reward_mean']:.3f} / {rs[k]['arrivals_mean']:.1f}" for k in labels]
+        by_label = {r["condition"]: r for r in robust_rows if r["method"] == m}
+        cells = [
+            f"{by_label[k]['reward_mean']:.3f} / {by_label[k]['arrivals_mean']:.1f}" for k in labels
+        ]
         lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
     best = best_on_wall(flex_rows, target_height(cfg))
     clip = (

@@ -261,7 +261,7 @@ def _evaluate_all(
     episodes of all of a method's seeds, per method and setting."""
     jobs = [(str(r), *settings[k], episodes) for m in runs for r in runs[m] for k in settings]
     results = iter(get_executor("process", workers).map(_episodes_job, jobs, "evaluations"))
-    eps = {m: {k: [] for k in settings} for m in runs}
+    eps: dict[str, dict[str, list[dict[str, float]]]] = {m: {k: [] for k in settings} for m in runs}
     for m in runs:
         for _ in runs[m]:
             for k in settings:

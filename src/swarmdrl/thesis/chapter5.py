@@ -201,6 +201,7 @@ def _agent(run: Path, env: Any):
     """A DQN on ``env`` holding the run's trained Q-network (best, else final)."""
 
     cfg = load_run_config(run)
+    assert cfg.dqn is not None  # chapter 5's runs are DQN runs
     agent = DQN(env, cfg.dqn, seed=cfg.run.seed)
     ckpt = run / BEST if (run / BEST).exists() else run / FINAL
     agent.net.load_state_dict(load_checkpoint(ckpt)["dqn"]["policy"])
@@ -215,6 +216,7 @@ def evaluate_model(
     ``eps`` (default: the run's ``dqn.eval_epsilon``)."""
 
     cfg = load_run_config(run)
+    assert cfg.dqn is not None  # chapter 5's runs are DQN runs
     eps = cfg.dqn.eval_epsilon if eps is None else eps
     env = make_env(cfg, seed)
     if place is not None:
@@ -236,6 +238,7 @@ def reproduce(part: str, req: Request) -> Outcome:
     local processes; its report goes to ``req.out/report-<part>``."""
     preset, out, extra = req.preset, req.out, list(req.extra)
     report = out / f"report-{part}"
+    cfgs: dict[Any, ExperimentConfig]  # by lambda, or by reward setting
     if part == "lambda":
         seeds = req.seeds or PRESETS[preset]["seeds"]
         cfgs = {lam: trial_config(preset, lam, "A", out, extra) for lam in LAMBDAS}
@@ -442,7 +445,7 @@ def _rewards_report(
         for k in ("arrivals", "collisions")
     }
     ours = {k: ", ".join(f"{s} {v[s]:.1f}" for s in SETTINGS) for k, v in mean.items()}
-    a, c = mean["arrivals"], mean["collisions"]
+    arrivals, collisions = mean["arrivals"], mean["collisions"]
     twins = [
         f"{x} and {y}"
         for i, x in enumerate(SETTINGS)
@@ -453,7 +456,7 @@ def _rewards_report(
         f"settings {twins[0]} played identical test episodes"
         if twins
         else None
-        if sum(a.values()) > 0
+        if sum(arrivals.values()) > 0
         else "no setting made an arrival in the tests"
     )
     thesis = [
@@ -462,7 +465,7 @@ def _rewards_report(
             "setting with the most arrivals",
             "A",
             ours["arrivals"],
-            strict_best(a) == "A",
+            strict_best(arrivals) == "A",
             why,
         ),
         claim(
@@ -470,7 +473,7 @@ def _rewards_report(
             "setting with the fewest arrivals and most collisions",
             "B",
             f"{ours['arrivals']}; collisions {ours['collisions']}",
-            strict_best(a, highest=False) == "B" and strict_best(c) == "B",
+            strict_best(arrivals, highest=False) == "B" and strict_best(collisions) == "B",
             why,
         ),
         claim(
@@ -478,7 +481,7 @@ def _rewards_report(
             "setting with the fewest collisions",
             "C",
             ours["collisions"],
-            strict_best(c, highest=False) == "C",
+            strict_best(collisions, highest=False) == "C",
             why,
         ),
     ]
@@ -489,6 +492,7 @@ def _explain_model(run: Path, setting: str, report: Path, steps: int = 120) -> N
     """Grad-CAM gallery of six robots' frames and a top-down snapshot after ``steps``."""
 
     cfg = load_run_config(run)
+    assert cfg.dqn is not None  # chapter 5's runs are DQN runs
     env = make_env(cfg, 20_000)
     agent = _agent(run, env)
     obs, _ = env.reset(seed=20_000)
