@@ -54,6 +54,10 @@ def test_the_occlusion_wrapper_covers_every_robots_camera():
     obs, *_ = env.step(env.sample_actions(np.random.default_rng(0)))
     assert (obs["image"][..., 8:24, 8:24] == GREY).all()
     assert not (obs["image"][..., :8, :] == GREY).all()
+    # a partial reset and a scene set by hand are covered too
+    assert (env.reset_envs(np.array([1]))["image"][..., 8:24, 8:24] == GREY).all()
+    xy = [[-3.0 + k, 0.0] for k in range(4)]
+    assert (env.place(0, xy, 0.0, [0, 1, 0, 1])["image"][..., 8:24, 8:24] == GREY).all()
 
 
 def test_the_occlusion_map_marks_what_the_output_depends_on():

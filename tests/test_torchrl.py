@@ -63,8 +63,14 @@ def run_both(name, params, steps, discrete_actions=False, num_envs=3, seed=1):
     """The same random actions through TorchRL's ``step_and_maybe_reset`` and through our
     own loop on a twin environment; yields ``(torchrl step, next td, our step's outputs,
     our active mask before and after)`` per step."""
-    env = make_torchrl(name, num_envs=num_envs, seed=seed, discrete_actions=discrete_actions,
-                       metrics=("reward", "length"), **params)  # fmt: skip
+    env = make_torchrl(
+        name,
+        num_envs=num_envs,
+        seed=seed,
+        discrete_actions=discrete_actions,
+        metrics=("reward", "length"),
+        **params,
+    )
     ours = make(name, num_envs=num_envs, seed=seed, **params)
     td = env.reset()
     obs = obs_map(np.copy, ours.reset()[0])
@@ -91,13 +97,13 @@ def equal_obs(a, b):
     return np.array_equal(a, b)
 
 
-@pytest.mark.parametrize(("name", "discrete_actions"),
-                         [("merge-v0", False), ("reach-v0", False), ("walljump-v0", True),
-                          ("roundtrip-v0", False)])  # fmt: skip
+@pytest.mark.parametrize(
+    ("name", "discrete_actions"),
+    [("merge-v0", False), ("reach-v0", False), ("walljump-v0", True), ("roundtrip-v0", False)],
+)
 def test_trajectories_are_our_loops_with_the_auto_reset_mapped_onto_reset(name, discrete_actions):
     episodes = 0
-    for step, nxt, obs, out, was_active, active in run_both(name, ENVS[name], 20,
-                                                            discrete_actions):  # fmt: skip
+    for step, nxt, obs, out, was_active, active in run_both(name, ENVS[name], 20, discrete_actions):
         new_obs, reward, term, trunc, info = out
         ended = info.get("_episode", np.zeros(len(reward), bool))
         # acted on our observation (agents gone: zeros), saw the finished episode's last
@@ -116,8 +122,11 @@ def test_trajectories_are_our_loops_with_the_auto_reset_mapped_onto_reset(name, 
         assert (step["next", "agents", "truncated"].numpy()[..., 0] >= trunc).all()
         for k in ("reward", "length"):
             got = step["next", "episode_metrics", k].numpy()
-            assert np.allclose(got[ended], info["episode_metrics"][k][ended]) if ended.any() \
-                else not got.any()  # fmt: skip
+            assert (
+                np.allclose(got[ended], info["episode_metrics"][k][ended])
+                if ended.any()
+                else not got.any()
+            )
         episodes += int(ended.sum())
     assert episodes > 0, "no episode ended: the test saw no auto-reset"
 
@@ -264,8 +273,14 @@ def test_benchmarl_trains_on_the_merge_task_with_the_safety_check(algorithm, tmp
     cfg.loggers, cfg.render, cfg.create_json, cfg.save_folder = ["csv"], False, False, tmp_path
     algo = (MappoConfig if algorithm == "mappo" else IppoConfig).get_from_yaml()
     task = SwarmTask.MERGE_SIMPLE_SAFETY.get_task({"params": {"max_steps": 20}})
-    exp = Experiment(task=task, algorithm_config=algo, model_config=MlpConfig.get_from_yaml(),
-                     critic_model_config=MlpConfig.get_from_yaml(), seed=0, config=cfg)  # fmt: skip
+    exp = Experiment(
+        task=task,
+        algorithm_config=algo,
+        model_config=MlpConfig.get_from_yaml(),
+        critic_model_config=MlpConfig.get_from_yaml(),
+        seed=0,
+        config=cfg,
+    )
     before = [p.detach().clone() for p in exp.policy.parameters()]
     exp.run()
     assert exp.total_frames == 2000 and exp.n_iters_performed == 2

@@ -47,20 +47,33 @@ MERGE_METRICS = ("arrivals", "collisions", "missed", "speed", "replaced")
 #: each task's default config; the merge tasks: thesis section 4.3.1 (TTC observation,
 #: Safety Check at 3 s), the round trip at a small camera image
 CONFIGS: dict[str, dict[str, Any]] = {
-    "MERGE_SIMPLE": {"env": "merge", "params": {"task": "simple", "obs": "ttc"},
-                     "metrics": MERGE_METRICS},
-    "MERGE_SIMPLE_SAFETY": {"env": "merge",
-                            "params": {"task": "simple", "obs": "ttc", "safety": 3.0},
-                            "metrics": MERGE_METRICS},
-    "MERGE_HARD": {"env": "merge", "params": {"task": "hard", "obs": "ttc"},
-                   "metrics": MERGE_METRICS},
-    "MERGE_HARD_SAFETY": {"env": "merge",
-                          "params": {"task": "hard", "obs": "ttc", "safety": 3.0},
-                          "metrics": MERGE_METRICS},
+    "MERGE_SIMPLE": {
+        "env": "merge",
+        "params": {"task": "simple", "obs": "ttc"},
+        "metrics": MERGE_METRICS,
+    },
+    "MERGE_SIMPLE_SAFETY": {
+        "env": "merge",
+        "params": {"task": "simple", "obs": "ttc", "safety": 3.0},
+        "metrics": MERGE_METRICS,
+    },
+    "MERGE_HARD": {
+        "env": "merge",
+        "params": {"task": "hard", "obs": "ttc"},
+        "metrics": MERGE_METRICS,
+    },
+    "MERGE_HARD_SAFETY": {
+        "env": "merge",
+        "params": {"task": "hard", "obs": "ttc", "safety": 3.0},
+        "metrics": MERGE_METRICS,
+    },
     "WALLJUMP": {"env": "walljump", "params": {}, "metrics": ("arrivals",)},
-    "ROUNDTRIP": {"env": "roundtrip", "params": {"image_size": 16},
-                  "metrics": ("arrivals", "collisions", "near_steps")},
-}  # fmt: skip
+    "ROUNDTRIP": {
+        "env": "roundtrip",
+        "params": {"image_size": 16},
+        "metrics": ("arrivals", "collisions", "near_steps"),
+    },
+}
 
 
 def _group_entry(env: EnvBase, key: str) -> Composite:
@@ -77,8 +90,11 @@ class SwarmTaskClass(TaskClass):
         metrics = (*PROTOCOL_METRICS, *cfg["metrics"])
         return lambda: TorchRLEnv(
             make(cfg["env"], num_envs=num_envs, seed=seed, **cfg["params"]),
-            GROUP, discrete_actions=True, metrics=metrics, device=device,
-        )  # fmt: skip
+            GROUP,
+            discrete_actions=True,
+            metrics=metrics,
+            device=device,
+        )
 
     def supports_continuous_actions(self) -> bool:
         return False
@@ -113,13 +129,18 @@ class SwarmTaskClass(TaskClass):
     def get_env_transforms(self, env: EnvBase) -> list[Transform]:
         """Every observation flattened to ``[N, features]`` (images cast, scaled to 0-1)."""
         spec = env.observation_spec[GROUP, "observation"]
-        leaves = {(GROUP, "observation", k): s for k, s in spec.items()} if isinstance(
-            spec, Composite) else {(GROUP, "observation"): spec}  # fmt: skip
+        leaves = (
+            {(GROUP, "observation", k): s for k, s in spec.items()}
+            if isinstance(spec, Composite)
+            else {(GROUP, "observation"): spec}
+        )
         transforms: list[Transform] = []
         for key, leaf in leaves.items():
             if leaf.dtype == torch.uint8:  # a camera image, 0-255
-                transforms += [DTypeCastTransform(torch.uint8, torch.float32, in_keys=[key]),
-                               ObservationNorm(loc=0.0, scale=1 / 255, in_keys=[key])]  # fmt: skip
+                transforms += [
+                    DTypeCastTransform(torch.uint8, torch.float32, in_keys=[key]),
+                    ObservationNorm(loc=0.0, scale=1 / 255, in_keys=[key]),
+                ]
             feature_dims = len(leaf.shape) - len(env.batch_size) - 1
             if feature_dims > 1:
                 transforms.append(FlattenObservation(-feature_dims, -1, in_keys=[key]))
@@ -162,7 +183,8 @@ class SwarmTask(Task):
         cfg.update(given)
         unknown = sorted(set(cfg) - {"env", "params", "metrics"})
         if unknown:
-            raise ValueError(f"{self.name} config: unknown keys {unknown}, allowed: "
-                             "'env', 'params', 'metrics'")  # fmt: skip
+            raise ValueError(
+                f"{self.name} config: unknown keys {unknown}, allowed: 'env', 'params', 'metrics'"
+            )
         cfg["metrics"] = tuple(cfg["metrics"])
         return self.associated_class()(name=self.name, config=cfg)

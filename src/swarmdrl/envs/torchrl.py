@@ -64,10 +64,11 @@ def box_spec(space: spaces.Box, lead: tuple[int, ...]) -> Bounded | Unbounded:
     return Bounded(low=low, high=high, shape=shape, dtype=dtype)
 
 
-def obs_spec(space: spaces.Box | spaces.Dict, lead: tuple[int, ...]) -> Any:
+def obs_spec(space: spaces.Space, lead: tuple[int, ...]) -> Any:
     """A ``Box`` (:func:`box_spec`) or a ``Dict`` of them (a ``Composite``)."""
     if isinstance(space, spaces.Dict):
         return Composite({k: obs_spec(s, lead) for k, s in space.spaces.items()}, shape=lead)
+    assert isinstance(space, spaces.Box), f"observation space: {space}, allowed: Box or Dict"
     return box_spec(space, lead)
 
 
@@ -132,11 +133,14 @@ class TorchRLEnv(EnvBase):
             ),
         }
         self.full_observation_spec = Composite(
-            {group: Composite(agents, shape=(E, N)),
-             "episode_metrics": Composite({k: Unbounded(shape=(E,)) for k in self.metrics},
-                                          shape=(E,))},
+            {
+                group: Composite(agents, shape=(E, N)),
+                "episode_metrics": Composite(
+                    {k: Unbounded(shape=(E,)) for k in self.metrics}, shape=(E,)
+                ),
+            },
             shape=(E,),
-        )  # fmt: skip
+        )
         self.full_action_spec = Composite(
             {group: Composite(action=action, shape=(E, N))}, shape=(E,)
         )
@@ -144,11 +148,14 @@ class TorchRLEnv(EnvBase):
             {group: Composite(reward=Unbounded(shape=(E, N, 1)), shape=(E, N))}, shape=(E,)
         )
         self.full_done_spec = Composite(
-            {group: Composite({k: flag.clone() for k in ("done", "terminated", "truncated")},
-                              shape=(E, N)),
-             **{k: env_flag.clone() for k in ("done", "terminated", "truncated")}},
+            {
+                group: Composite(
+                    {k: flag.clone() for k in ("done", "terminated", "truncated")}, shape=(E, N)
+                ),
+                **{k: env_flag.clone() for k in ("done", "terminated", "truncated")},
+            },
             shape=(E,),
-        )  # fmt: skip
+        )
         self._seed: int | None = None
         # our env's current observation (after its auto-reset), what _reset hands out; the
         # environments it already restarted that TorchRL has not reset yet; the agents
@@ -165,8 +172,10 @@ class TorchRLEnv(EnvBase):
     def _obs_td(self, obs: Any) -> Any:
         """Observations ``[E, N, ...]`` (array or dict of arrays) as tensors."""
         if isinstance(obs, dict):
-            return TensorDict({k: self._tensor(v) for k, v in obs.items()},
-                              batch_size=self.batch_size + (self.env.num_agents,))  # fmt: skip
+            return TensorDict(
+                {k: self._tensor(v) for k, v in obs.items()},
+                batch_size=self.batch_size + (self.env.num_agents,),
+            )
         return self._tensor(obs)
 
     def _branches(self, action: torch.Tensor) -> np.ndarray:
@@ -180,25 +189,39 @@ class TorchRLEnv(EnvBase):
             return np.ravel_multi_index(tuple(np.moveaxis(branches, -1, 0)), self._nvec)
         return branches
 
-    def _agents_td(self, obs: Any, mask: np.ndarray, executed: np.ndarray,
-                   replaced: np.ndarray) -> TensorDict:  # fmt: skip
+    def _agents_td(
+        self, obs: Any, mask: np.ndarray, executed: np.ndarray, replaced: np.ndarray
+    ) -> TensorDict:
         """The group's entries besides rewards and done flags."""
         return TensorDict(
-            {"observation": self._obs_td(obs), "mask": self._tensor(mask),
-             "info": {"executed_action": self._tensor(self._action(executed)),
-                      "action_replaced": self._tensor(replaced[..., None])}},
-            batch_size=self.batch_size + (self.env.num_agents,), device=self.device,
-        )  # fmt: skip
+            {
+                "observation": self._obs_td(obs),
+                "mask": self._tensor(mask),
+                "info": {
+                    "executed_action": self._tensor(self._action(executed)),
+                    "action_replaced": self._tensor(replaced[..., None]),
+                },
+            },
+            batch_size=self.batch_size + (self.env.num_agents,),
+            device=self.device,
+        )
 
     def _reset_td(self) -> TensorDictBase:
         """The current observations, as ``_reset`` returns them (done entries: False)."""
         E, N, B = self.env.num_envs, self.env.num_agents, len(self._nvec)
         active = self.env.active
-        agents = self._agents_td(zero_inactive(self._obs, active), active,
-                                 np.zeros((E, N, B), np.int64), np.zeros((E, N), bool))  # fmt: skip
+        agents = self._agents_td(
+            zero_inactive(self._obs, active),
+            active,
+            np.zeros((E, N, B), np.int64),
+            np.zeros((E, N), bool),
+        )
         metrics = {k: torch.zeros(E, device=self.device) for k in self.metrics}
-        return TensorDict({self.group: agents, "episode_metrics": metrics},
-                          batch_size=self.batch_size, device=self.device)  # fmt: skip
+        return TensorDict(
+            {self.group: agents, "episode_metrics": metrics},
+            batch_size=self.batch_size,
+            device=self.device,
+        )
 
     def protocol_policy(
         self, policy: Callable[[TensorDictBase], TensorDictBase], transform: Any = None
@@ -211,9 +234,13 @@ class TorchRLEnv(EnvBase):
 
         def act(obs: Any) -> np.ndarray:
             active = self.env.active
-            agents = TensorDict({"observation": self._obs_td(zero_inactive(obs, active)),
-                                 "mask": self._tensor(active)},
-                                batch_size=self.batch_size + (self.env.num_agents,))  # fmt: skip
+            agents = TensorDict(
+                {
+                    "observation": self._obs_td(zero_inactive(obs, active)),
+                    "mask": self._tensor(active),
+                },
+                batch_size=self.batch_size + (self.env.num_agents,),
+            )
             td = TensorDict({self.group: agents}, batch_size=self.batch_size, device=self.device)
             if transform is not None:
                 td = transform(td)
@@ -253,8 +280,9 @@ class TorchRLEnv(EnvBase):
         ended = info.get("_episode", np.zeros(E, bool))
         last = obs
         if ended.any():  # the finished episodes' last observations, not the next ones'
-            last = obs_map(lambda o, f: np.where(_rows(ended, o.ndim), f, o), obs,
-                           info["final_obs"])  # fmt: skip
+            last = obs_map(
+                lambda o, f: np.where(_rows(ended, o.ndim), f, o), obs, info["final_obs"]
+            )
         last = zero_inactive(last, was_active)  # an agent that leaves now keeps its last
         self._obs = obs
         self._pending |= ended
@@ -267,27 +295,37 @@ class TorchRLEnv(EnvBase):
         executed = np.asarray(info.get("executed_action", chosen), np.int64)
         replaced = np.asarray(info.get("action_replaced", np.zeros((E, N), bool)))
         agents = self._agents_td(last, mask, executed, replaced)
-        agents.update({"reward": self._tensor(reward[..., None]),
-                       "done": self._tensor(done[..., None]),
-                       "terminated": self._tensor((done & ~trunc)[..., None]),
-                       "truncated": self._tensor(trunc[..., None])})  # fmt: skip
+        agents.update(
+            {
+                "reward": self._tensor(reward[..., None]),
+                "done": self._tensor(done[..., None]),
+                "terminated": self._tensor((done & ~trunc)[..., None]),
+                "truncated": self._tensor(trunc[..., None]),
+            }
+        )
         values = info.get(METRICS) if ended.any() else None
         missing = [] if values is None else sorted(set(self.metrics) - set(values))
-        if missing:
-            raise ValueError(f"metrics: {self.env.env_id} reports no {missing}, allowed: "
-                             f"{sorted(values)}")  # fmt: skip
+        if missing and values is not None:
+            raise ValueError(
+                f"metrics: {self.env.env_id} reports no {missing}, allowed: {sorted(values)}"
+            )
         metrics = {
             k: self._tensor(np.where(ended, values[k], 0).astype(np.float32))
-            if values is not None else torch.zeros(E, device=self.device)
+            if values is not None
+            else torch.zeros(E, device=self.device)
             for k in self.metrics
-        }  # fmt: skip
+        }
         return TensorDict(
-            {self.group: agents, "episode_metrics": metrics,
-             "done": self._tensor(ended[:, None]),
-             "terminated": self._tensor((ended & ~env_trunc)[:, None]),
-             "truncated": self._tensor(env_trunc[:, None])},
-            batch_size=self.batch_size, device=self.device,
-        )  # fmt: skip
+            {
+                self.group: agents,
+                "episode_metrics": metrics,
+                "done": self._tensor(ended[:, None]),
+                "terminated": self._tensor((ended & ~env_trunc)[:, None]),
+                "truncated": self._tensor(env_trunc[:, None]),
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
 
     def _set_seed(self, seed: int | None) -> None:
         """The next full reset starts every environment from ``seed`` (our env's seed)."""

@@ -37,22 +37,20 @@ def occlude(images: np.ndarray, place: str, side: int) -> np.ndarray:
 
 class Occluded(BatchedWrapper):
     """Every robot's camera (both stacked frames) covered by a grey square at ``place``
-    whose side is ``fraction`` of the image side (thesis: 64 of 128 px, 0.5)."""
-
-    # The square's place. It shadows BatchedEnv.place() (a scene by hand), so mypy is
-    # right: Occluded(env).place(...) raises TypeError. Kept: renaming changes behaviour.
-    place: str  # type: ignore[assignment]
+    whose side is ``fraction`` of the image side (thesis: 64 of 128 px, 0.5); every
+    observation it returns is covered (``reset``, ``step`` and its ``final_obs``,
+    ``reset_envs``, ``place``)."""
 
     def __init__(self, env: BatchedEnv, place: str, fraction: float = 0.5):
         super().__init__(env)
         space = env.observation_space
         assert isinstance(space, spaces.Dict)  # a camera: a Dict observation with an "image"
         size = shape_of(space["image"])[-1]
-        self.place, self.side = place, max(1, round(fraction * size))
+        self.where, self.side = place, max(1, round(fraction * size))
         square(place, size, self.side)  # validates
 
     def _cover(self, obs: dict[str, Any]) -> dict[str, Any]:
-        return {**obs, "image": occlude(obs["image"].copy(), self.place, self.side)}
+        return {**obs, "image": occlude(obs["image"].copy(), self.where, self.side)}
 
     def reset(self, seed: int | None = None):
         obs, info = self.env.reset(seed=seed)
@@ -63,6 +61,12 @@ class Occluded(BatchedWrapper):
         if "final_obs" in info:
             info["final_obs"] = self._cover(info["final_obs"])
         return self._cover(obs), rew, term, trunc, info
+
+    def reset_envs(self, env_ids: np.ndarray, **params: Any) -> dict[str, Any]:
+        return self._cover(self.env.reset_envs(env_ids, **params))
+
+    def place(self, env: int, *scene: Any, **kwargs: Any) -> dict[str, Any]:
+        return self._cover(self.env.place(env, *scene, **kwargs))
 
 
 @torch.no_grad()
