@@ -43,12 +43,12 @@ from benchmarl.algorithms import IppoConfig, MappoConfig
 from benchmarl.experiment import Experiment, ExperimentConfig
 from benchmarl.experiment.callback import Callback
 from benchmarl.models import MlpConfig
+from swarmdrl.experiments.chapter4 import LABELS, TASK_STEPS, method_config
 from torchrl.envs import Compose
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from swarmdrl.envs.benchmarl import SwarmTask
 from swarmdrl.envs.torchrl import TorchRLEnv
-from swarmdrl.experiments.chapter4 import LABELS, TASK_STEPS, method_config
 from swarmdrl.experiments.evaluate import evaluate, evaluate_run
 from swarmdrl.experiments.train import make_env, train, with_seed
 from swarmdrl.io import write_csv, write_text
@@ -62,17 +62,23 @@ EVAL_SEED = 10_000  # evaluate_run's default offset: unseen episodes
 
 
 def ours_config(method: str, seed: int, budget: int, out: Path):
-    return with_seed(method_config("simple", "full", method, out / "ours",
-                                   [f"run.total_agent_steps={budget}"]), seed)  # fmt: skip
+    return with_seed(
+        method_config("simple", "full", method, out / "ours", [f"run.total_agent_steps={budget}"]),
+        seed,
+    )
 
 
 def run_ours(method: str, seed: int, budget: int, out: Path, episodes: int) -> dict[str, Any]:
     summary = train(ours_config(method, seed, budget, out), resume=True, progress=False)
-    res = evaluate_run(Path(summary["run_dir"]), episodes, "final",
-                       num_envs=min(episodes, 10), reuse=True)  # fmt: skip
-    return {"agent_steps": summary["agent_steps"], "frames": "",
-            "wall_s": summary["wall_time_s"],
-            **{k: res["metrics"][k]["mean"] for k in METRICS}}  # fmt: skip
+    res = evaluate_run(
+        Path(summary["run_dir"]), episodes, "final", num_envs=min(episodes, 10), reuse=True
+    )
+    return {
+        "agent_steps": summary["agent_steps"],
+        "frames": "",
+        "wall_s": summary["wall_time_s"],
+        **{k: res["metrics"][k]["mean"] for k in METRICS},
+    }
 
 
 def benchmarl_configs(hyper: str, budget: int, folder: Path):
@@ -119,17 +125,24 @@ class Budget(Callback):
             raise BudgetReached
 
 
-def run_benchmarl(algorithm: str, setting: str, seed: int, budget: int, out: Path,
-                  episodes: int, hyper: str) -> dict[str, Any]:  # fmt: skip
+def run_benchmarl(
+    algorithm: str, setting: str, seed: int, budget: int, out: Path, episodes: int, hyper: str
+) -> dict[str, Any]:
     cfg = ours_config(setting, seed, budget, out)  # the same environment as ours
     task = SwarmTask[SETTINGS[setting]].get_task({"params": dict(cfg.env.params)})
     folder = out / "benchmarl" / f"{algorithm}-{setting}-{hyper}" / f"seed_{seed}"
     folder.mkdir(parents=True, exist_ok=True)
     exp_cfg, algos, model = benchmarl_configs(hyper, budget, folder)
     budget_cb = Budget(budget)
-    exp = Experiment(task=task, algorithm_config=algos[algorithm], model_config=model,
-                     critic_model_config=model, seed=seed, config=exp_cfg,
-                     callbacks=[budget_cb])  # fmt: skip
+    exp = Experiment(
+        task=task,
+        algorithm_config=algos[algorithm],
+        model_config=model,
+        critic_model_config=model,
+        seed=seed,
+        config=exp_cfg,
+        callbacks=[budget_cb],
+    )
     t0 = time.perf_counter()
     with contextlib.suppress(BudgetReached):  # the usual end of a run
         exp.run()
@@ -142,20 +155,29 @@ def run_benchmarl(algorithm: str, setting: str, seed: int, budget: int, out: Pat
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         rows = evaluate(act, env, episodes, cfg.run.seed + EVAL_SEED)
     env.close()
-    return {"agent_steps": budget_cb.agent_steps, "frames": exp.total_frames, "wall_s": wall,
-            **{k: float(np.mean([r[k] for r in rows])) for k in METRICS}}  # fmt: skip
+    return {
+        "agent_steps": budget_cb.agent_steps,
+        "frames": exp.total_frames,
+        "wall_s": wall,
+        **{k: float(np.mean([r[k] for r in rows])) for k in METRICS},
+    }
 
 
 def table(rows: list[dict[str, Any]], budget: int, seeds: int, episodes: int, hyper: str) -> str:
-    lines = [f"Merge simple task, {budget:,} active agent-steps per run, {seeds} seed(s), "
-             f"{episodes} greedy evaluation episodes per run (seeds + {EVAL_SEED}); mean ± "
-             f"std over seeds. BenchMARL hyper-parameters: {hyper}.", "",
-             "| method | arrivals | collisions | speed m/s | missed | replaced | "
-             "agent-steps | wall s |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = [
+        f"Merge simple task, {budget:,} active agent-steps per run, {seeds} seed(s), "
+        f"{episodes} greedy evaluation episodes per run (seeds + {EVAL_SEED}); mean ± "
+        f"std over seeds. BenchMARL hyper-parameters: {hyper}.",
+        "",
+        "| method | arrivals | collisions | speed m/s | missed | replaced | agent-steps | wall s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for method in dict.fromkeys(r["method"] for r in rows):
         runs = [r for r in rows if r["method"] == method]
-        cells = [f"{np.mean([r[k] for r in runs]):.2f} ± {np.std([r[k] for r in runs]):.2f}"
-                 for k in METRICS]  # fmt: skip
+        cells = [
+            f"{np.mean([r[k] for r in runs]):.2f} ± {np.std([r[k] for r in runs]):.2f}"
+            for k in METRICS
+        ]
         steps = np.mean([r["agent_steps"] for r in runs])
         wall = np.mean([r["wall_s"] for r in runs])
         lines.append(f"| {method} | " + " | ".join(cells) + f" | {steps:,.0f} | {wall:,.0f} |")
@@ -165,8 +187,12 @@ def table(rows: list[dict[str, Any]], budget: int, seeds: int, episodes: int, hy
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=3)
-    ap.add_argument("--budget", type=int, default=TASK_STEPS["simple"],
-                    help="active agent-steps per run (thesis: 3e5)")  # fmt: skip
+    ap.add_argument(
+        "--budget",
+        type=int,
+        default=TASK_STEPS["simple"],
+        help="active agent-steps per run (thesis: 3e5)",
+    )
     ap.add_argument("--episodes", type=int, default=50, help="evaluation episodes per run")
     ap.add_argument("--hyper", choices=("ours", "benchmarl"), default="ours")
     ap.add_argument("--out", type=Path, default=Path("runs/torchrl-compare"))
@@ -182,10 +208,12 @@ def main() -> None:
             print(rows[-1], flush=True)
         for setting in SETTINGS:
             for algo in ALGORITHMS:
-                row = run_benchmarl(algo, setting, seed, args.budget, out, args.episodes,
-                                    args.hyper)  # fmt: skip
-                rows.append({"method": f"BenchMARL {algo.upper()}, {LABELS[setting]}",
-                             "seed": seed, **row})  # fmt: skip
+                row = run_benchmarl(
+                    algo, setting, seed, args.budget, out, args.episodes, args.hyper
+                )
+                rows.append(
+                    {"method": f"BenchMARL {algo.upper()}, {LABELS[setting]}", "seed": seed, **row}
+                )
                 print(rows[-1], flush=True)
     args.results.mkdir(parents=True, exist_ok=True)
     write_csv(args.results / "compare.csv", rows, list(rows[0]))

@@ -89,9 +89,12 @@ def bench_pettingzoo_wrapper(num_envs: int, steps: int, seed: int = 0) -> tuple[
     episode when the first AV leaves)."""
     from torchrl.envs import PettingZooWrapper
 
-    envs = [PettingZooWrapper(env, use_mask=True, categorical_actions=True, seed=seed,
-                              done_on_any=False)
-            for env in pettingzoo_envs(num_envs, seed)]  # fmt: skip
+    envs = [
+        PettingZooWrapper(
+            env, use_mask=True, categorical_actions=True, seed=seed, done_on_any=False
+        )
+        for env in pettingzoo_envs(num_envs, seed)
+    ]
     torch.manual_seed(seed)
     pool = [envs[0].action_spec.rand() for _ in range(64)]
     tds = [env.reset() for env in envs]
@@ -116,22 +119,35 @@ def main() -> None:
     torch.set_num_threads(1)
     E, steps = args.envs, args.steps
     ours = bench_env("merge", E, steps, **PARAMS)
-    results = {"ours (batched loop)": (ours["seconds"], ours["active_agent_steps_per_s"]
-                                       * ours["seconds"])}  # fmt: skip
-    for label, fn in (("TorchRL (native)", bench_torchrl),
-                      ("PettingZoo adapter", bench_pettingzoo),
-                      ("TorchRL PettingZooWrapper", bench_pettingzoo_wrapper)):  # fmt: skip
+    results = {
+        "ours (batched loop)": (ours["seconds"], ours["active_agent_steps_per_s"] * ours["seconds"])
+    }
+    for label, fn in (
+        ("TorchRL (native)", bench_torchrl),
+        ("PettingZoo adapter", bench_pettingzoo),
+        ("TorchRL PettingZooWrapper", bench_pettingzoo_wrapper),
+    ):
         results[label] = fn(E, steps)
-    rows = [{"path": label, "num_envs": E, "steps": steps, "seconds": dt,
-             "env_steps_per_s": E * steps / dt, "agent_steps_per_s": active / dt}
-            for label, (dt, active) in results.items()]  # fmt: skip
+    rows = [
+        {
+            "path": label,
+            "num_envs": E,
+            "steps": steps,
+            "seconds": dt,
+            "env_steps_per_s": E * steps / dt,
+            "agent_steps_per_s": active / dt,
+        }
+        for label, (dt, active) in results.items()
+    ]
     (HERE / "throughput.json").write_text(json.dumps(rows, indent=1) + "\n")
     base = rows[0]["env_steps_per_s"]
     print("| path | env-steps/s | agent-steps/s | vs ours |")
     print("|---|---|---|---|")
     for r in rows:
-        print(f"| {r['path']} | {r['env_steps_per_s']:,.0f} | {r['agent_steps_per_s']:,.0f} | "
-              f"{r['env_steps_per_s'] / base:.2f}x |")  # fmt: skip
+        print(
+            f"| {r['path']} | {r['env_steps_per_s']:,.0f} | {r['agent_steps_per_s']:,.0f} | "
+            f"{r['env_steps_per_s'] / base:.2f}x |"
+        )
 
 
 if __name__ == "__main__":
