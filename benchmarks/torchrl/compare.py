@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import csv
 import time
 from pathlib import Path
 from typing import Any
@@ -163,9 +164,10 @@ def run_benchmarl(
     }
 
 
-def table(rows: list[dict[str, Any]], budget: int, seeds: int, episodes: int, hyper: str) -> str:
+def table(rows: list[dict[str, Any]], budget: int, episodes: int, hyper: str) -> str:
+    seeds = sorted({int(r["seed"]) for r in rows})
     lines = [
-        f"Merge simple task, {budget:,} active agent-steps per run, {seeds} seed(s), "
+        f"Merge simple task, {budget:,} active agent-steps per run, seeds {seeds}, "
         f"{episodes} greedy evaluation episodes per run (seeds + {EVAL_SEED}); mean ± "
         f"std over seeds. BenchMARL hyper-parameters: {hyper}.",
         "",
@@ -188,6 +190,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="run seeds FIRST .. FIRST+SEEDS-1; compare.csv keeps the other seeds' rows "
+        "(a study in parts)",
+    )
+    ap.add_argument(
         "--budget",
         type=int,
         default=TASK_STEPS["simple"],
@@ -200,24 +209,35 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(1)
     out = args.out.resolve()
-    rows = []
-    for seed in range(args.seeds):
+    csv_path = args.results / "compare.csv"
+    mine = range(args.first_seed, args.first_seed + args.seeds)
+    kept = [] if not csv_path.exists() else list(csv.DictReader(csv_path.open()))
+    rows: list[dict[str, Any]] = [
+        {k: v if k == "method" else float(v) for k, v in r.items()}
+        for r in kept
+        if int(float(r["seed"])) not in mine
+    ]
+
+    def add(method: str, seed: int, row: dict[str, Any]) -> None:
+        rows.append({"method": method, "seed": seed, **row})
+        print(rows[-1], flush=True)
+        args.results.mkdir(parents=True, exist_ok=True)
+        write_csv(csv_path, rows, list(rows[0]))  # after every run: a part survives a stop
+
+    for seed in mine:
         for method in OURS:
-            row = run_ours(method, seed, args.budget, out, args.episodes)
-            rows.append({"method": f"ours: PPO, {LABELS[method]}", "seed": seed, **row})
-            print(rows[-1], flush=True)
+            add(
+                f"ours: PPO, {LABELS[method]}",
+                seed,
+                run_ours(method, seed, args.budget, out, args.episodes),
+            )
         for setting in SETTINGS:
             for algo in ALGORITHMS:
                 row = run_benchmarl(
                     algo, setting, seed, args.budget, out, args.episodes, args.hyper
                 )
-                rows.append(
-                    {"method": f"BenchMARL {algo.upper()}, {LABELS[setting]}", "seed": seed, **row}
-                )
-                print(rows[-1], flush=True)
-    args.results.mkdir(parents=True, exist_ok=True)
-    write_csv(args.results / "compare.csv", rows, list(rows[0]))
-    md = table(rows, args.budget, args.seeds, args.episodes, args.hyper)
+                add(f"BenchMARL {algo.upper()}, {LABELS[setting]}", seed, row)
+    md = table(rows, args.budget, args.episodes, args.hyper)
     write_text(args.results / "compare.md", md)
     print(md)
 
