@@ -44,15 +44,16 @@ from benchmarl.algorithms import IppoConfig, MappoConfig
 from benchmarl.experiment import Experiment, ExperimentConfig
 from benchmarl.experiment.callback import Callback
 from benchmarl.models import MlpConfig
-from swarmdrl.experiments.chapter4 import LABELS, TASK_STEPS, method_config
 from torchrl.envs import Compose
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from swarmdrl.envs.benchmarl import SwarmTask
 from swarmdrl.envs.torchrl import TorchRLEnv
 from swarmdrl.experiments.evaluate import evaluate, evaluate_run
-from swarmdrl.experiments.train import make_env, train, with_seed
+from swarmdrl.experiments.rundir import make_env, with_seed
+from swarmdrl.experiments.train import train
 from swarmdrl.io import write_csv, write_text
+from swarmdrl.thesis.chapter4 import LABELS, TASK_STEPS, method_config
 
 HERE = Path(__file__).parent
 METRICS = ("arrivals", "collisions", "speed", "missed", "replaced")
