@@ -6,6 +6,7 @@ from pathlib import Path
 
 from swarmdrl.cli import main
 from swarmdrl.thesis import results
+from swarmdrl.thesis.registry import reproduce
 
 ROOT = Path(__file__).resolve().parents[1] / "results"
 
@@ -26,3 +27,24 @@ def test_check_names_a_file_that_differs(tmp_path, capsys):
     assert results.check(root, (study,)) == [str(table.relative_to(root))]
     assert main(["results", "--root", str(tmp_path / "missing")]) == 2
     assert "--root:" in capsys.readouterr().err
+
+
+def test_the_shaped_reward_study_rebuilds_byte_for_byte(tmp_path):
+    """``results/chapter5-shaped`` (ours: the same trials under the shaped reward) is not
+    on the page; its lambda report still is what today's code writes."""
+    study = results.Study(
+        "roundtrip",
+        "lambda",
+        "chapter5-shaped",
+        "long32",
+        2,
+        ('env.params.reward_mode="shaped"', "env.params.progress_reward=5.0"),
+    )
+    copy = tmp_path / "chapter5-shaped"
+    shutil.copytree(ROOT / study.folder, copy)
+    reproduce(study.key, study.part, results.request_for(study, tmp_path))
+    report = ROOT / study.folder / "report-lambda"
+    assert [p.name for p in report.iterdir() if p.is_file()]
+    for path in report.iterdir():
+        if path.is_file():
+            assert (copy / "report-lambda" / path.name).read_bytes() == path.read_bytes(), path

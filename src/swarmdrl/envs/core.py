@@ -30,10 +30,12 @@ Conventions (a trainer relies on them; :func:`check_batched_env` enforces them):
   Trainers log these, not their own sums, so wrappers control what is reported. (Not
   ``info["episode"]``: Gymnasium's and Stable-Baselines3's episode statistics use that
   key for their own ``{"r", "l", "t"}``.)
-* **Executed actions.** An environment (or a wrapper such as a safety layer) that
-  replaces some actions puts the actions it really executed in
+* **Executed actions.** An environment that replaces some actions (a safety layer: the
+  merge's Safety Check runs inside ``MergeEnv.step``, between the policy and the
+  simulator; a wrapper may do the same) puts the actions it really executed in
   ``info["executed_action"]`` (``[E, N, B]``) and a bool ``[E, N]`` mask of replaced ones in
-  ``info["action_replaced"]``; trainers learn from the executed actions.
+  ``info["action_replaced"]``; a trainer learns from the executed actions (thesis
+  Algorithm 4) or, where told to, from the proposed ones (``ppo.learn_from``).
 """
 
 from __future__ import annotations

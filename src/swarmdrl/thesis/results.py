@@ -49,22 +49,26 @@ FROM_CHECKPOINTS = {
 }
 
 
+def request_for(study: Study, root: Path) -> Request:
+    """The ``--report-only`` request that reports ``study`` from ``root/study.folder``."""
+    return Request(
+        study.preset,
+        root / study.folder,
+        seeds=study.seeds,
+        workers=1,
+        extra=study.extra,
+        progress=False,
+        report_only=True,
+    )
+
+
 def build(root: Path = ROOT, studies: tuple[Study, ...] = STUDIES) -> Path:
     """Report every study under ``root`` and write ``root/thesis.md`` and
     ``root/thesis.html``; returns the Markdown's path."""
     root = Path(root)
-    outcomes: dict[tuple[str, str], Outcome] = {}
-    for st in studies:
-        request = Request(
-            st.preset,
-            root / st.folder,
-            seeds=st.seeds,
-            workers=1,
-            extra=st.extra,
-            progress=False,
-            report_only=True,
-        )
-        outcomes[st.key, st.part] = reproduce(st.key, st.part, request)
+    outcomes = {
+        (st.key, st.part): reproduce(st.key, st.part, request_for(st, root)) for st in studies
+    }
     md = page(outcomes, studies, root)
     write_text(root / "thesis.md", md)
     write_text(root / "thesis.html", to_html(md, root))
