@@ -207,6 +207,11 @@ def main() -> None:
     ap.add_argument("--hyper", choices=("ours", "benchmarl"), default="ours")
     ap.add_argument("--out", type=Path, default=Path("runs/torchrl-compare"))
     ap.add_argument("--results", type=Path, default=HERE)
+    ap.add_argument(
+        "--table-only",
+        action="store_true",
+        help="train nothing: write compare.md from the rows of compare.csv",
+    )
     args = ap.parse_args()
     torch.set_num_threads(1)
     out = args.out.resolve()
@@ -214,9 +219,9 @@ def main() -> None:
     mine = range(args.first_seed, args.first_seed + args.seeds)
     kept = [] if not csv_path.exists() else list(csv.DictReader(csv_path.open()))
     rows: list[dict[str, Any]] = [
-        {k: v if k == "method" else float(v) for k, v in r.items()}
+        {k: v if k == "method" or v == "" else float(v) for k, v in r.items()}
         for r in kept
-        if int(float(r["seed"])) not in mine
+        if args.table_only or int(float(r["seed"])) not in mine
     ]
 
     def add(method: str, seed: int, row: dict[str, Any]) -> None:
@@ -225,7 +230,7 @@ def main() -> None:
         args.results.mkdir(parents=True, exist_ok=True)
         write_csv(csv_path, rows, list(rows[0]))  # after every run: a part survives a stop
 
-    for seed in mine:
+    for seed in [] if args.table_only else mine:
         for method in OURS:
             add(
                 f"ours: PPO, {LABELS[method]}",
