@@ -91,6 +91,11 @@ def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path
     updates_per_env_step = long.dqn.gradient_steps / (long.dqn.train_every * E)
     assert updates_per_env_step == 1 / PRESETS["long"]["train_every"]
     assert long.run.total_agent_steps == PRESETS["long"]["episodes"] * 3000 * 36
+    # thesis32: the thesis' 100 episodes with the probes' readings, which --set still overrides
+    t32 = trial_config("thesis32", 1.0, "A", tmp_path, ["dqn.double=false"])
+    assert t32.run.total_agent_steps == 100 * 3000 * 36
+    assert (t32.dqn.buffer_size, t32.dqn.double, t32.env.num_envs) == (108_000, False, 4)
+    assert trial_config("thesis32", 1.0, "A", tmp_path, []).dqn.double
 
 
 def test_snapshots_are_named_after_the_episodes_finished_in_every_environment(tmp_path):
