@@ -162,6 +162,11 @@ def test_stacl_votes_choose_the_next_lesson():
         _, _, _, _, info = wrapper.step(np.array([[[0, 1]] * 2] * 2))
     assert info["_episode"].all() and (wrapper.progress.lesson == 1).all()
     np.testing.assert_array_equal(env.level, [1.0, 1.0])
+    # the episode's share of votes for the target lesson (2): none here
+    np.testing.assert_array_equal(info["episode_metrics"]["vote_target"], [0.0, 0.0])
+    for _ in range(3):  # environment 0: one agent votes for the target, one for lesson 1
+        _, _, _, _, info = wrapper.step(np.array([[[0, 2], [0, 1]], [[0, 2], [0, 2]]]))
+    np.testing.assert_allclose(info["episode_metrics"]["vote_target"], [0.5, 1.0])
 
 
 def test_the_wrapper_works_with_the_pettingzoo_adapter():

@@ -26,7 +26,9 @@ and agent-step counts, so nothing here is specific to an environment. Four teach
 :class:`CurriculumWrapper` applies a teacher to any batched environment that can reset
 chosen environments with given parameters (``reset_envs``), so any trainer, ours or one
 on the PettingZoo form, trains under a curriculum unchanged. Episode metrics gain
-``lesson`` and ``lesson_bonus`` (``r_s``); the reported ``reward`` never includes ``r_s``.
+``lesson`` and ``lesson_bonus`` (``r_s``), and with STACL ``vote_target``, the episode's
+share of the swarm's votes for the target lesson; the reported ``reward`` never includes
+``r_s``.
 """
 
 from __future__ import annotations
@@ -279,6 +281,9 @@ class CurriculumWrapper(BatchedWrapper):
             episode["lesson"] = pr.lesson.copy()
             episode["lesson_bonus"] = np.zeros(self.num_envs, np.float32)
             episode["lesson_bonus"][ids] = bonus
+            if self.teacher.vote_branch:  # how much the swarm asked for the target lesson
+                share = pr.votes[:, self.teacher.target] / np.maximum(pr.votes.sum(1), 1)
+                episode["vote_target"] = share.astype(np.float32)
             info = {**info, METRICS: episode}
             obs = obs_map(np.copy, obs)
             _put(obs, ids, self._start(ids, self.teacher.choose(pr.votes[ids], pr.agent_steps)))
