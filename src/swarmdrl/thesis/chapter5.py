@@ -91,22 +91,6 @@ PRESETS: dict[str, dict[str, Any]] = {
         "test_episodes": 8,
         "occlusion_episodes": 8,
     },
-    # the thesis' schedule (100 episodes of 3000 steps) at 32 px on a CPU, with the
-    # readings the probes chose (benchmarks/chapter5/probes/readings): the replay of 3000
-    # read as time steps (x 36 robots: 108,000 transitions) and double DQN targets (ours:
-    # the thesis does not say it uses them); ~2.5 h a trial on one core
-    "thesis32": {
-        "image_size": 32,
-        "max_steps": 3000,
-        "episodes": 100,
-        "train_every": 1,
-        "envs": 4,
-        "precision": "bfloat16",
-        "seeds": 2,
-        "test_episodes": 8,
-        "occlusion_episodes": 8,
-        "overrides": ["dqn.buffer_size=108000", "dqn.double=true"],
-    },
     # the thesis schedule (100 episodes of 3000 steps at 128 px, 5 trials): a GPU's job
     "thesis": {
         "image_size": 128,
@@ -117,6 +101,15 @@ PRESETS: dict[str, dict[str, Any]] = {
         "test_episodes": 50,
         "occlusion_episodes": 30,
     },
+}
+# the thesis' schedule (100 episodes of 3000 steps) at 32 px on a CPU: long32 with the
+# readings the probes chose (benchmarks/chapter5/probes/readings): the replay of 3000
+# read as time steps (x 36 robots: 108,000 transitions) and double DQN targets (ours:
+# the thesis does not say it uses them); ~2.5 h a trial on one core
+PRESETS["thesis32"] = {
+    **PRESETS["long32"],
+    "episodes": 100,
+    "overrides": ["dqn.buffer_size=108000", "dqn.double=true"],
 }
 THESIS_MAX_ARRIVALS = {1.0: 74, 0.5: 81, 0.1: 69}  # Fig. 5.6, mean of 5 trials
 THESIS_REWARDS = {
