@@ -96,11 +96,9 @@ class EnvConfig:
         :func:`~swarmdrl.envs.make` takes and what a chapter reads its facts from."""
         if self.name.startswith("gym:"):
             raise ConfigError(f"env.name: {self.name!r} has no typed Params (a gym: id)")
-        source, typed = getattr(self, "_typed", (None, None))
-        if source != self.params:
+        if getattr(self, "_typed", (None,))[0] != self.params:
             self.validate("env")
-            source, typed = self._typed
-        return typed
+        return self._typed[1]
 
     def typed_params(self, overrides: dict | None = None, where: str = "env.params") -> Any:
         """The environment's ``Params`` dataclass built from ``params`` (and ``overrides``,
