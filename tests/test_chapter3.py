@@ -7,7 +7,7 @@ import numpy as np
 
 from swarmdrl.experiments.report import read_episodes
 from swarmdrl.thesis.base import Request
-from swarmdrl.thesis.chapter3 import METHODS
+from swarmdrl.thesis.chapter3 import METHODS, method_config
 from swarmdrl.thesis.registry import reproduce
 
 TINY = [
@@ -123,3 +123,14 @@ def test_frozen_solves_scores_only_the_seeds_that_solve_in_training(tmp_path):
     frozen = frozen_solves(runs, fin, wall, needed=12, episodes=4, workers=1)
     assert frozen["stacl"] == [0.75, None]
     assert all(frozen[m] == [None, None] for m in METHODS if m != "stacl")
+
+
+def test_the_thesis_preset_is_the_full_study_with_table_3_1s_minibatch_and_ml_agents_schedules(
+    tmp_path,
+):
+    full, thesis = (method_config(p, "stacl", tmp_path, []) for p in ("full", "thesis"))
+    assert full.ppo.minibatch_size == 2048 and not full.ppo.anneal_lr and full.ppo.clip_end is None
+    assert (thesis.ppo.minibatch_size, thesis.ppo.clip, thesis.ppo.clip_end) == (256, 0.2, 0.1)
+    assert thesis.ppo.anneal_lr and thesis.ppo.anneal_ent
+    assert thesis.run.total_agent_steps == full.run.total_agent_steps == 10_000_000
+    assert thesis.run.name == "ch3-thesis-stacl"  # its own folders beside the full study's

@@ -165,9 +165,11 @@ def test_same_seed_same_training_and_state_dict_resumes_exactly():
     assert not torch.equal(different.policy.actor_head.weight, a.policy.actor_head.weight)
 
 
-def test_ml_agents_schedule_decays_lr_and_entropy_coefficient_linearly_to_zero():
+def test_ml_agents_schedule_decays_lr_and_entropy_to_zero_and_the_clip_to_its_end():
     env = make("reach", num_envs=4, seed=0)
-    cfg = PPOConfig(num_steps=16, lr=1e-3, ent_coef=0.01, anneal_lr=True, anneal_ent=True)
+    cfg = PPOConfig(
+        num_steps=16, lr=1e-3, ent_coef=0.01, anneal_lr=True, anneal_ent=True, clip_end=0.1
+    )
     total = 4 * 16 * env.num_agents * 4  # about four updates (agents that arrive leave)
     ppo = PPO(env, cfg, seed=0, total_agent_steps=total)
     seen = []
@@ -176,10 +178,11 @@ def test_ml_agents_schedule_decays_lr_and_entropy_coefficient_linearly_to_zero()
         left = max(0, 1 - ppo.agent_steps / total)  # each update: the budget after its rollout
         assert stats["lr"] == pytest.approx(1e-3 * left)
         assert stats["ent_coef"] == pytest.approx(0.01 * left)
+        assert stats["clip"] == pytest.approx(0.1 + 0.1 * left)  # 0.2 -> 0.1, as ML-Agents'
         seen.append(stats["ent_coef"])
     assert seen == sorted(seen, reverse=True) and seen[-1] == pytest.approx(0.0, abs=1e-12)
     plain = PPO(make("reach", num_envs=4, seed=0), PPOConfig(num_steps=16), seed=0)
-    assert "ent_coef" not in plain.train_iteration()[1]  # constant: not logged
+    assert not {"ent_coef", "clip"} & set(plain.train_iteration()[1])  # constant: not logged
 
 
 def mean_arrivals(episodes):

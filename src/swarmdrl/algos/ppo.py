@@ -55,6 +55,12 @@ class PPOConfig:
     epochs: int = param(4, ge=1, doc="passes over each rollout")
     minibatch_size: int = param(256, ge=1, doc="active agent-steps per gradient step")
     clip: float = param(0.2, gt=0, doc="policy ratio clip range")
+    clip_end: float | None = param(
+        None,
+        gt=0,
+        doc="decay clip linearly to this value over the budget (ML-Agents' epsilon schedule: "
+        "0.1); None: constant",
+    )
     clip_value: float | None = param(None, gt=0, doc="value clip range (None: no value clipping)")
     ent_coef: float = param(0.0, ge=0, doc="entropy bonus coefficient")
     vf_coef: float = param(0.5, ge=0, doc="value loss coefficient (loss = mean squared error)")
@@ -365,6 +371,7 @@ class PPO:
             for g in self.optimizer.param_groups:
                 g["lr"] = cfg.lr * frac
         ent_coef = cfg.ent_coef * frac if cfg.anneal_ent else cfg.ent_coef
+        clip = cfg.clip if cfg.clip_end is None else cfg.clip_end + (cfg.clip - cfg.clip_end) * frac
         idx = np.flatnonzero(buf.mask)  # active samples only
         b_obs = self._tensor(buf.obs.reshape(-1, self.obs_dim)[idx])
         b_act = self._tensor(buf.actions.reshape(-1, len(self.nvec))[idx])
@@ -387,7 +394,7 @@ class PPO:
                 a = b_adv[mb]
                 if cfg.norm_adv and len(mb) > 1:
                     a = (a - a.mean()) / (a.std() + 1e-8)
-                pg_loss = torch.max(-a * ratio, -a * ratio.clamp(1 - cfg.clip, 1 + cfg.clip)).mean()
+                pg_loss = torch.max(-a * ratio, -a * ratio.clamp(1 - clip, 1 + clip)).mean()
                 if cfg.clip_value is None:
                     v_loss = (value - b_ret[mb]).pow(2).mean()
                 else:
@@ -405,7 +412,7 @@ class PPO:
                 self.optimizer.step()
                 with torch.no_grad():
                     kl = ((ratio - 1) - log_ratio).mean()
-                    clip_frac = ((ratio - 1).abs() > cfg.clip).float().mean()
+                    clip_frac = ((ratio - 1).abs() > clip).float().mean()
                     totals += torch.stack([pg_loss, v_loss, ent, kl, clip_frac])
                 steps += 1
                 if cfg.target_kl is not None and kl.item() > cfg.target_kl:
@@ -422,6 +429,8 @@ class PPO:
         stats["lr"] = self.optimizer.param_groups[0]["lr"]
         if cfg.anneal_ent:
             stats["ent_coef"] = ent_coef
+        if cfg.clip_end is not None:
+            stats["clip"] = clip
         stats.update(buf.stats)
         return stats
 

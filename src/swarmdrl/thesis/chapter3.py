@@ -73,6 +73,20 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     # the thesis budget: 1e7 agent-steps, 5000-step episodes (thesis: 10 seeds)
     "full": {"overrides": [], "seeds": 10, "flex_episodes": 20},
+    # the thesis budget with Table 3.1's minibatch of 256 (full: 2,048, ours, for CPU time),
+    # and where Table 3.1 is silent ML-Agents' PPO schedules, the trainer whose names it
+    # uses (a reading, issue 28): learning rate, beta and epsilon decay linearly over the
+    # budget (ML-Agents: to 1e-10, 1e-5 and 0.1; here to 0, 0 and 0.1)
+    "thesis": {
+        "overrides": [
+            "ppo.minibatch_size=256",
+            "ppo.anneal_lr=true",
+            "ppo.anneal_ent=true",
+            "ppo.clip_end=0.1",
+        ],
+        "seeds": 10,
+        "flex_episodes": 20,
+    },
 }
 
 

@@ -48,7 +48,7 @@ CHAPTERS: dict[str, Chapter] = {
         3,
         "STACL: a self-teaching curriculum for collective wall jumping",
         ("curricula",),
-        ("quick", "full"),
+        ("quick", "full", "thesis"),
         "swarmdrl.thesis.chapter3",
         "chapter3",
         {"curricula": "none, manual, random and STACL curricula"},
