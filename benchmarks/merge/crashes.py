@@ -10,7 +10,12 @@ AV crash is put in one class by what else crashed in the same environment and de
 (1 s): a car that was *behind* the AV before the decision (it ran into the AV, or the AV
 cut in front of it), a car *ahead* (the AV ran into it, or it cut in), another AV, or
 nothing else (an obstacle: the hard task's, or the end of the merge lane). A car's crash
-is attributed to the nearest crashed AV. Writes ``crashes.md`` / ``crashes.csv``.
+is attributed to the nearest crashed AV. A crash with a car ahead is split further by
+who changed lane (lateral slot) in that decision: the AV, the car (it cut in), or
+neither (the AV ran into the car in its lane), and for the last, whether the AV was at
+its lowest target speed, whether the Safety Check had replaced its action, and the speed
+of the car it hit; every crash is counted by the action the AV executed in it (after
+the Safety Check). Writes ``crashes.md`` / ``crashes.csv``.
 """
 
 from __future__ import annotations
@@ -21,10 +26,13 @@ import numpy as np
 import torch
 from controllers import final_controller, parse_args  # beside this script
 
-from swarmdrl.envs.merge.fast import CRASH
+from swarmdrl.envs.merge.fast import CRASH, FASTER, IDLE, LEFT, RIGHT, SLOWER
 from swarmdrl.io import write_csv, write_text
 
 CLASSES = ("car behind", "car ahead", "another AV", "obstacle")
+AHEAD = ("AV changed lane", "car cut in", "same lane")  # the car-ahead crashes, split
+SAME_LANE = ("at its lowest target speed", "action replaced")  # of the same-lane crashes
+ACTIONS = {LEFT: "lane left", IDLE: "idle", RIGHT: "lane right", FASTER: "faster", SLOWER: "slower"}
 
 
 @torch.inference_mode()
@@ -32,11 +40,18 @@ def classify(run: Path, envs: int, decisions: int) -> dict[str, int]:
     """Counts of AV crashes per class of :data:`CLASSES`, and of decisions taken."""
     env, policy, obs = final_controller(run, envs, {"backend": "fast"})
     sim, n_av, n_ev = env.sim, env.num_agents, env.sim.n_ev
-    counts = dict.fromkeys(CLASSES, 0) | {"decisions": 0}
+    counts = dict.fromkeys((*CLASSES, *AHEAD, *SAME_LANE, *ACTIONS.values()), 0)
+    counts |= {"decisions": 0, "car speeds": []}
     for _ in range(decisions):
-        x = sim.scene().x.copy()  # before the decision
+        before = sim.scene()  # before the decision
+        x, slot, vx, target = (
+            a.copy() for a in (before.x, before.slot, before.vx, before.target_speed)
+        )
         counts["decisions"] += int(env.active.sum())
-        obs, *_ = env.step(policy(obs))
+        obs, _, _, _, info = env.step(policy(obs))
+        moved = sim.scene().slot != slot  # changed lateral slot during the decision
+        executed = np.asarray(info["executed_action"])[..., 0]
+        replaced = np.asarray(info["action_replaced"])
         crashed = sim.events == CRASH  # every vehicle's events of that decision, not only the AVs'
         for e in np.flatnonzero(crashed[:, :n_av].any(1)):
             avs = np.flatnonzero(crashed[e, :n_av])
@@ -45,11 +60,27 @@ def classify(run: Path, envs: int, decisions: int) -> dict[str, int]:
             for c in cars:  # each crashed car goes with the nearest crashed AV
                 partner[avs[np.abs(x[e, avs] - x[e, c]).argmin()]].append(c)
             for a in avs:
-                if partner[a]:
-                    c = min(partner[a], key=lambda c: abs(x[e, c] - x[e, a]))
-                    counts["car behind" if x[e, c] < x[e, a] else "car ahead"] += 1
-                else:
+                counts[ACTIONS[int(executed[e, a])]] += 1
+                if not partner[a]:
                     counts["another AV" if len(avs) > 1 else "obstacle"] += 1
+                    continue
+                c = min(partner[a], key=lambda c: abs(x[e, c] - x[e, a]))
+                if x[e, c] < x[e, a]:
+                    counts["car behind"] += 1
+                    continue
+                counts["car ahead"] += 1
+                who = (
+                    "AV changed lane"
+                    if moved[e, a]
+                    else "car cut in"
+                    if moved[e, c]
+                    else "same lane"
+                )
+                counts[who] += 1
+                if who == "same lane":
+                    counts["at its lowest target speed"] += int(target[e, a] <= sim.speeds[0])
+                    counts["action replaced"] += int(replaced[e, a])
+                    counts["car speeds"].append(float(vx[e, c]))
     env.close()
     return counts
 
@@ -58,7 +89,8 @@ def main() -> None:
     args = parse_args(__doc__)
     rows = []
     for group in args.groups:
-        total = dict.fromkeys((*CLASSES, "decisions"), 0)
+        total = dict.fromkeys((*CLASSES, *AHEAD, *SAME_LANE, *ACTIONS.values(), "decisions"), 0)
+        total["car speeds"] = []
         for run in sorted(group.glob("seed_*")):
             for k, v in classify(run, args.envs, args.decisions).items():
                 total[k] += v
@@ -68,7 +100,10 @@ def main() -> None:
                 "group": group.name,
                 "crashes": crashes,
                 "per_1000_decisions": 1000 * crashes / max(total["decisions"], 1),
-                **{c: total[c] / max(crashes, 1) for c in CLASSES},
+                **{c: total[c] / max(crashes, 1) for c in (*CLASSES, *ACTIONS.values())},
+                **{c: total[c] / max(total["car ahead"], 1) for c in AHEAD},
+                **{c: total[c] / max(total["same lane"], 1) for c in SAME_LANE},
+                "car speed median": float(np.median(total["car speeds"] or [np.nan])),
             }
         )
     write_csv(args.out / "crashes.csv", rows, list(rows[0]))
@@ -86,6 +121,37 @@ def main() -> None:
         + " | ".join(f"{r[c]:.0%}" for c in CLASSES)
         + " |"
         for r in rows
+    ]
+    lines += [
+        "",
+        "The crashes with a car ahead, by who changed lane in that decision (share of them):",
+        "",
+        "| group | " + " | ".join(AHEAD) + " |",
+        "|---|" + "---|" * len(AHEAD),
+        *(f"| {r['group']} | " + " | ".join(f"{r[c]:.0%}" for c in AHEAD) + " |" for r in rows),
+        "",
+        "The same-lane ones (the AV ran into the car ahead in its lane): the share with the "
+        "AV at its lowest target speed before the decision (it cannot slow down further), "
+        "the share whose action the Safety Check replaced, and the median speed of the car "
+        "hit:",
+        "",
+        "| group | " + " | ".join(SAME_LANE) + " | car speed, median m/s |",
+        "|---|" + "---|" * (len(SAME_LANE) + 1),
+        *(
+            f"| {r['group']} | "
+            + " | ".join(f"{r[c]:.0%}" for c in SAME_LANE)
+            + f" | {r['car speed median']:.1f} |"
+            for r in rows
+        ),
+        "",
+        "Every AV crash by the action the AV executed in it (after the Safety Check):",
+        "",
+        "| group | " + " | ".join(ACTIONS.values()) + " |",
+        "|---|" + "---|" * len(ACTIONS),
+        *(
+            f"| {r['group']} | " + " | ".join(f"{r[c]:.0%}" for c in ACTIONS.values()) + " |"
+            for r in rows
+        ),
     ]
     write_text(args.out / "crashes.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
