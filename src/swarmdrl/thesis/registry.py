@@ -187,21 +187,24 @@ def thesis_markdown(
         ),
         "",
     ]
-    lines += chapter_sections(outcomes, out, wall_times=True)
+    lines += chapter_sections([(k, p, "", o) for (k, p), o in outcomes.items()], out, True)
     return "\n".join(lines)
 
 
-def chapter_sections(
-    outcomes: dict[tuple[str, str], Outcome], out: Path, wall_times: bool
-) -> list[str]:
+#: One section of a report: chapter key, part, a note for its heading ("" for none), outcome.
+Section = tuple[str, str, str, Outcome]
+
+
+def chapter_sections(sections: list[Section], out: Path, wall_times: bool) -> list[str]:
     """Per chapter part: its budget (and wall time), a link to its details, the
     thesis-beside-ours table and its figures, paths relative to ``out``."""
     lines: list[str] = []
-    for (key, part), o in outcomes.items():
+    for key, part, note, o in sections:
         chapter = CHAPTERS[key]
         rel = o.markdown.relative_to(out) if o.markdown.is_relative_to(out) else o.markdown
+        what = chapter.part_titles[part] + (f"; {note}" if note else "")
         lines += [
-            f"## Chapter {chapter.number}: {chapter.title} ({chapter.part_titles[part]})",
+            f"## Chapter {chapter.number}: {chapter.title} ({what})",
             "",
             f"{o.budget}."
             + (f" Wall time {_minutes(o.wall_s)}." if wall_times else "")

@@ -25,7 +25,8 @@ ROOT = Path("results")
 @dataclass(frozen=True)
 class Study:
     """One committed study: chapter ``key``'s ``part``, run with ``preset`` and ``seeds``
-    per method (and ``extra`` overrides) into ``ROOT/folder``."""
+    per method (and ``extra`` overrides) into ``ROOT/folder``; ``reading`` names what its
+    overrides read into the thesis (its section's heading says it)."""
 
     key: str
     part: str
@@ -33,6 +34,7 @@ class Study:
     preset: str
     seeds: int
     extra: tuple[str, ...] = ()
+    reading: str = ""
 
 
 #: The studies at the thesis' budget (chapter 5: the longest a CPU affords, ``long32``).
@@ -66,26 +68,28 @@ def build(root: Path = ROOT, studies: tuple[Study, ...] = STUDIES) -> Path:
     """Report every study under ``root`` and write ``root/thesis.md`` and
     ``root/thesis.html``; returns the Markdown's path."""
     root = Path(root)
-    outcomes = {
-        (st.key, st.part): reproduce(st.key, st.part, request_for(st, root)) for st in studies
-    }
-    md = page(outcomes, studies, root)
+    outcomes = {st: reproduce(st.key, st.part, request_for(st, root)) for st in studies}
+    md = page(outcomes, root)
     write_text(root / "thesis.md", md)
     write_text(root / "thesis.html", to_html(md, root))
     return root / "thesis.md"
 
 
-def page(outcomes: dict[tuple[str, str], Outcome], studies: tuple[Study, ...], root: Path) -> str:
+def page(outcomes: dict[Study, Outcome], root: Path) -> str:
     """The page's Markdown: how it was built, the verdict count, each study's section."""
     rows = [r for o in outcomes.values() for r in o.rows]
-    shares = [
-        f"chapter {CHAPTERS[k].number} {p}: {percent(o.thesis_share)}"
-        for (k, p), o in outcomes.items()
-        if o.thesis_share is not None
-    ]
+    shares = list(
+        dict.fromkeys(  # a study under another reading has its chapter part's budget
+            f"chapter {CHAPTERS[st.key].number} {st.part}: {percent(o.thesis_share)}"
+            for st, o in outcomes.items()
+            if o.thesis_share is not None
+        )
+    )
     presets = "; ".join(
-        f"chapter {CHAPTERS[st.key].number} {st.part}: `{st.preset}`, {st.seeds} seeds"
-        for st in studies
+        f"chapter {CHAPTERS[st.key].number} {st.part}"
+        + (f" ({st.reading})" if st.reading else "")
+        + f": `{st.preset}`, {st.seeds} seeds"
+        for st in outcomes
     )
     kept = [
         f"[{what}]({path})" for what, path in FROM_CHECKPOINTS.items() if (root / path).exists()
@@ -111,7 +115,8 @@ def page(outcomes: dict[tuple[str, str], Outcome], studies: tuple[Study, ...], r
         ),
         "",
     ]
-    return "\n".join(lines + chapter_sections(outcomes, root, wall_times=False))
+    sections = [(st.key, st.part, st.reading, o) for st, o in outcomes.items()]
+    return "\n".join(lines + chapter_sections(sections, root, wall_times=False))
 
 
 def check(root: Path = ROOT, studies: tuple[Study, ...] = STUDIES) -> list[str]:
