@@ -6,8 +6,8 @@ from pettingzoo.test import parallel_api_test
 
 from swarmdrl.envs import check_batched_env, make, make_pettingzoo
 from swarmdrl.envs.merge import fast as F
+from swarmdrl.envs.merge import road
 from swarmdrl.envs.merge.highway import MultiAgentMerge
-from swarmdrl.envs.merge.road import Placement
 
 LEFT, IDLE, RIGHT, FASTER, SLOWER = range(5)
 TOL = np.array([0.05, 0.01, 0.05])  # m, rad, m/s per frame (issue 11)
@@ -63,13 +63,13 @@ def run_both(sim, actions):
     return worst, events
 
 
-def test_road_table_is_highway_envs_network():
+def test_road_table_is_highway_envs_network():  # the table in road.py, fast.py's lookups
     net = highway_sim().road.network
     lanes = net.lanes_dict()
-    assert list(lanes) == F.LANE_INDEX
+    assert list(lanes) == road.LANE_INDEX
     for row, lane in enumerate(lanes.values()):
-        assert F.LANES[row, F.LANE_LEN] == pytest.approx(lane.length)
-        assert bool(F.LANES[row, F.LANE_FORBIDDEN]) == lane.forbidden
+        assert road.LANES[row, road.LANE_LEN] == pytest.approx(lane.length)
+        assert bool(road.LANES[row, road.LANE_FORBIDDEN]) == lane.forbidden
         for s in np.linspace(-10, lane.length + 10, 7):
             x, y = lane.position(s, 0.7)
             assert F._local(row, x, y) == pytest.approx(lane.local_coordinates(np.array([x, y])))
@@ -81,7 +81,7 @@ def test_road_table_is_highway_envs_network():
         rng.uniform(-0.3, 0.3, 300),
         strict=True,
     ):
-        assert F.LANE_INDEX[F._closest_lane(x, y, h)] == net.get_closest_lane_index(
+        assert road.LANE_INDEX[F._closest_lane(x, y, h)] == net.get_closest_lane_index(
             np.array([x, y]), h
         )
 
@@ -105,16 +105,18 @@ def scene_sim(avs, evs, obstacle_x=None):
 
 def test_idm_following_is_highway_envs():
     # a column on main lane 1 behind a slow leader, lane 0 blocked by a column as fast
-    cars = [Placement(("a", "b", 1), x, v) for x, v in ((60, 26), (40, 27), (20, 28))]
-    cars += [Placement(("a", "b", 0), x, 20.0) for x in (75, 55, 35, 15)]
-    sim = scene_sim([Placement(("j", "k", 0), 5.0, 20.0)], cars)
+    cars = [road.Placement(("a", "b", 1), x, v) for x, v in ((60, 26), (40, 27), (20, 28))]
+    cars += [road.Placement(("a", "b", 0), x, 20.0) for x in (75, 55, 35, 15)]
+    sim = scene_sim([road.Placement(("j", "k", 0), 5.0, 20.0)], cars)
     speed0 = [v.speed for v in sim.road.vehicles[1:4]]
     run_both(sim, np.full((12, 1), IDLE))
     assert any(v.speed < s for v, s in zip(sim.road.vehicles[1:4], speed0, strict=True))
 
 
 def test_single_av_lane_change_is_highway_envs():
-    sim = scene_sim([Placement(("a", "b", 1), 50.0, 25.0)], [Placement(("a", "b", 0), 10.0, 22.0)])
+    sim = scene_sim(
+        [road.Placement(("a", "b", 1), 50.0, 25.0)], [road.Placement(("a", "b", 0), 10.0, 22.0)]
+    )
     worst, _ = run_both(sim, [[LEFT]] + [[IDLE]] * 9 + [[FASTER]])
     av = sim.controlled_vehicles[0]
     assert av.lane_index[2] == 0 and worst[1] < 1e-9
@@ -122,8 +124,8 @@ def test_single_av_lane_change_is_highway_envs():
 
 def test_merge_from_the_on_ramp_is_highway_envs():
     sim = scene_sim(
-        [Placement(("a", "b", 0), 100.0, 25.0), Placement(("a", "b", 1), 120.0, 22.0)],
-        [Placement(("j", "k", 0), 100.0, 22.0), Placement(("j", "k", 0), 70.0, 24.0)],
+        [road.Placement(("a", "b", 0), 100.0, 25.0), road.Placement(("a", "b", 1), 120.0, 22.0)],
+        [road.Placement(("j", "k", 0), 100.0, 22.0), road.Placement(("j", "k", 0), 70.0, 24.0)],
     )
     cars = sim.road.vehicles[2:]
     # the second car merges at once; the first slows on the merge lane and goes last
@@ -135,9 +137,9 @@ def test_merge_from_the_on_ramp_is_highway_envs():
 def test_braking_behind_the_obstacle_is_highway_envs():
     # a car on main lane 0 towards the hard task's obstacle, lane 1 busy: it brakes, stops,
     # then (PatientIDM) creeps around it
-    evs = [Placement(("c", "d", 0), 10.0, 25.0)]
-    evs += [Placement(("c", "d", 1), x, 22.0) for x in (0.0, 25.0, 50.0)]
-    sim = scene_sim([Placement(("a", "b", 0), 0.0, 20.0)], evs, obstacle_x=380.0)
+    evs = [road.Placement(("c", "d", 0), 10.0, 25.0)]
+    evs += [road.Placement(("c", "d", 1), x, 22.0) for x in (0.0, 25.0, 50.0)]
+    sim = scene_sim([road.Placement(("a", "b", 0), 0.0, 20.0)], evs, obstacle_x=380.0)
     car = sim.road.vehicles[1]
     slowest = []
     for _ in range(2):
@@ -150,11 +152,11 @@ def test_av_crash_is_highway_envs():
     # an AV on the merge lane, 36 m before its end, and two AVs side by side that collide
     sim = scene_sim(
         [
-            Placement(("b", "c", 2), 40.0, 25.0),
-            Placement(("a", "b", 0), 100.0, 25.0),
-            Placement(("a", "b", 1), 100.0, 25.0),
+            road.Placement(("b", "c", 2), 40.0, 25.0),
+            road.Placement(("a", "b", 0), 100.0, 25.0),
+            road.Placement(("a", "b", 1), 100.0, 25.0),
         ],
-        [Placement(("a", "b", 0), 30.0, 24.0)],
+        [road.Placement(("a", "b", 0), 30.0, 24.0)],
     )
     _, (hw, fast) = run_both(sim, [[IDLE, RIGHT, IDLE]] + [[IDLE, IDLE, IDLE]] * 10)
     assert hw == fast and list(hw.values()).count("crashed") == 3
