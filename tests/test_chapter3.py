@@ -48,7 +48,10 @@ def test_reproduce_walljump_writes_every_figure_and_table(tmp_path):
         assert (report / name).stat().st_size > 0, name
     md = (report / "chapter3.md").read_text()
     assert "| STACL |" in md and "~0.43" in md and "7 m" in md and "| STACL, vote shares |" in md
-    assert "| STACL | STACL, vote shares | +" in md and "seeds solving | frozen |" in md
+    assert (
+        "| STACL | STACL, vote shares | +" in md
+        and "seeds solving | frozen, sampled | frozen, greedy |" in md
+    )
     assert "| STACL, vote shares | 1 |" in (report / "summary.md").read_text()  # method names
     assert "48 robots" in md and "8 disabled halfway" in md and "ray noise 10%" in md
     assert "best checkpoint, the best on the 5 m wall, with 4 robots disabled" in md
@@ -106,8 +109,8 @@ def test_seed_statistics_separate_clear_differences_from_noise():
 
 
 def test_frozen_solves_scores_only_the_seeds_that_solve_in_training(tmp_path):
-    """A seed's frozen share comes from its final checkpoint's saved evaluation; seeds
-    that do not solve the wall in training are not evaluated (None)."""
+    """A seed's frozen share comes from its final checkpoint's saved evaluation, sampled
+    or greedy; seeds that do not solve the wall in training are not evaluated (None)."""
     from swarmdrl.io import write_csv, write_json
     from swarmdrl.thesis.chapter3 import frozen_solves
 
@@ -123,6 +126,10 @@ def test_frozen_solves_scores_only_the_seeds_that_solve_in_training(tmp_path):
     frozen = frozen_solves(runs, fin, wall, needed=12, episodes=4, workers=1)
     assert frozen["stacl"] == [0.75, None]
     assert all(frozen[m] == [None, None] for m in METHODS if m != "stacl")
+    # the greedy check reads its own file, not the sampled one: with neither it nor a
+    # checkpoint the seed is unknown (NaN), not a failure
+    greedy = frozen_solves(runs, fin, wall, needed=12, episodes=4, workers=1, greedy=True)
+    assert np.isnan(greedy["stacl"][0]) and greedy["stacl"][1] is None
 
 
 def test_the_thesis_preset_is_the_full_study_with_table_3_1s_minibatch_and_ml_agents_schedules(

@@ -103,24 +103,31 @@ def method_config(preset: str, method: str, out: Path, extra: list[str]):
     )
 
 
-def _eval_job(job: tuple[str, dict[str, Any], int, str, tuple[str, ...]]) -> dict[str, Any]:
+def _eval_job(
+    job: tuple[str, dict[str, Any], int, str, tuple[str, ...]]
+    | tuple[str, dict[str, Any], int, str, tuple[str, ...], bool],
+) -> dict[str, Any] | None:
     """Evaluate a run's checkpoint (``order`` ``("best", "final")``: the best, else the
-    final; ``("final",)``: the final) with ``params`` for ``episodes`` stochastic episodes, or
-    read the result an earlier call saved in the run folder (``eval_<checkpoint><tag>``
-    ``.json`` / ``.csv``: committed runs keep no checkpoints)."""
+    final; ``("final",)``: the final) with ``params`` for ``episodes`` episodes, sampled
+    actions (as ML-Agents runs a model) or, with a sixth element True, the most likely
+    ones; or read the result an earlier call saved in the run folder
+    (``eval_<checkpoint><tag>.json`` / ``.csv``: committed runs keep no checkpoints).
+    None: neither a saved result nor a checkpoint."""
 
-    run_dir, params, episodes, tag, order = job
+    run_dir, params, episodes, tag, order, greedy = (*job, False)[:6]
     for ckpt in order:
-        res = saved_evaluation(Path(run_dir), ckpt, tag, episodes, False, params)
+        res = saved_evaluation(Path(run_dir), ckpt, tag, episodes, greedy, params)
         if res is not None:
             return {"checkpoint": ckpt, **res["metrics"]}
-    torch.set_num_threads(1)  # one process per core: contended threads slow torch a lot
     ckpt = "best" if "best" in order and (Path(run_dir) / BEST).exists() else "final"
+    if not (Path(run_dir) / (BEST if ckpt == "best" else FINAL)).exists():
+        return None
+    torch.set_num_threads(1)  # one process per core: contended threads slow torch a lot
     res = evaluate_run(
         Path(run_dir),
         episodes,
         ckpt,
-        deterministic=False,
+        deterministic=greedy,
         num_envs=episodes,
         env_params=params,
         tag=tag,
@@ -154,21 +161,27 @@ def evaluate_methods(
         for m, _, params in keys
     ]
     results = get_executor("process", workers).map(_eval_job, jobs, "evaluations")
-    return [
-        {
-            "method": m,
-            "condition": label,
-            "run": str(chosen[m]),
-            "checkpoint": r["checkpoint"],
-            "reward_mean": r["reward"]["mean"],
-            "reward_std": r["reward"]["std"],
-            "arrivals_mean": r["arrivals"]["mean"],
-            "length_mean": r["length"]["mean"],
-            "episodes": episodes,
-            **params,
-        }
-        for (m, label, params), r in zip(keys, results, strict=True)
-    ]
+    rows = []
+    for (m, label, params), r in zip(keys, results, strict=True):
+        if r is None:
+            raise FileNotFoundError(
+                f"{chosen[m]}: no checkpoint and no saved evaluation for {label} ({m})"
+            )
+        rows.append(
+            {
+                "method": m,
+                "condition": label,
+                "run": str(chosen[m]),
+                "checkpoint": r["checkpoint"],
+                "reward_mean": r["reward"]["mean"],
+                "reward_std": r["reward"]["std"],
+                "arrivals_mean": r["arrivals"]["mean"],
+                "length_mean": r["length"]["mean"],
+                "episodes": episodes,
+                **params,
+            }
+        )
+    return rows
 
 
 def _tag(params: dict[str, Any]) -> str:
@@ -262,7 +275,10 @@ def reproduce(part: str, req: Request) -> Outcome:
     fault_clip(flex, target_wall, report)
     needed = arrivals_needed(cfgs["stacl"])
     fin = {m: final_on_target(runs[m], target, needed) for m in METHODS}
-    frozen = frozen_solves(runs, fin, target_wall, needed, episodes, workers)
+    frozen = {
+        how: frozen_solves(runs, fin, target_wall, needed, episodes, workers, how == "greedy")
+        for how in ("sampled", "greedy")
+    }
     md, rows = summary_markdown(runs, fin, frozen, needed, flex, robust, preset, seeds, cfgs)
     write_text(report / "chapter3.md", md)
     figures = [
@@ -296,18 +312,24 @@ def frozen_solves(
     needed: int,
     episodes: int,
     workers: int,
+    greedy: bool = False,
 ) -> dict[str, list[float | None]]:
     """Per method and seed: the share of ``episodes`` episodes on the target ``wall`` in
     which the seed's final checkpoint, frozen (no more updates), got ``needed`` robots
-    across; None for seeds that do not solve the wall in training (``fin``, from
-    :func:`final_on_target`), which are not evaluated. A seed whose success needs the
-    updates that go on during training shows up here."""
-    tag = "_" + _tag(wall)
+    across, its actions sampled or (``greedy``) the most likely; None for seeds that do
+    not solve the wall in training (``fin``, from :func:`final_on_target`), which are not
+    evaluated, and NaN where the checkpoint is gone and no result was saved (a committed
+    study run before the greedy check). A seed whose success needs the updates that go on
+    during training shows up here."""
+    tag = "_" + _tag(wall) + ("_greedy" if greedy else "")
     keys = [(m, i) for m in METHODS for i, x in enumerate(fin[m]["finished"]) if _solves(x)]
-    jobs = [(str(runs[m][i]), wall, episodes, tag, ("final",)) for m, i in keys]
-    get_executor("process", workers).map(_eval_job, jobs, "frozen checks")
+    jobs = [(str(runs[m][i]), wall, episodes, tag, ("final",), greedy) for m, i in keys]
+    done = get_executor("process", workers).map(_eval_job, jobs, "frozen checks")
     out: dict[str, list[float | None]] = {m: [None] * len(runs[m]) for m in METHODS}
-    for m, i in keys:
+    for (m, i), res in zip(keys, done, strict=True):
+        if res is None:
+            out[m][i] = float("nan")
+            continue
         with open(runs[m][i] / f"eval_final{tag}.csv", newline="") as f:
             arrivals = np.array([float(r["arrivals"]) for r in csv.DictReader(f)])
         out[m][i] = float((arrivals >= needed).mean())
@@ -444,9 +466,16 @@ def final_on_target(
     runs: list[Path], target: int, needed: int, frac: float = 0.1
 ) -> dict[str, list[float]]:
     """Per seed, over the last ``frac`` of its episodes on the target lesson: mean reward
-    and length, the target lesson's share of all episodes, and the share of those
-    episodes that met the arrival target (``needed`` robots over the wall)."""
-    out: dict[str, list[float]] = {"reward": [], "length": [], "share": [], "finished": []}
+    and length, the target lesson's share of all episodes (``share``) and of all their
+    steps (``step_share``: episodes weighted by their length), and the share of those
+    last episodes that met the arrival target (``needed`` robots over the wall)."""
+    out: dict[str, list[float]] = {
+        "reward": [],
+        "length": [],
+        "share": [],
+        "step_share": [],
+        "finished": [],
+    }
     for r in runs:
         d = read_episodes(r)
         on = d["lesson"] == target
@@ -455,6 +484,7 @@ def final_on_target(
         for key in ("reward", "length"):
             out[key].append(float(last[key].mean()) if on.any() else np.nan)
         out["share"].append(float(on.mean()))
+        out["step_share"].append(float(d["length"][on].sum() / max(d["length"].sum(), 1)))
         out["finished"].append(float((last["arrivals"] >= needed).mean()) if on.any() else 0.0)
     return out
 
@@ -507,13 +537,13 @@ def thesis_rows(
                     why,
                 )
             )
-    share = float(np.mean(fin["stacl"]["share"]))
+    share, steps = (float(np.mean(fin["stacl"][k])) for k in ("share", "step_share"))
     rows.append(
         claim(
             "§3.5, Fig. 3.9",
             "STACL: share of episodes on the target lesson",
             "> 70%",
-            f"{100 * share:.0f}%",
+            f"{100 * share:.0f}% (of steps: {100 * steps:.0f}%)",
             share > 0.7,
         )
     )
@@ -559,12 +589,20 @@ def summary_markdown(
         "episodes on the target lesson (5 m wall), mean ± std over seeds. A seed *solves* "
         f"the wall when >= {SOLVED:.0%} of those episodes end with {needed} robots across; "
         f"*frozen*, when its final checkpoint also does so in >= {SOLVED:.0%} of "
-        f"{episodes} evaluation episodes without the updates that go on in training.",
+        f"{episodes} evaluation episodes without the updates that go on in training, its "
+        "actions sampled as in training (ML-Agents runs a model so) or the most likely "
+        "(greedy). The target lesson's share of all episodes (the thesis' measure: "
+        "ML-Agents counts episodes) and of all their steps.",
         "",
         "| method | reward (ours) | reward (thesis) | length (ours) | length (thesis) | "
-        "target-lesson share (ours) | target share (thesis) | seeds solving | frozen |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "target-lesson share, episodes / steps (ours) | target share (thesis) | "
+        "seeds solving | frozen, sampled | frozen, greedy |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
+
+    def count(xs: list[float | None]) -> str:  # n/a: a checkpoint gone, nothing saved
+        missing = any(x is not None and np.isnan(x) for x in xs)
+        return "n/a" if missing else str(sum(_solves(x) for x in xs))
 
     def ms(v, digits=3):
         v = np.array(v, float)
@@ -580,8 +618,9 @@ def summary_markdown(
         lines.append(
             f"| {LABELS[m]} | {ms(f['reward'])} | {THESIS[m]['reward']} | "
             f"{ms(f['length'], 0)} | {THESIS[m]['length']} | "
-            f"{100 * np.mean(f['share']):.0f}% | {THESIS[m].get('target_share', '')} | "
-            f"{solved} / {len(f['finished'])} | {sum(_solves(x) for x in frozen[m])} |"
+            f"{100 * np.mean(f['share']):.0f}% / {100 * np.mean(f['step_share']):.0f}% | "
+            f"{THESIS[m].get('target_share', '')} | {solved} / {len(f['finished'])} | "
+            f"{count(frozen['sampled'][m])} | {count(frozen['greedy'][m])} |"
         )
     lines += [
         "",
@@ -592,9 +631,12 @@ def summary_markdown(
         "|---" * (seeds + 1) + "|",
     ]
     for m in METHODS:
-        cells = [("" if x is None else f"{100 * x:.0f}%") for x in frozen[m]]
-        cells += [""] * (seeds - len(cells))
-        lines.append(f"| {LABELS[m]} | " + " | ".join(cells) + " |")
+        for how, shares in frozen.items():
+            cells = [
+                "" if x is None else "n/a" if np.isnan(x) else f"{100 * x:.0f}%" for x in shares[m]
+            ]
+            cells += [""] * (seeds - len(cells))
+            lines.append(f"| {LABELS[m]}, {how} | " + " | ".join(cells) + " |")
     lines += [
         "",
         "Do the methods differ? Final target-lesson reward, difference of the seed "
