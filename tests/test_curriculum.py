@@ -148,6 +148,30 @@ def test_stacl_bonus_is_the_reward_change_per_lesson_and_never_reported():
     assert len(seen) > 1
 
 
+def test_stacl_voted_reading_pays_each_agent_the_change_of_the_lesson_it_voted_for():
+    teacher = STACL(3, -1, seed=0, reward="voted")
+    # (played lesson, its episode reward, the two agents' last votes) -> r_s per agent
+    steps = [(0, 5.0, [0, 1], [0, 0]), (0, 7.0, [0, 1], [2, 0]), (1, 3.0, [0, 1], [2, 0])]
+    steps += [(1, 4.0, [1, 0], [1, 2])]  # lesson 1's change is now 1, lesson 0's still 2
+    for lesson, reward, votes, expected in steps:
+        got = teacher.agent_bonus(np.array([lesson]), np.array([reward]), np.array([votes]))
+        np.testing.assert_allclose(got, [expected])
+    # through the wrapper: at the last step agent 0 votes for lesson 0, never played
+    # (change 0), agent 1 for lesson 2, played all along (change 1); "played" pays both 1
+    for reading, expected in (("voted", [0.0, 1.0]), ("played", [1.0, 1.0])):
+        env = LessonStub(num_envs=1, num_agents=2)
+        teacher = STACL(3, -1, tau=0.01, seed=0, reward=reading)
+        wrapper = CurriculumWrapper(env, teacher, LESSONS)
+        wrapper.reset(seed=0)
+        wrapper.progress.lesson[:] = 2
+        env.level[:] = 2.0
+        for t in range(4 * 3):  # four episodes on lesson 2, both agents voting for it
+            last = t == 4 * 3 - 1
+            _, reward, _, _, info = wrapper.step(np.array([[[0, 0 if last else 2], [0, 2]]]))
+        assert info["_episode"][0] and (wrapper.progress.lesson == 2).all()
+        np.testing.assert_allclose(reward[0] - info["episode_metrics"]["reward"][0], expected)
+
+
 def env_count(episodes, e):
     """Index of episode ``e`` among the episodes on its lesson."""
     same = [x for x in episodes if x["lesson"] == e["lesson"]]

@@ -14,7 +14,11 @@ and agent-step counts, so nothing here is specific to an environment. Four teach
   counts ``L[n]`` of an episode give the next lesson ``~ softmax(L / tau)``; at an
   episode's last step every agent gets ``r_s = R_i^k - R_{i-1}^k``, the change of the
   episode reward on the episode's lesson ``k`` since that lesson's previous episode
-  (Eq. 3.4), so the policy learns to vote for the lessons it progresses on;
+  (Eq. 3.4), so the policy learns to vote for the lessons it progresses on. Which lesson
+  ``k`` is is a reading (``stacl_reward``): ``"played"``, the episode's lesson, the same
+  for every agent; or ``"voted"``, for each agent the lesson it voted for at that last
+  step ("if the lesson k is selected, the robot j will receive ..."), valued by that
+  lesson's latest change, so an agent's own vote earns it;
 * ``stacl_share``: STACL with the temperature applied to vote *shares* ``L / sum(L)``
   (``share_tau``, default 0.25) instead of raw counts. With thousands of votes an
   episode, ``softmax(L / 1)`` is an argmax: a lesson that wins one episode's vote by a
@@ -54,6 +58,11 @@ class CurriculumConfig:
     target: int = param(-1, doc="index of the target lesson (default: the last)")
     tau: float = param(1.0, gt=0, doc="STACL Boltzmann temperature on vote counts")
     share_tau: float = param(0.25, gt=0, doc="stacl_share: temperature on vote shares")
+    stacl_reward: Literal["played", "voted"] = param(
+        "played",
+        doc="STACL's r_s is the change on the episode's lesson (played) or, per agent, on "
+        "the lesson it voted for at the last step (voted)",
+    )
     manual_steps: list[float] = param(
         default_factory=lambda: [1e6, 2e6, 2e6, 5e6],
         doc="manual: agent-steps per lesson, scaled to the run's budget",
@@ -102,6 +111,13 @@ class Teacher:
         """Reward ``[n]`` added at the last step of episodes on ``lessons`` that earned
         ``rewards`` (the reported episode rewards)."""
         return np.zeros(len(lessons))
+
+    def agent_bonus(
+        self, lessons: np.ndarray, rewards: np.ndarray, votes: np.ndarray
+    ) -> np.ndarray:
+        """Reward ``[n, N]`` per agent at the last step of those episodes, given each
+        agent's vote on it ``votes [n, N]``: :meth:`bonus` for every agent by default."""
+        return np.repeat(self.bonus(lessons, rewards)[:, None], votes.shape[1], 1)
 
     def state_dict(self) -> dict[str, Any]:
         return {"rng": self.rng.bit_generator.state}
@@ -155,12 +171,15 @@ class STACL(Teacher):
         tau: float = 1.0,
         seed: int | None = None,
         shares: bool = False,
+        reward: Literal["played", "voted"] = "played",
     ):
-        """``shares``: the temperature divides vote shares, not counts (``stacl_share``)."""
+        """``shares``: the temperature divides vote shares, not counts (``stacl_share``);
+        ``reward``: which lesson's change r_s is (``stacl_reward``)."""
         super().__init__(num_lessons, target, seed)
         self.vote_branch = num_lessons
-        self.tau, self.shares = tau, shares
+        self.tau, self.shares, self.reward = tau, shares, reward
         self.last_reward = np.full(num_lessons, np.nan)  # R_{i-1}^k per lesson
+        self.change = np.zeros(num_lessons)  # R_i^k - R_{i-1}^k, the latest per lesson
 
     def first(self, n: int, agent_steps: int = 0) -> np.ndarray:
         return self.rng.integers(0, self.num_lessons, n)  # thesis: random at first
@@ -179,15 +198,29 @@ class STACL(Teacher):
         for i, (k, r) in enumerate(zip(lessons, rewards, strict=True)):  # few episodes end at once
             prev = self.last_reward[k]
             out[i] = 0.0 if np.isnan(prev) else r - prev
-            self.last_reward[k] = r
+            self.last_reward[k], self.change[k] = r, out[i]
         return out
 
+    def agent_bonus(
+        self, lessons: np.ndarray, rewards: np.ndarray, votes: np.ndarray
+    ) -> np.ndarray:
+        if self.reward == "played":
+            return super().agent_bonus(lessons, rewards, votes)
+        self.bonus(lessons, rewards)  # the played lessons' changes first
+        return self.change[votes]
+
     def state_dict(self) -> dict[str, Any]:
-        return {**super().state_dict(), "last_reward": self.last_reward.copy()}
+        return {
+            **super().state_dict(),
+            "last_reward": self.last_reward.copy(),
+            "change": self.change.copy(),
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         super().load_state_dict(state)
         self.last_reward = np.array(state["last_reward"])
+        # checkpoints from before the voted reading: the changes since then
+        self.change = np.array(state.get("change", np.zeros(self.num_lessons)))
 
 
 def make_teacher(cfg: CurriculumConfig, total_agent_steps: int, seed: int | None = None) -> Teacher:
@@ -199,8 +232,8 @@ def make_teacher(cfg: CurriculumConfig, total_agent_steps: int, seed: int | None
     if cfg.teacher == "manual":
         return ManualCurriculum(n, cfg.target, cfg.manual_steps, total_agent_steps, seed)
     if cfg.teacher == "stacl_share":
-        return STACL(n, cfg.target, cfg.share_tau, seed, shares=True)
-    return STACL(n, cfg.target, cfg.tau, seed)
+        return STACL(n, cfg.target, cfg.share_tau, seed, shares=True, reward=cfg.stacl_reward)
+    return STACL(n, cfg.target, cfg.tau, seed, reward=cfg.stacl_reward)
 
 
 @dataclass
@@ -264,6 +297,7 @@ class CurriculumWrapper(BatchedWrapper):
         active = self.env.active
         pr = self.progress
         pr.agent_steps += int(active.sum())
+        votes = np.zeros(active.shape, np.int64)
         if self.teacher.vote_branch:
             votes = actions[..., -1]
             for n in range(self.teacher.num_lessons):  # a few lessons, vectorised over E x N
@@ -273,14 +307,15 @@ class CurriculumWrapper(BatchedWrapper):
         if "_episode" in info:
             ids = np.flatnonzero(info["_episode"])
             done_lessons = pr.lesson[ids].copy()
-            bonus = self.teacher.bonus(done_lessons, info[METRICS]["reward"][ids])
+            rewards = info[METRICS]["reward"][ids]
+            bonus = self.teacher.agent_bonus(done_lessons, rewards, votes[ids])  # [n, N]
             last = (term | trunc)[ids]  # the agents acting on the episode's last step
             reward = reward.copy()
-            reward[ids] += (bonus[:, None] * last).astype(np.float32)
+            reward[ids] += (bonus * last).astype(np.float32)
             episode = dict(info[METRICS])
             episode["lesson"] = pr.lesson.copy()
-            episode["lesson_bonus"] = np.zeros(self.num_envs, np.float32)
-            episode["lesson_bonus"][ids] = bonus
+            episode["lesson_bonus"] = np.zeros(self.num_envs, np.float32)  # mean, last step
+            episode["lesson_bonus"][ids] = (bonus * last).sum(1) / np.maximum(last.sum(1), 1)
             if self.teacher.vote_branch:  # how much the swarm asked for the target lesson
                 share = pr.votes[:, self.teacher.target] / np.maximum(pr.votes.sum(1), 1)
                 episode["vote_target"] = share.astype(np.float32)
