@@ -1,5 +1,7 @@
 """The chapter 5 pipeline end to end on a tiny budget (the real runs are in benchmarks/)."""
 
+import json
+import shutil
 from dataclasses import replace
 
 from swarmdrl.experiments.render import render_clip
@@ -33,7 +35,10 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     ):
         assert (lam / name).stat().st_size > 0, name
     md = (lam / "chapter5_lambda.md").read_text()
-    assert "| 0.5 | 1 |" in md and "| 81 |" in md
+    assert "| 0.5 | 1 |" in md and "| 81 |" in md and "frozen test arrivals (ours) |" in md
+    run = tmp_path / "ch5-quick-lambda0.5-A" / "seed_0"
+    saved = json.loads((run / "test_frozen.json").read_text())  # kept with the run's files
+    assert saved["episodes"] == 2 and len(saved["arrivals"]) == 2 and saved["epsilon"] == 0.05
     assert "reward setting A under the thesis reward as written" in md
 
     outcome = reproduce("roundtrip", "rewards", req)
@@ -73,6 +78,16 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     before = (lam / "lambda.csv").read_text()
     reproduce("roundtrip", "lambda", replace(req, report_only=True))
     assert (lam / "lambda.csv").read_text() == before
+    # committed runs keep no models: the saved frozen test stands in, else n/a
+    shutil.rmtree(training)
+    md = (lam / "chapter5_lambda.md").read_text()
+    for model in run.parent.parent.glob("ch5-quick-*/seed_0/checkpoints/*.pt"):
+        model.unlink()
+    reproduce("roundtrip", "lambda", replace(req, report_only=True))
+    assert (lam / "chapter5_lambda.md").read_text() == md
+    (run / "test_frozen.json").unlink()
+    reproduce("roundtrip", "lambda", replace(req, report_only=True))
+    assert "| n/a |" in (lam / "chapter5_lambda.md").read_text()
 
 
 def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path):

@@ -17,6 +17,7 @@ config) and resume: calling again continues unfinished runs and reuses finished 
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 from typing import Any
@@ -37,7 +38,7 @@ from swarmdrl.experiments.rundir import BEST, FINAL, load_run_config, make_env, 
 from swarmdrl.explain.gradcam import ImagePolicy, gradcam, save_gallery
 from swarmdrl.explain.occlusion import PLACES, Occluded, occlusion_map
 from swarmdrl.explain.reconstruction import save_snapshot
-from swarmdrl.io import atomic_write, pyplot, write_csv, write_text
+from swarmdrl.io import atomic_write, pyplot, write_csv, write_json, write_text
 from swarmdrl.thesis.base import Outcome, Request, Row, claim, compare, describe_budget, strict_best
 
 LAMBDAS = (1.0, 0.5, 0.1)
@@ -243,6 +244,38 @@ def _test_job(job: tuple[str, str | None, int, int]) -> list[dict[str, Any]]:
     return evaluate_model(Path(run), episodes, seed, place)
 
 
+TEST_SEED = 10_000  # test episodes start from scenes no training episode saw
+FROZEN_TEST = "test_frozen.json"  # a lambda trial's frozen test, kept in its run folder
+
+
+def frozen_test(job: tuple[str, int]) -> dict[str, Any] | None:
+    """``(run, episodes)``: the arrivals and collisions of ``episodes`` test episodes of
+    the run's trained model, frozen, at its ``dqn.eval_epsilon``, saved in the run as
+    :data:`FROZEN_TEST` and read from there when it was taken with the same episodes
+    (committed runs keep no checkpoints); None when neither is there."""
+    run, episodes = Path(job[0]), job[1]
+    path = run / FROZEN_TEST
+    if path.exists():
+        saved = json.loads(path.read_text())
+        if saved["episodes"] == episodes:
+            return saved
+    if not ((run / BEST).exists() or (run / FINAL).exists()):
+        return None
+    torch.set_num_threads(1)  # one process per core
+    tests = evaluate_model(run, episodes, TEST_SEED)
+    cfg = load_run_config(run)
+    assert cfg.dqn is not None
+    result = {
+        "episodes": episodes,
+        "epsilon": cfg.dqn.eval_epsilon,
+        "seed": TEST_SEED,
+        "checkpoint": "best" if (run / BEST).exists() else "final",
+        **{k: [float(t[k]) for t in tests] for k in ("arrivals", "collisions")},
+    }
+    write_json(path, result)
+    return result
+
+
 def reproduce(part: str, req: Request) -> Outcome:
     """Run one chapter 5 experiment (``part``) end to end, its tests on ``req.workers``
     local processes; its report goes to ``req.out/report-<part>``."""
@@ -252,7 +285,7 @@ def reproduce(part: str, req: Request) -> Outcome:
     if part == "lambda":
         seeds = req.seeds or PRESETS[preset]["seeds"]
         cfgs = {lam: trial_config(preset, lam, "A", out, extra) for lam in LAMBDAS}
-        rows, figures = _lambda_report(_train(req, cfgs, seeds), report, preset)
+        rows, figures = _lambda_report(_train(req, cfgs, seeds), report, preset, req.workers)
     elif part == "rewards":
         seeds = req.seeds or 1
         cfgs = {s: trial_config(preset, 0.5, s, out, extra) for s in SETTINGS}
@@ -283,7 +316,7 @@ def _train(
 
 # -- reports ---------------------------------------------------------------------------------
 def _lambda_report(
-    cfgs: dict[float, ExperimentConfig], report: Path, preset: str
+    cfgs: dict[float, ExperimentConfig], report: Path, preset: str, workers: int
 ) -> tuple[list[Row], list[Path]]:
     groups = {lam: run_dir_for(c).parent for lam, c in cfgs.items()}
     p = PRESETS[preset]
@@ -304,15 +337,31 @@ def _lambda_report(
         f"cameras, reward setting A under {reward_text(next(iter(cfgs.values())))}, "
         f"an update every {every} (thesis: 100 "
         "episodes of 3000 steps, 128 px, every step). Max arrivals: the highest "
-        "episode of the seed-mean arrivals curve (as the thesis).",
+        "episode of the seed-mean arrivals curve (as the thesis), while learning. "
+        f"Frozen test: each seed's trained model (best, else final) in {p['test_episodes']} "
+        "test episodes without updates, epsilon 0.05, mean ± std over all of them "
+        "(n/a: a seed's model is gone and its test was not saved).",
         "",
         "| lambda | seeds | max arrivals (ours) | max arrivals (thesis) | "
-        "last-episode arrivals (ours) |",
-        "|---|---|---|---|---|",
+        "last-episode arrivals (ours) | frozen test arrivals (ours) |",
+        "|---|---|---|---|---|---|",
     ]
     rows, per_episode = [], {}
-    for lam, group in groups.items():
-        runs = find_runs(group, finished=True)
+    found = {lam: find_runs(group, finished=True) for lam, group in groups.items()}
+    jobs = [(str(r), p["test_episodes"]) for runs in found.values() for r in runs]
+    tested = dict(
+        zip(
+            (j[0] for j in jobs),
+            get_executor("process", workers).map(frozen_test, jobs, "frozen tests"),
+            strict=True,
+        )
+    )
+    for lam, runs in found.items():
+        frozen = [tested[str(r)] for r in runs]
+        test = "n/a"
+        if all(t is not None for t in frozen):
+            a = np.concatenate([t["arrivals"] for t in frozen if t is not None])
+            test = f"{a.mean():.1f} ± {a.std():.1f}"
         arr = [read_episodes(r)["arrivals"] for r in runs]
         n = min(len(a) for a in arr)
         per_episode[lam] = np.array([a[:n] for a in arr], float)  # [seeds, episodes]
@@ -329,7 +378,7 @@ def _lambda_report(
         )
         lines.append(
             f"| {lam:g} | {len(runs)} | {curve.max():.1f} | {THESIS_MAX_ARRIVALS[lam]} "
-            f"| {last.mean():.1f} ± {last.std():.1f} |"
+            f"| {last.mean():.1f} ± {last.std():.1f} | {test} |"
         )
         # the first seed that saved snapshots (a run placed in the study may have none)
         snaps = next((s for r in runs if (s := sorted(r.glob("snapshots/episode_*.png")))), [])
@@ -400,7 +449,7 @@ def _rewards_report(
 ) -> tuple[list[Row], list[Path]]:
     p = PRESETS[preset]
     best = {s: best_model(c) for s, c in cfgs.items()}
-    jobs = [(str(best[s]), None, p["test_episodes"], 10_000) for s in SETTINGS]
+    jobs = [(str(best[s]), None, p["test_episodes"], TEST_SEED) for s in SETTINGS]
     tests = dict(
         zip(
             SETTINGS,
