@@ -88,6 +88,13 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     (run / "test_frozen.json").unlink()
     reproduce("roundtrip", "lambda", replace(req, report_only=True))
     assert "| n/a |" in (lam / "chapter5_lambda.md").read_text()
+    # a study in parts: a lambda with no finished seed yet is a row without numbers
+    shutil.rmtree(tmp_path / "ch5-quick-lambda0.1-A")
+    rows = {
+        r.quantity: r for r in reproduce("roundtrip", "lambda", replace(req, report_only=True)).rows
+    }
+    assert "| 0.1 | 0 | - | 69 | - | - |" in (lam / "chapter5_lambda.md").read_text()
+    assert rows["lambda 0.1: max arrivals per episode"].verdict == "no result"
 
 
 def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path):

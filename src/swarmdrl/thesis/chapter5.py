@@ -320,9 +320,10 @@ def _lambda_report(
 ) -> tuple[list[Row], list[Path]]:
     groups = {lam: run_dir_for(c).parent for lam, c in cfgs.items()}
     p = PRESETS[preset]
-    # finished runs only: a study reported in parts has seeds still training
+    # finished runs only: a study reported in parts has seeds (or lambdas) still training
+    found = {lam: _finished(group) for lam, group in groups.items()}
     write_report(
-        list(groups.values()),
+        [g for lam, g in groups.items() if found[lam]],
         report,
         points=p["episodes"],
         metrics=("arrivals", "collisions", "reward"),
@@ -347,7 +348,6 @@ def _lambda_report(
         "|---|---|---|---|---|---|",
     ]
     rows, per_episode = [], {}
-    found = {lam: find_runs(group, finished=True) for lam, group in groups.items()}
     jobs = [(str(r), p["test_episodes"]) for runs in found.values() for r in runs]
     tested = dict(
         zip(
@@ -357,6 +357,13 @@ def _lambda_report(
         )
     )
     for lam, runs in found.items():
+        if not runs:  # a study reported in parts: this lambda has no finished seed yet
+            nan = float("nan")
+            rows.append(
+                {"lambda": lam, "seeds": 0, "max_arrivals": nan, "last_mean": nan, "last_std": nan}
+            )
+            lines.append(f"| {lam:g} | 0 | - | {THESIS_MAX_ARRIVALS[lam]} | - | - |")
+            continue
         frozen = [tested[str(r)] for r in runs]
         test = "n/a"
         if all(t is not None for t in frozen):
@@ -409,7 +416,9 @@ def _lambda_report(
         )
         for r in rows
     ]
-    best = strict_best({r["lambda"]: r["max_arrivals"] for r in rows})
+    ran = {r["lambda"]: r["max_arrivals"] for r in rows if r["seeds"]}
+    best = strict_best(ran) if ran else None
+    missing = [f"{r['lambda']:g}" for r in rows if not r["seeds"]]
     thesis.append(
         claim(
             "Fig. 5.6",
@@ -417,10 +426,18 @@ def _lambda_report(
             "0.5",
             "tie" if best is None else f"{best:g}",
             best == 0.5,
-            nothing,
+            nothing or (f"no finished seed at lambda {', '.join(missing)}" if missing else None),
         )
     )
     return thesis, [report / "arrivals.png", report / "curves.png"]
+
+
+def _finished(group: Path) -> list[Path]:
+    """The finished runs in ``group``; none where it has none yet."""
+    try:
+        return find_runs(group, finished=True)
+    except FileNotFoundError:
+        return []
 
 
 def _fig_arrivals(per_episode: dict[float, np.ndarray], path: Path) -> None:
