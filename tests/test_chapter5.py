@@ -117,6 +117,7 @@ def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path
     t32 = trial_config("thesis32", 1.0, "A", tmp_path, ["dqn.double=false"])
     assert t32.run.total_agent_steps == 100 * 3000 * 36
     assert (t32.dqn.buffer_size, t32.dqn.double, t32.env.num_envs) == (108_000, False, 4)
+    assert t32.dqn.precision == "float32"  # long32's bfloat16 is slower at 32 px here
     assert trial_config("thesis32", 1.0, "A", tmp_path, []).dqn.double
 
 

@@ -106,10 +106,13 @@ PRESETS: dict[str, dict[str, Any]] = {
 # the thesis' schedule (100 episodes of 3000 steps) at 32 px on a CPU: long32 with the
 # readings the probes chose (benchmarks/chapter5/probes/readings): the replay of 3000
 # read as time steps (x 36 robots: 108,000 transitions) and double DQN targets (ours:
-# the thesis does not say it uses them); ~2.5 h a trial on one core
+# the thesis does not say it uses them); in float32, the thesis' numerics and at 32 px
+# 1.5x faster than bfloat16 on a CPU without AMX (benchmarks/dqn/precision.md); ~2 h a
+# trial on one core
 PRESETS["thesis32"] = {
     **PRESETS["long32"],
     "episodes": 100,
+    "precision": "float32",
     "overrides": ["dqn.buffer_size=108000", "dqn.double=true"],
 }
 THESIS_MAX_ARRIVALS = {1.0: 74, 0.5: 81, 0.1: 69}  # Fig. 5.6, mean of 5 trials
