@@ -37,11 +37,27 @@ class Study:
     reading: str = ""
 
 
+#: The traffic30 reading of chapter 4 (``benchmarks/merge/speed``): every vehicle starts
+#: at 29-31.5 m/s and the cars keep it, as highway-env's merge-v0; the thesis is silent.
+TRAFFIC30 = (
+    "run.tensorboard=false",
+    "env.params.initial_speeds=[29.0, 31.5]",
+    "env.params.ev_target_speeds=[29.0, 31.5]",
+)
 #: The studies at the thesis' budget (chapter 5: the longest a CPU affords, ``long32``).
 STUDIES = (
     Study("walljump", "curricula", "chapter3", "full", 10),
     Study("merge", "simple", "chapter4-simple", "full", 10),
     Study("merge", "hard", "chapter4-hard", "full", 10),
+    Study(
+        "merge",
+        "simple",
+        "chapter4-simple-traffic30",
+        "full",
+        10,
+        TRAFFIC30,
+        "the traffic30 reading: traffic at 29-31.5 m/s",
+    ),
     Study("roundtrip", "lambda", "chapter5", "long32", 2),
 )
 #: Committed reports that need the trained checkpoints (not committed) to rebuild.
