@@ -104,17 +104,16 @@ def method_config(preset: str, method: str, out: Path, extra: list[str]):
 
 
 def _eval_job(
-    job: tuple[str, dict[str, Any], int, str, tuple[str, ...]]
-    | tuple[str, dict[str, Any], int, str, tuple[str, ...], bool],
+    job: tuple[str, dict[str, Any], int, str, tuple[str, ...], bool],
 ) -> dict[str, Any] | None:
     """Evaluate a run's checkpoint (``order`` ``("best", "final")``: the best, else the
     final; ``("final",)``: the final) with ``params`` for ``episodes`` episodes, sampled
-    actions (as ML-Agents runs a model) or, with a sixth element True, the most likely
-    ones; or read the result an earlier call saved in the run folder
-    (``eval_<checkpoint><tag>.json`` / ``.csv``: committed runs keep no checkpoints).
-    None: neither a saved result nor a checkpoint."""
+    actions (as ML-Agents runs a model) or, with ``greedy``, the most likely ones; or read
+    the result an earlier call saved in the run folder (``eval_<checkpoint><tag>.json`` /
+    ``.csv``: committed runs keep no checkpoints). None: neither a saved result nor a
+    checkpoint."""
 
-    run_dir, params, episodes, tag, order, greedy = (*job, False)[:6]
+    run_dir, params, episodes, tag, order, greedy = job
     for ckpt in order:
         res = saved_evaluation(Path(run_dir), ckpt, tag, episodes, greedy, params)
         if res is not None:
@@ -157,7 +156,7 @@ def evaluate_methods(
     conditions (label, env params) over ``episodes`` episodes, in parallel processes."""
     keys = [(m, label, params) for m in chosen for label, params in conditions[m]]
     jobs = [
-        (str(chosen[m]), params, episodes, "_" + _tag(params), ("best", "final"))
+        (str(chosen[m]), params, episodes, "_" + _tag(params), ("best", "final"), False)
         for m, _, params in keys
     ]
     results = get_executor("process", workers).map(_eval_job, jobs, "evaluations")

@@ -211,14 +211,18 @@ def best_model(cfg: ExperimentConfig) -> Path:
     return max(find_runs(run_dir_for(cfg).parent, finished=True), key=score)
 
 
+def _model(run: Path) -> Path:
+    """The run's trained model: its best checkpoint, else its final one."""
+    return run / BEST if (run / BEST).exists() else run / FINAL
+
+
 def _agent(run: Path, env: Any):
-    """A DQN on ``env`` holding the run's trained Q-network (best, else final)."""
+    """A DQN on ``env`` holding the run's trained Q-network (:func:`_model`)."""
 
     cfg = load_run_config(run)
     assert cfg.dqn is not None  # chapter 5's runs are DQN runs
     agent = DQN(env, cfg.dqn, seed=cfg.run.seed)
-    ckpt = run / BEST if (run / BEST).exists() else run / FINAL
-    agent.net.load_state_dict(load_checkpoint(ckpt)["dqn"]["policy"])
+    agent.net.load_state_dict(load_checkpoint(_model(run))["dqn"]["policy"])
     return agent
 
 
@@ -262,7 +266,8 @@ def frozen_test(job: tuple[str, int]) -> dict[str, Any] | None:
         saved = json.loads(path.read_text())
         if saved["episodes"] == episodes:
             return saved
-    if not ((run / BEST).exists() or (run / FINAL).exists()):
+    model = _model(run)
+    if not model.exists():
         return None
     torch.set_num_threads(1)  # one process per core
     tests = evaluate_model(run, episodes, TEST_SEED)
@@ -272,7 +277,7 @@ def frozen_test(job: tuple[str, int]) -> dict[str, Any] | None:
         "episodes": episodes,
         "epsilon": cfg.dqn.eval_epsilon,
         "seed": TEST_SEED,
-        "checkpoint": "best" if (run / BEST).exists() else "final",
+        "checkpoint": model.stem,
         **{k: [float(t[k]) for t in tests] for k in ("arrivals", "collisions")},
     }
     write_json(path, result)
