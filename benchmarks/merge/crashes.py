@@ -21,6 +21,7 @@ the Safety Check). Writes ``crashes.md`` / ``crashes.csv``.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -33,15 +34,16 @@ CLASSES = ("car behind", "car ahead", "another AV", "obstacle")
 AHEAD = ("AV changed lane", "car cut in", "same lane")  # the car-ahead crashes, split
 SAME_LANE = ("at its lowest target speed", "action replaced")  # of the same-lane crashes
 ACTIONS = {LEFT: "lane left", IDLE: "idle", RIGHT: "lane right", FASTER: "faster", SLOWER: "slower"}
+COUNTED = (*CLASSES, *AHEAD, *SAME_LANE, *ACTIONS.values(), "decisions")
 
 
 @torch.inference_mode()
-def classify(run: Path, envs: int, decisions: int) -> dict[str, int]:
-    """Counts of AV crashes per class of :data:`CLASSES`, and of decisions taken."""
+def classify(run: Path, envs: int, decisions: int) -> dict[str, Any]:
+    """Counts of :data:`COUNTED` (AV crashes per class, split and by action; decisions
+    taken) and ``car speeds``, the speeds of the cars hit in the same-lane crashes."""
     env, policy, obs = final_controller(run, envs, {"backend": "fast"})
     sim, n_av, n_ev = env.sim, env.num_agents, env.sim.n_ev
-    counts = dict.fromkeys((*CLASSES, *AHEAD, *SAME_LANE, *ACTIONS.values()), 0)
-    counts |= {"decisions": 0, "car speeds": []}
+    counts: dict[str, Any] = dict.fromkeys(COUNTED, 0) | {"car speeds": []}
     for _ in range(decisions):
         before = sim.scene()  # before the decision
         x, slot, vx, target = (
@@ -85,12 +87,26 @@ def classify(run: Path, envs: int, decisions: int) -> dict[str, int]:
     return counts
 
 
+def share_table(
+    rows: list[dict[str, Any]], shares: tuple[str, ...], speed: tuple[str, str] | None = None
+) -> list[str]:
+    """A Markdown table of each group's ``shares`` (and one ``(key, header)`` speed column)."""
+    extra = [speed[1]] if speed else []
+    lines = [
+        "| group | " + " | ".join([*shares, *extra]) + " |",
+        "|---|" + "---|" * (len(shares) + len(extra)),
+    ]
+    for r in rows:
+        cells = [f"{r[c]:.0%}" for c in shares] + ([f"{r[speed[0]]:.1f}"] if speed else [])
+        lines.append(f"| {r['group']} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def main() -> None:
     args = parse_args(__doc__)
     rows = []
     for group in args.groups:
-        total = dict.fromkeys((*CLASSES, *AHEAD, *SAME_LANE, *ACTIONS.values(), "decisions"), 0)
-        total["car speeds"] = []
+        total: dict[str, Any] = dict.fromkeys(COUNTED, 0) | {"car speeds": []}
         for run in sorted(group.glob("seed_*")):
             for k, v in classify(run, args.envs, args.decisions).items():
                 total[k] += v
@@ -126,32 +142,18 @@ def main() -> None:
         "",
         "The crashes with a car ahead, by who changed lane in that decision (share of them):",
         "",
-        "| group | " + " | ".join(AHEAD) + " |",
-        "|---|" + "---|" * len(AHEAD),
-        *(f"| {r['group']} | " + " | ".join(f"{r[c]:.0%}" for c in AHEAD) + " |" for r in rows),
+        *share_table(rows, AHEAD),
         "",
         "The same-lane ones (the AV ran into the car ahead in its lane): the share with the "
         "AV at its lowest target speed before the decision (it cannot slow down further), "
         "the share whose action the Safety Check replaced, and the median speed of the car "
         "hit:",
         "",
-        "| group | " + " | ".join(SAME_LANE) + " | car speed, median m/s |",
-        "|---|" + "---|" * (len(SAME_LANE) + 1),
-        *(
-            f"| {r['group']} | "
-            + " | ".join(f"{r[c]:.0%}" for c in SAME_LANE)
-            + f" | {r['car speed median']:.1f} |"
-            for r in rows
-        ),
+        *share_table(rows, SAME_LANE, ("car speed median", "car speed, median m/s")),
         "",
         "Every AV crash by the action the AV executed in it (after the Safety Check):",
         "",
-        "| group | " + " | ".join(ACTIONS.values()) + " |",
-        "|---|" + "---|" * len(ACTIONS),
-        *(
-            f"| {r['group']} | " + " | ".join(f"{r[c]:.0%}" for c in ACTIONS.values()) + " |"
-            for r in rows
-        ),
+        *share_table(rows, tuple(ACTIONS.values())),
     ]
     write_text(args.out / "crashes.md", "\n".join(lines) + "\n")
     print("\n".join(lines))

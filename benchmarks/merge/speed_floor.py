@@ -37,7 +37,7 @@ def main() -> None:
             params = {"backend": "fast"} | ({"target_speeds": speeds} if speeds else {})
             m = [
                 evaluate_run(
-                    run, EPISODES, "final", True, EPISODES, None, None, params, f"_floor{i}"
+                    run, EPISODES, "final", num_envs=EPISODES, env_params=params, tag=f"_floor{i}"
                 )["metrics"]
                 for run in sorted(group.glob("seed_*"))
             ]
