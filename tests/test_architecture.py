@@ -104,3 +104,17 @@ def test_experiments_know_no_thesis():
     for module, targets in GRAPH.items():
         if module.startswith("swarmdrl.experiments"):
             assert not [t for t in targets if t.startswith("swarmdrl.thesis")], module
+
+
+#: modules allowed past :data:`MAX_LINES`: one simulation kernel each
+KERNELS = {"swarmdrl.envs.merge.fast"}  # the merge road as arrays, compiled by numba
+MAX_LINES = 600
+
+
+def test_modules_stay_small():
+    long = {
+        module_name(p): n
+        for p in (SRC / "swarmdrl").rglob("*.py")
+        if (n := len(p.read_text().splitlines())) > MAX_LINES
+    }
+    assert set(long) <= KERNELS, f"modules over {MAX_LINES} lines: {long}"

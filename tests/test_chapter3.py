@@ -7,7 +7,7 @@ import numpy as np
 
 from swarmdrl.experiments.report import read_episodes
 from swarmdrl.thesis.base import Request
-from swarmdrl.thesis.chapter3 import METHODS, method_config
+from swarmdrl.thesis.chapter3_trials import METHODS, method_config
 from swarmdrl.thesis.registry import reproduce
 
 TINY = [
@@ -112,7 +112,7 @@ def test_frozen_solves_scores_only_the_seeds_that_solve_in_training(tmp_path):
     """A seed's frozen share comes from its final checkpoint's saved evaluation, sampled
     or greedy; seeds that do not solve the wall in training are not evaluated (None)."""
     from swarmdrl.io import write_csv, write_json
-    from swarmdrl.thesis.chapter3 import frozen_solves
+    from swarmdrl.thesis.chapter3_trials import frozen_solves
 
     wall = {"max_steps": 5000, "wall_height": 5.0}
     runs = {m: [tmp_path / m / f"seed_{i}" for i in range(2)] for m in METHODS}

@@ -101,7 +101,7 @@ def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path
     import pytest
 
     from swarmdrl.algos.dqn import epsilon
-    from swarmdrl.thesis.chapter5 import PRESETS, trial_config
+    from swarmdrl.thesis.chapter5_trials import PRESETS, trial_config
 
     long = trial_config("long", 0.5, "A", tmp_path, [])
     thesis = trial_config("thesis", 0.5, "A", tmp_path, [])  # one environment, 3000 steps
@@ -127,7 +127,7 @@ def test_snapshots_are_named_after_the_episodes_finished_in_every_environment(tm
     import numpy as np
 
     from swarmdrl.algos.dqn import CameraQNet, DQNConfig
-    from swarmdrl.thesis.chapter5 import snapshot_callback
+    from swarmdrl.thesis.chapter5_trials import snapshot_callback
 
     images = np.zeros((4, 5, 6, 24, 24), np.uint8)  # 4 environments x 5 robots, two frames
     learner = SimpleNamespace(

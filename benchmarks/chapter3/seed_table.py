@@ -13,7 +13,13 @@ import sys
 from pathlib import Path
 
 from swarmdrl.experiments.rundir import load_run_config
-from swarmdrl.thesis.chapter3 import LABELS, METHODS, SOLVED, arrivals_needed, final_on_target
+from swarmdrl.thesis.chapter3_trials import (
+    LABELS,
+    METHODS,
+    SOLVED,
+    arrivals_needed,
+    final_on_target,
+)
 
 root = Path(sys.argv[1])
 runs = {}

@@ -32,7 +32,7 @@ from swarmdrl.algos.dqn import DQN
 from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.experiments.report import read_episodes
 from swarmdrl.experiments.rundir import LATEST, load_run_config, make_env
-from swarmdrl.thesis.chapter5 import evaluate_model
+from swarmdrl.thesis.chapter5_trials import evaluate_model
 
 
 def learning_episodes(run: Path, seed: int, eps: float, lr: float | None) -> list[dict[str, Any]]:

@@ -21,7 +21,7 @@ import torch
 
 from swarmdrl.algos.dqn import DQN
 from swarmdrl.experiments.rundir import make_env
-from swarmdrl.thesis.chapter5 import trial_config
+from swarmdrl.thesis.chapter5_trials import trial_config
 
 FLAGS = ("amx_bf16", "avx512_bf16", "avx512f", "avx2")
 

@@ -21,7 +21,13 @@ import numpy as np
 from swarmdrl.experiments.report import read_columns, read_episodes
 from swarmdrl.experiments.rundir import load_run_config
 from swarmdrl.io import write_csv, write_text
-from swarmdrl.thesis.chapter3 import LABELS, METHODS, SOLVED, arrivals_needed, final_on_target
+from swarmdrl.thesis.chapter3_trials import (
+    LABELS,
+    METHODS,
+    SOLVED,
+    arrivals_needed,
+    final_on_target,
+)
 
 HERE = Path(__file__).parent
 EARLY = 3_000_000  # agent-steps: the first part of a trial, where failing seeds part

@@ -19,7 +19,7 @@ import torch
 
 from swarmdrl.experiments import stop
 from swarmdrl.experiments.train import train
-from swarmdrl.thesis.chapter3 import method_config
+from swarmdrl.thesis.chapter3_trials import method_config
 
 
 def main() -> None:

@@ -20,7 +20,7 @@ from diagnose import seed_row  # noqa: E402
 
 from swarmdrl.experiments.report import read_episodes  # noqa: E402
 from swarmdrl.experiments.rundir import load_run_config  # noqa: E402
-from swarmdrl.thesis.chapter3 import arrivals_needed  # noqa: E402
+from swarmdrl.thesis.chapter3_trials import arrivals_needed  # noqa: E402
 
 KEYS = (
     [f"first_met_l{k}_M" for k in range(4)]

@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 
 from swarmdrl.experiments.train import train
-from swarmdrl.thesis.chapter5 import trial_config
+from swarmdrl.thesis.chapter5_trials import trial_config
 
 
 def main() -> None:

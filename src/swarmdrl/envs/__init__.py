@@ -130,7 +130,7 @@ def make_torchrl(
     """``num_envs`` environments of ``name`` as one TorchRL environment of batch size
     ``[num_envs]`` (see :func:`make`; the other arguments: see
     :class:`~swarmdrl.envs.torchrl.TorchRLEnv`; needs ``.[torchrl]``)."""
-    from swarmdrl.envs.torchrl import TorchRLEnv
+    from swarmdrl.envs.torchrl import TorchRLEnv  # torchrl only when asked for (an extra)
 
     env = make(name, num_envs=num_envs, seed=seed, **params)
     return TorchRLEnv(env, group, discrete_actions, metrics, device)

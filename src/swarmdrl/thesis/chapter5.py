@@ -17,7 +17,6 @@ config) and resume: calling again continues unfinished runs and reuses finished 
 
 from __future__ import annotations
 
-import json
 import shutil
 from pathlib import Path
 from typing import Any
@@ -26,95 +25,30 @@ import numpy as np
 import torch
 from PIL import Image
 
-from swarmdrl.algos.dqn import DQN, vector_of
-from swarmdrl.checkpoint import load_checkpoint
-from swarmdrl.envs import env_class
+from swarmdrl.algos.dqn import CameraQNet, vector_of
 from swarmdrl.envs.roundtrip.env import reward_weights
-from swarmdrl.experiments.config import ExperimentConfig, load_config
-from swarmdrl.experiments.evaluate import evaluate
+from swarmdrl.experiments.config import ExperimentConfig
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import find_runs, read_episodes, write_report
-from swarmdrl.experiments.rundir import BEST, FINAL, load_run_config, make_env, run_dir_for
+from swarmdrl.experiments.rundir import load_run_config, make_env, run_dir_for
 from swarmdrl.explain.gradcam import ImagePolicy, gradcam, save_gallery
-from swarmdrl.explain.occlusion import PLACES, Occluded, occlusion_map
-from swarmdrl.explain.reconstruction import save_snapshot
-from swarmdrl.io import atomic_write, pyplot, write_csv, write_json, write_text
+from swarmdrl.explain.occlusion import PLACES, occlusion_map
+from swarmdrl.io import atomic_write, pyplot, write_csv, write_text
 from swarmdrl.thesis.base import Outcome, Request, Row, claim, compare, describe_budget, strict_best
+from swarmdrl.thesis.chapter5_trials import (
+    LAMBDAS,
+    PRESETS,
+    SETTINGS,
+    TEST_SEED,
+    best_model,
+    evaluate_job,
+    frozen_test,
+    reward_text,
+    snapshot_callback,
+    trained_agent,
+    trial_config,
+)
 
-LAMBDAS = (1.0, 0.5, 0.1)
-SETTINGS = ("A", "B", "C")
-PRESETS: dict[str, dict[str, Any]] = {
-    # the whole pipeline in minutes: tiny images, short episodes
-    "quick": {
-        "image_size": 32,
-        "max_steps": 200,
-        "episodes": 6,
-        "train_every": 4,
-        "seeds": 1,
-        "test_episodes": 2,
-        "occlusion_episodes": 2,
-    },
-    # what one CPU core affords for 3 seeds x 3 lambdas in an hour: 64 px, 20 episodes of
-    # 1000 steps, an update every 4 steps
-    "full": {
-        "image_size": 64,
-        "max_steps": 1000,
-        "episodes": 20,
-        "train_every": 4,
-        "seeds": 3,
-        "test_episodes": 20,
-        "occlusion_episodes": 10,
-    },
-    # the thesis' episode length at 64 px in ~2.5 h on 2 cores (issue 12): 60 episodes of
-    # 3000 steps, four environments per learner and bfloat16 (benchmarks/dqn: 1.8x)
-    "long": {
-        "image_size": 64,
-        "max_steps": 3000,
-        "episodes": 60,
-        "train_every": 4,
-        "envs": 4,
-        "precision": "bfloat16",
-        "seeds": 2,
-        "test_episodes": 8,
-        "occlusion_episodes": 8,
-    },
-    # the thesis' episode length and its update ratio (one update per env step) at 32 px:
-    # the one CPU preset whose DQN learns to travel (benchmarks/chapter5/probes); ~1 h a
-    # trial on one core
-    "long32": {
-        "image_size": 32,
-        "max_steps": 3000,
-        "episodes": 60,
-        "train_every": 1,
-        "envs": 4,
-        "precision": "bfloat16",
-        "seeds": 2,
-        "test_episodes": 8,
-        "occlusion_episodes": 8,
-    },
-    # the thesis schedule (100 episodes of 3000 steps at 128 px, 5 trials): a GPU's job
-    "thesis": {
-        "image_size": 128,
-        "max_steps": 3000,
-        "episodes": 100,
-        "train_every": 1,
-        "seeds": 5,
-        "test_episodes": 50,
-        "occlusion_episodes": 30,
-    },
-}
-# the thesis' schedule (100 episodes of 3000 steps) at 32 px on a CPU: long32 with the
-# readings the probes chose (benchmarks/chapter5/probes/readings): the replay of 3000
-# read as time steps (x 36 robots: 108,000 transitions) and double DQN targets (ours:
-# the thesis does not say it uses them); in float32, the thesis' numerics and at 32 px
-# 1.5x faster than bfloat16 on a CPU without AMX (benchmarks/dqn/precision.md); ~2 h a
-# trial on one core
-PRESETS["thesis32"] = {
-    **PRESETS["long32"],
-    "episodes": 100,
-    "precision": "float32",
-    "overrides": ["dqn.buffer_size=108000", "dqn.double=true"],
-}
 THESIS_MAX_ARRIVALS = {1.0: 74, 0.5: 81, 0.1: 69}  # Fig. 5.6, mean of 5 trials
 THESIS_REWARDS = {
     "A": "best arrivals; collisions low and stable",
@@ -125,163 +59,6 @@ THESIS_OCCLUSION = "upper-left and centre cut arrivals by ~70%; other places mat
 MAX_ARRIVALS_TOL = 0.1  # a fraction of the thesis' max arrivals
 OCCLUSION_TOL = 0.3  # a fraction of the thesis' change of the mean arrivals (-70%: ±21 points)
 THESIS_EPISODES, THESIS_STEPS = 100, 3000  # Section 5.2.5: episodes of at most 3000 steps
-
-
-def trial_config(
-    preset: str, lam: float, reward: str, out: Path, extra: list[str]
-) -> ExperimentConfig:
-    """The ``roundtrip_dqn`` config of one trial under ``preset``.
-
-    ``episodes`` and ``train_every`` count single environments' episodes and steps, as the
-    thesis (one environment). With ``envs`` > 1 environments per learner, the epsilon
-    schedule and the start of learning are scaled so that they happen after the same
-    number of environment steps (transitions) as the thesis', and the updates per
-    environment step stay the same."""
-
-    p = PRESETS[preset]
-    T, E, k = p["max_steps"], p.get("envs", 1), p["train_every"]
-    robots = env_class("roundtrip").default_num_agents
-    parallel = (
-        []
-        if E == 1
-        else [
-            f"env.num_envs={E}",
-            f"dqn.train_every={max(k // E, 1)}",
-            f"dqn.gradient_steps={max(E // k, 1)}",
-            f"dqn.explore_episodes={1 / E}",
-            f"dqn.decay_episodes={8 / E}",
-            f'dqn.precision="{p.get("precision", "float32")}"',
-        ]
-    )
-    return load_config(
-        "roundtrip_dqn",
-        [
-            f'run.name="ch5-{preset}-lambda{lam:g}-{reward}"',
-            f'run.out_dir="{out}"',
-            f"run.total_agent_steps={p['episodes'] * T * robots}",
-            f"env.params.image_size={p['image_size']}",
-            f"env.params.max_steps={T}",
-            f'env.params.reward="{reward}"',
-            f"dqn.recon_lambda={lam}",
-            f"dqn.episode_steps={T}",
-            f"dqn.learning_starts={T // E}",
-            f"dqn.train_every={k}",
-            f"dqn.iteration_steps={max(T // 10 // E, 1)}",
-            *parallel,
-            *p.get("overrides", []),  # the preset's readings, before the caller's
-            *extra,
-        ],
-    )
-
-
-def snapshot_callback(learner: Any, run_dir: Path, episodes: list[dict[str, Any]]) -> None:
-    """After each round of finished episodes: the decoder's reconstruction of four robots'
-    current frames in the first environment, ``snapshots/episode_K.png``, K the last
-    episode finished (Figs. 5.7-5.10)."""
-
-    if not episodes or not hasattr(learner.net, "reconstruct"):  # an MLP Q-net has no decoder
-        return
-    # episodes as episodes.csv counts them: every environment's (they end together)
-    k = learner.env_steps * learner.env.num_envs // learner.cfg.episode_steps - 1
-    images = learner.obs["image"][0, :4].copy()
-    save_snapshot(
-        learner.net,
-        images,
-        run_dir / "snapshots" / f"episode_{k:03d}.png",
-        learner.env.current_frame,
-        f"lambda = {learner.cfg.recon_lambda:g}, after episode {k}",
-    )
-
-
-def reward_text(cfg: ExperimentConfig) -> str:
-    """The reward a trial trains on, as a report's header states it: the mode, and r_g
-    where the progress term is on (e.g. ``the thesis reward as written``)."""
-    params = cfg.env.typed_params()
-    mode = {"thesis": "the thesis reward as written", "shaped": "the shaped reward"}
-    progress = f" with r_g = {params.progress_reward:g} per metre" if params.progress_reward else ""
-    return f'{mode[params.reward_mode]} (`reward_mode = "{params.reward_mode}"`){progress}'
-
-
-def best_model(cfg: ExperimentConfig) -> Path:
-    """The finished seed of ``cfg`` with the most arrivals in its last three episodes."""
-
-    def score(run: Path) -> float:
-        return float(read_episodes(run)["arrivals"][-3:].mean())
-
-    return max(find_runs(run_dir_for(cfg).parent, finished=True), key=score)
-
-
-def _model(run: Path) -> Path:
-    """The run's trained model: its best checkpoint, else its final one."""
-    return run / BEST if (run / BEST).exists() else run / FINAL
-
-
-def _agent(run: Path, env: Any):
-    """A DQN on ``env`` holding the run's trained Q-network (:func:`_model`)."""
-
-    cfg = load_run_config(run)
-    assert cfg.dqn is not None  # chapter 5's runs are DQN runs
-    agent = DQN(env, cfg.dqn, seed=cfg.run.seed)
-    agent.net.load_state_dict(load_checkpoint(_model(run))["dqn"]["policy"])
-    return agent
-
-
-def evaluate_model(
-    run: Path, episodes: int, seed: int, place: str | None = None, eps: float | None = None
-) -> list[dict[str, Any]]:
-    """The metrics of ``episodes`` test episodes of a run's trained model (best, else
-    final), its cameras occluded at ``place`` (or not), acting epsilon-greedily with
-    ``eps`` (default: the run's ``dqn.eval_epsilon``)."""
-
-    cfg = load_run_config(run)
-    assert cfg.dqn is not None  # chapter 5's runs are DQN runs
-    eps = cfg.dqn.eval_epsilon if eps is None else eps
-    env = make_env(cfg, seed)
-    if place is not None:
-        env = Occluded(env, place)
-    agent = _agent(run, env)
-    return evaluate(lambda obs: agent.act(obs, eps), env, episodes, seed)
-
-
-def _test_job(job: tuple[str, str | None, int, int]) -> list[dict[str, Any]]:
-    """:func:`evaluate_model` of ``(run, place, episodes, seed)`` in a worker process."""
-
-    torch.set_num_threads(1)  # one process per core
-    run, place, episodes, seed = job
-    return evaluate_model(Path(run), episodes, seed, place)
-
-
-TEST_SEED = 10_000  # test episodes start from scenes no training episode saw
-FROZEN_TEST = "test_frozen.json"  # a lambda trial's frozen test, kept in its run folder
-
-
-def frozen_test(job: tuple[str, int]) -> dict[str, Any] | None:
-    """``(run, episodes)``: the arrivals and collisions of ``episodes`` test episodes of
-    the run's trained model, frozen, at its ``dqn.eval_epsilon``, saved in the run as
-    :data:`FROZEN_TEST` and read from there when it was taken with the same episodes
-    (committed runs keep no checkpoints); None when neither is there."""
-    run, episodes = Path(job[0]), job[1]
-    path = run / FROZEN_TEST
-    if path.exists():
-        saved = json.loads(path.read_text())
-        if saved["episodes"] == episodes:
-            return saved
-    model = _model(run)
-    if not model.exists():
-        return None
-    torch.set_num_threads(1)  # one process per core
-    tests = evaluate_model(run, episodes, TEST_SEED)
-    cfg = load_run_config(run)
-    assert cfg.dqn is not None
-    result = {
-        "episodes": episodes,
-        "epsilon": cfg.dqn.eval_epsilon,
-        "seed": TEST_SEED,
-        "checkpoint": model.stem,
-        **{k: [float(t[k]) for t in tests] for k in ("arrivals", "collisions")},
-    }
-    write_json(path, result)
-    return result
 
 
 def reproduce(part: str, req: Request) -> Outcome:
@@ -478,7 +255,7 @@ def _rewards_report(
     tests = dict(
         zip(
             SETTINGS,
-            get_executor("process", workers).map(_test_job, jobs, "test episodes"),
+            get_executor("process", workers).map(evaluate_job, jobs, "test episodes"),
             strict=True,
         )
     )
@@ -578,7 +355,8 @@ def _explain_model(run: Path, setting: str, report: Path, steps: int = 120) -> N
     cfg = load_run_config(run)
     assert cfg.dqn is not None  # chapter 5's runs are DQN runs
     env = make_env(cfg, 20_000)
-    agent = _agent(run, env)
+    agent = trained_agent(run, env)
+    assert isinstance(agent.net, CameraQNet)  # Grad-CAM needs the camera's convolutions
     obs, _ = env.reset(seed=20_000)
     for _ in range(steps):
         obs, *_ = env.step(agent.act(obs, cfg.dqn.eval_epsilon))
@@ -624,7 +402,7 @@ def _occlusion_report(
     run = best_model(cfg)
     places: list[str | None] = [None, *PLACES]
     jobs = [(str(run), place, p["occlusion_episodes"], 30_000) for place in places]
-    results = get_executor("process", workers).map(_test_job, jobs, "occlusion tests")
+    results = get_executor("process", workers).map(evaluate_job, jobs, "occlusion tests")
     report.mkdir(parents=True, exist_ok=True)
     rows = []
     for place, eps in zip(places, results, strict=True):
@@ -675,7 +453,7 @@ def _occlusion_report(
     # one frame: how much covering each place lowers the chosen action's Q-value
 
     env = make_env(load_run_config(run), 40_000)
-    agent = _agent(run, env)
+    agent = trained_agent(run, env)
     obs = agent.obs
     vec = vector_of({k: torch.as_tensor(v[0, :1]) for k, v in obs.items()})
     image = torch.as_tensor(obs["image"][0, 0])
