@@ -1,6 +1,8 @@
 """The chapter-3 study's per-seed table for the README (seeds as rows, methods as columns).
 
-    python benchmarks/chapter3/seed_table.py results/chapter3   # or the run folder
+    python benchmarks/chapter3/seed_table.py results/chapter3   # or a run folder, any preset
+
+A study in parts works too: methods or seeds not yet finished are left blank.
 
 Per seed, over the last 10% of its target-lesson (5 m) episodes: mean reward, the share
 that met the arrival target (bold where the seed solves the wall) and, in brackets, the
@@ -24,10 +26,14 @@ from swarmdrl.thesis.chapter3_trials import (
 root = Path(sys.argv[1])
 runs = {}
 for m in METHODS:
-    found = sorted((root / f"ch3-full-{m}").glob("seed_*"), key=lambda p: int(p.name[5:]))
+    # run groups are named ch3-<preset>-<method>: the suffix picks the method
+    found = sorted(root.glob(f"ch3-*-{m}/seed_*"), key=lambda p: int(p.name[5:]))
     runs[m] = [r for r in found if (r / "summary.json").exists()]
-# the target lesson and the arrivals an episode needs, as the study's STACL runs were set
-cfg = load_run_config(runs["stacl"][0])
+# the target lesson and the arrivals an episode needs, as the study's runs were set
+first = next((rs[0] for rs in runs.values() if rs), None)
+if first is None:
+    sys.exit(f"{root}: no finished run in any ch3-*-METHOD/seed_K folder")
+cfg = load_run_config(first)
 target = cfg.curriculum.target_index
 needed = arrivals_needed(cfg)
 cols = {}
