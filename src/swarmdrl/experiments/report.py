@@ -170,9 +170,23 @@ def write_report(
                         "seeds": n,
                     }
                 )
-    axes[0][0].legend(fontsize=8)
+    # one legend below the panels: inside the first one, long labels cover its curves and
+    # squeeze the panels apart
+    handles, names = axes[0][0].get_legend_handles_labels()
     fig.tight_layout()
-    atomic_write(out / "curves.png", lambda f: fig.savefig(f, format="png", dpi=110))
+    fig.legend(
+        handles,
+        names,
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.0),
+        ncol=min(len(names), 3),
+        fontsize=8,
+        frameon=False,
+    )
+    atomic_write(
+        out / "curves.png",
+        lambda f: fig.savefig(f, format="png", dpi=110, bbox_inches="tight"),
+    )
     plt.close(fig)
     write_csv(
         out / "curves.csv", curve_rows, ["group", "metric", "agent_step", "mean", "std", "seeds"]
