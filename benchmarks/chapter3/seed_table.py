@@ -21,14 +21,11 @@ from swarmdrl.thesis.chapter3_trials import (
     SOLVED,
     arrivals_needed,
     final_on_target,
+    study_runs,
 )
 
 root = Path(sys.argv[1])
-runs = {}
-for m in METHODS:
-    # run groups are named ch3-<preset>-<method>: the suffix picks the method
-    found = sorted(root.glob(f"ch3-*-{m}/seed_*"), key=lambda p: int(p.name[5:]))
-    runs[m] = [r for r in found if (r / "summary.json").exists()]
+runs = study_runs(root)
 # the target lesson and the arrivals an episode needs, as the study's runs were set
 first = next((rs[0] for rs in runs.values() if rs), None)
 if first is None:

@@ -175,6 +175,24 @@ def best_run(runs: list[Path]) -> Path:
     return max(runs, key=score)
 
 
+def study_runs(root: Path) -> dict[str, list[Path]]:
+    """Each method's finished runs (``summary.json``) in the study folder ``root``, in
+    seed order; run groups are named ``ch3-<preset>-<method>`` (:func:`method_config`),
+    so the name's end picks the method. A method with no finished run yet (a study in
+    parts) has an empty list."""
+
+    def seed(run: Path) -> int:
+        return int(run.name.removeprefix("seed_"))
+
+    return {
+        m: sorted(
+            (r for r in Path(root).glob(f"ch3-*-{m}/seed_*") if (r / "summary.json").exists()),
+            key=seed,
+        )
+        for m in METHODS
+    }
+
+
 def target_height(cfg) -> float:
     """The wall height of the curriculum's target lesson, m."""
     cur = cfg.curriculum
