@@ -141,6 +141,40 @@ def test_killed_run_resumes_to_the_same_result_as_an_uninterrupted_one(tmp_path)
             evaluate_run(run_a, **{"episodes": 8, **changed}, reuse=True)
 
 
+def test_latest_every_s_writes_latest_less_often_and_changes_no_result(tmp_path, monkeypatch):
+    from swarmdrl.experiments import train as train_module
+
+    written = []
+    save = train_module.save_checkpoint
+
+    def counting(path, state):
+        written.append(Path(path).name)
+        save(path, state)
+
+    monkeypatch.setattr(train_module, "save_checkpoint", counting)
+    runs = {}
+    for every in (0, 3600):
+        written.clear()
+        cfg = small_cfg(
+            tmp_path / str(every), "run.tensorboard=false", f"run.latest_every_s={every}"
+        )
+        runs[every] = train(cfg, progress=False)["run_dir"]
+        runs[every, "latest"] = written.count("latest.pt")
+    updates = json.loads((Path(runs[0]) / "summary.json").read_text())["updates"]
+    assert runs[0, "latest"] == updates // 2 + 1  # every checkpoint (checkpoint_every=2), the end
+    assert runs[3600, "latest"] == 2  # the first checkpoint, and the end
+
+    def outputs(run):  # all but the config's latest_every_s line
+        out = comparable(Path(run))
+        lines = out["config"].splitlines()
+        return {**out, "config": [x for x in lines if not x.startswith("latest_every_s")]}
+
+    assert outputs(runs[0]) == outputs(runs[3600])
+    # where latest.pt is written decides nothing: a resume may change it
+    cfg = small_cfg(tmp_path / "0", "run.tensorboard=false", "run.latest_every_s=60")
+    train(cfg, resume=True, progress=False)
+
+
 def test_seed_runner_runs_seeds_in_processes_and_aggregates(tmp_path):
     cfg = small_cfg(tmp_path, "run.seeds=2", "run.workers=2", "run.tensorboard=false")
     summaries, report = run_seeds(cfg, progress=False)

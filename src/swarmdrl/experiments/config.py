@@ -55,6 +55,13 @@ class RunConfig:
     device: str = param("cpu", doc="torch device: 'cpu', 'cuda' or 'cuda:N'")
     threads: int = param(1, ge=1, doc="torch CPU threads per run")
     checkpoint_every: int = param(10, ge=1, doc="updates between checkpoints")
+    latest_every_s: float = param(
+        0.0,
+        ge=0.0,
+        doc="at least this many seconds between two writes of checkpoints/latest.pt (0: "
+        "at every checkpoint); it only decides where an interrupted run resumes, exactly, "
+        "so no result changes: for runs whose latest.pt is large (a DQN's replay)",
+    )
     tensorboard: bool = param(True, doc="also log to TensorBoard (run_dir/tb)")
 
     def validate(self, where: str) -> None:

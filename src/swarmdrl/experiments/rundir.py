@@ -46,7 +46,14 @@ RUN_FILES = (
 )
 #: Keys a resumed run may change: they decide where and how runs execute, not results
 #: (``run.out_dir``: the run's folder moved, or reached by another path).
-RESUMABLE_CHANGES = ("run.seeds", "run.workers", "run.executor", "run.tensorboard", "run.out_dir")
+RESUMABLE_CHANGES = (
+    "run.seeds",
+    "run.workers",
+    "run.executor",
+    "run.tensorboard",
+    "run.out_dir",
+    "run.latest_every_s",
+)
 
 
 class RunExistsError(FileExistsError):

@@ -260,7 +260,7 @@ def _loop(
         leave=True,
     )
     start_steps, run.clock = learner.agent_steps, time.perf_counter()
-    shown = -np.inf
+    shown = saved = -np.inf  # when progress.json / latest.pt were last written
 
     def checkpoint(path: str) -> None:
         state = run.state_dict(learner, rec)
@@ -291,7 +291,9 @@ def _loop(
             if learner.updates % cfg.run.checkpoint_every == 0:
                 if run.best.improved():
                     checkpoint(BEST)
-                checkpoint(LATEST)
+                if time.perf_counter() - saved >= cfg.run.latest_every_s:
+                    checkpoint(LATEST)
+                    saved = time.perf_counter()
             if stop.requested() and learner.agent_steps < total:
                 checkpoint(LATEST)
                 raise stop.Interrupted(
