@@ -32,14 +32,7 @@ def test_check_names_a_file_that_differs(tmp_path, capsys):
 def test_the_shaped_reward_study_rebuilds_byte_for_byte(tmp_path):
     """``results/chapter5-shaped`` (ours: the same trials under the shaped reward) is not
     on the page; its lambda report still is what today's code writes."""
-    study = results.Study(
-        "roundtrip",
-        "lambda",
-        "chapter5-shaped",
-        "long32",
-        2,
-        ('env.params.reward_mode="shaped"', "env.params.progress_reward=5.0"),
-    )
+    study = results.Study("roundtrip", "lambda", "chapter5-shaped", "long32", 2, results.SHAPED)
     copy = tmp_path / "chapter5-shaped"
     shutil.copytree(ROOT / study.folder, copy)
     reproduce(study.key, study.part, results.request_for(study, tmp_path))

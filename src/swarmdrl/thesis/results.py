@@ -44,6 +44,9 @@ TRAFFIC30 = (
     "env.params.initial_speeds=[29.0, 31.5]",
     "env.params.ev_target_speeds=[29.0, 31.5]",
 )
+#: Chapter 5's shaped reward with the progress term (ours, opt-in: ``roundtrip-v0``'s
+#: ``reward_mode``), under which the DQN travels.
+SHAPED = ('env.params.reward_mode="shaped"', "env.params.progress_reward=5.0")
 #: The studies at the thesis' budget (chapter 5: the longest a CPU affords, ``long32``).
 STUDIES = (
     Study("walljump", "curricula", "chapter3", "full", 10),
@@ -59,6 +62,15 @@ STUDIES = (
         "the traffic30 reading: traffic at 29-31.5 m/s",
     ),
     Study("roundtrip", "lambda", "chapter5", "long32", 2),
+    Study(
+        "roundtrip",
+        "lambda",
+        "chapter5-thesis32",
+        "thesis32",
+        1,
+        SHAPED,
+        "the thesis' 100 episodes at 32 px, the shaped reward (ours); in parts",
+    ),
 )
 #: Committed reports that need the trained checkpoints (not committed) to rebuild.
 FROM_CHECKPOINTS = {
@@ -104,7 +116,7 @@ def page(outcomes: dict[Study, Outcome], root: Path) -> str:
     presets = "; ".join(
         f"chapter {CHAPTERS[st.key].number} {st.part}"
         + (f" ({st.reading})" if st.reading else "")
-        + f": `{st.preset}`, {st.seeds} seeds"
+        + f": `{st.preset}`, {st.seeds} seed{'s' * (st.seeds != 1)}"
         for st in outcomes
     )
     kept = [
