@@ -152,17 +152,17 @@ def test_latest_every_s_writes_latest_less_often_and_changes_no_result(tmp_path,
         save(path, state)
 
     monkeypatch.setattr(train_module, "save_checkpoint", counting)
-    runs = {}
+    runs, latest_writes = {}, {}
     for every in (0, 3600):
         written.clear()
         cfg = small_cfg(
             tmp_path / str(every), "run.tensorboard=false", f"run.latest_every_s={every}"
         )
         runs[every] = train(cfg, progress=False)["run_dir"]
-        runs[every, "latest"] = written.count("latest.pt")
+        latest_writes[every] = written.count("latest.pt")
     updates = json.loads((Path(runs[0]) / "summary.json").read_text())["updates"]
-    assert runs[0, "latest"] == updates // 2 + 1  # every checkpoint (checkpoint_every=2), the end
-    assert runs[3600, "latest"] == 2  # the first checkpoint, and the end
+    assert latest_writes[0] == updates // 2 + 1  # every checkpoint (checkpoint_every=2), the end
+    assert latest_writes[3600] == 2  # the first checkpoint, and the end
 
     def outputs(run):  # all but the config's latest_every_s line
         out = comparable(Path(run))

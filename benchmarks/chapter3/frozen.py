@@ -15,15 +15,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from swarmdrl.experiments.rundir import load_run_config
 from swarmdrl.thesis.chapter3_trials import (
     LABELS,
     METHODS,
     arrivals_needed,
     final_on_target,
     frozen_solves,
+    study_config,
     study_runs,
-    target_height,
+    target_wall,
 )
 
 
@@ -34,13 +34,12 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=1)
     args = parser.parse_args()
     runs = study_runs(args.study)
-    first = next((rs[0] for rs in runs.values() if rs), None)
-    if first is None:
-        raise SystemExit(f"{args.study}: no finished run in any ch3-*-METHOD/seed_K folder")
-    cfg = load_run_config(first)
+    try:
+        cfg = study_config(runs, args.study)
+    except FileNotFoundError as e:
+        raise SystemExit(str(e)) from None
     needed = arrivals_needed(cfg)
-    # the target wall as the study's report tests it (the same tag: the report reuses these)
-    wall = {"wall_height": target_height(cfg), "max_steps": cfg.env.typed.max_steps}
+    wall = target_wall(cfg)  # as the report tests it: the report reuses these results
     fin = {m: final_on_target(runs[m], cfg.curriculum.target_index, needed) for m in METHODS}
     frozen = {
         how: frozen_solves(runs, fin, wall, needed, args.episodes, args.workers, how == "greedy")

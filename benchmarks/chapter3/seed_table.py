@@ -14,23 +14,22 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from swarmdrl.experiments.rundir import load_run_config
 from swarmdrl.thesis.chapter3_trials import (
     LABELS,
     METHODS,
     SOLVED,
     arrivals_needed,
     final_on_target,
+    study_config,
     study_runs,
 )
 
 root = Path(sys.argv[1])
 runs = study_runs(root)
-# the target lesson and the arrivals an episode needs, as the study's runs were set
-first = next((rs[0] for rs in runs.values() if rs), None)
-if first is None:
-    sys.exit(f"{root}: no finished run in any ch3-*-METHOD/seed_K folder")
-cfg = load_run_config(first)
+try:  # the target lesson and the arrivals an episode needs, as the study's runs were set
+    cfg = study_config(runs, root)
+except FileNotFoundError as e:
+    sys.exit(str(e))
 target = cfg.curriculum.target_index
 needed = arrivals_needed(cfg)
 cols = {}

@@ -40,6 +40,7 @@ from swarmdrl.thesis.chapter3_trials import (
     robustness_conditions,
     solves,
     target_height,
+    target_wall,
 )
 
 # Thesis section 3.5 (10 trials): converged episode reward and length, lesson 4 share.
@@ -117,26 +118,24 @@ def reproduce(part: str, req: Request) -> Outcome:
         r["height"] = r["wall_height"]
     write_csv(report / "flexibility.csv", relative_runs(flex, out), list(flex[0]))
     fig_flexibility(flex, report)
-    target_wall = {"wall_height": target_height(cfgs["stacl"]), "max_steps": max_steps}
+    wall = target_wall(cfgs["stacl"])
     half = {
         r["method"]: max(1, round(r["length_mean"] / 2))
         for r in flex
-        if r["wall_height"] == target_wall["wall_height"]
+        if r["wall_height"] == wall["wall_height"]
     }
     robust_conditions = {
-        m: [(label, {**target_wall, **params}) for label, params in robustness_conditions(half[m])]
+        m: [(label, {**wall, **params}) for label, params in robustness_conditions(half[m])]
         for m in METHODS
     }
     robust = evaluate_methods(chosen, robust_conditions, episodes, workers)
     write_csv(report / "robustness.csv", relative_runs(robust, out), _union_fields(robust))
-    fig_robustness(
-        robust, flex, target_wall["wall_height"], cfgs["none"].env.typed.num_agents, report
-    )
-    fault_clip(flex, target_wall, report)
+    fig_robustness(robust, flex, wall["wall_height"], cfgs["none"].env.typed.num_agents, report)
+    fault_clip(flex, wall, report)
     needed = arrivals_needed(cfgs["stacl"])
     fin = {m: final_on_target(runs[m], target, needed) for m in METHODS}
     frozen = {
-        how: frozen_solves(runs, fin, target_wall, needed, episodes, workers, how == "greedy")
+        how: frozen_solves(runs, fin, wall, needed, episodes, workers, how == "greedy")
         for how in ("sampled", "greedy")
     }
     md, rows = summary_markdown(runs, fin, frozen, needed, flex, robust, preset, seeds, cfgs)

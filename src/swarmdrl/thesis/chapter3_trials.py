@@ -15,12 +15,12 @@ import numpy as np
 import torch
 
 from swarmdrl.checkpoint import load_checkpoint
-from swarmdrl.experiments.config import load_config
+from swarmdrl.experiments.config import ExperimentConfig, load_config
 from swarmdrl.experiments.evaluate import evaluate_run, saved_evaluation
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.render import render_clip
 from swarmdrl.experiments.report import read_episodes
-from swarmdrl.experiments.rundir import BEST, FINAL, checkpoint_path
+from swarmdrl.experiments.rundir import BEST, FINAL, checkpoint_path, load_run_config
 
 METHODS = ("none", "manual", "random", "stacl", "stacl_share")
 LABELS = {
@@ -191,6 +191,23 @@ def study_runs(root: Path) -> dict[str, list[Path]]:
         )
         for m in METHODS
     }
+
+
+def study_config(runs: dict[str, list[Path]], root: Path) -> ExperimentConfig:
+    """The config of the first finished run in ``runs`` (:func:`study_runs` of ``root``):
+    the curricula share the env, its target lesson and arrival target. Raises
+    FileNotFoundError, naming ``root``, when no run has finished."""
+    first = next((rs[0] for rs in runs.values() if rs), None)
+    if first is None:
+        raise FileNotFoundError(f"{root}: no finished run in any ch3-*-METHOD/seed_K folder")
+    return load_run_config(first)
+
+
+def target_wall(cfg) -> dict[str, Any]:
+    """Env params of the target wall as the study's tests run it (its height, the
+    trained episode cap); their tag names the saved evaluations, so every test of the
+    target wall builds it here."""
+    return {"wall_height": target_height(cfg), "max_steps": cfg.env.typed.max_steps}
 
 
 def target_height(cfg) -> float:
