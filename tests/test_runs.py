@@ -17,7 +17,7 @@ from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.cli import main
 from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.evaluate import evaluate_run
-from swarmdrl.experiments.report import write_report
+from swarmdrl.experiments.report import find_runs, write_report
 from swarmdrl.experiments.rundir import BEST, FINAL, LATEST, RunExistsError
 from swarmdrl.experiments.seeds import run_seeds
 from swarmdrl.experiments.stop import Interrupted
@@ -195,6 +195,13 @@ def test_report_compares_several_groups(tmp_path):
     assert groups == ["lr1e-3", "seed_0"]
     curve = [r for r in rows(out / "curves.csv") if r["metric"] == "reward"]
     assert len(curve) == 2 * 50
+
+
+def test_find_runs_lists_seeds_in_numeric_order(tmp_path):
+    for seed in (10, 2, 0):
+        (tmp_path / f"seed_{seed}").mkdir()
+        (tmp_path / f"seed_{seed}" / "episodes.csv").write_text("episode\n")
+    assert [r.name for r in find_runs(tmp_path)] == ["seed_0", "seed_2", "seed_10"]
 
 
 def test_cli_train_eval_report_bench(tmp_path, capsys):

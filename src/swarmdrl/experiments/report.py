@@ -8,6 +8,7 @@ compared in one figure.
 from __future__ import annotations
 
 import csv
+import re
 from pathlib import Path
 from typing import Any
 
@@ -25,13 +26,19 @@ def find_runs(folder: Path, finished: bool = False) -> list[Path]:
     if (folder / "episodes.csv").exists():
         runs = [folder]
     else:
-        runs = sorted(p.parent for p in folder.glob("*/episodes.csv"))
+        runs = sorted((p.parent for p in folder.glob("*/episodes.csv")), key=run_order)
     if finished:
         runs = [r for r in runs if (r / "summary.json").exists()]
     if not runs:
         what = "finished run (summary.json)" if finished else "episodes.csv"
         raise FileNotFoundError(f"{folder}: no {what} in it or in its sub-folders")
     return runs
+
+
+def run_order(run: Path) -> tuple[str | int, ...]:
+    """Sort key of a run folder that orders its numbers as numbers (``seed_2`` before
+    ``seed_10``), so tables and curves list seeds as they count."""
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", run.name))
 
 
 def relative_runs(rows: list[dict[str, Any]], out: Path) -> list[dict[str, Any]]:
