@@ -13,6 +13,14 @@ and the traffic's speed, which the thesis does not give: ``traffic30`` (scaled r
 vehicle starting at 29-31.5 m/s and the environmental vehicles keeping it, as the main
 road's traffic of highway-env's merge-v0) against ours (start at 20-25 m/s, environmental
 vehicles' desired speeds 22-28 m/s).
+
+The AVs' lowest target speed (issue 29, part 3: on the hard task the Safety Check's
+remaining crashes are rear-ends at the 20 m/s floor of highway-env's 20-30 m/s), under
+traffic30 and trained with it: ``floor15`` (15, 22.5, 30 m/s) and ``floor10`` (10-30 m/s
+in steps of 5; "slower" goes on braking). Another task, methods and output name:
+
+    taskset -c 0 python benchmarks/merge/speed/probe.py --out OUT --task hard \
+        --methods ttc_scs_both --probes traffic30 floor15 floor10 --seeds 3 --name floor_hard
 """
 
 from __future__ import annotations
@@ -27,30 +35,25 @@ from swarmdrl.experiments.report import final_values
 from swarmdrl.experiments.rundir import run_dir_for
 from swarmdrl.experiments.train import train
 from swarmdrl.io import write_csv, write_text
-from swarmdrl.thesis.chapter4 import THESIS, method_config
+from swarmdrl.thesis.chapter4 import METHODS, THESIS, VARIANTS, method_config
 
+TRAFFIC30 = ["env.params.initial_speeds=[29.0, 31.5]", "env.params.ev_target_speeds=[29.0, 31.5]"]
 PROBES = {
     "scaled": ['env.params.speed_reward="scaled"'],
     "faster": ['env.params.speed_reward="faster"'],
     "rose": ['env.params.speed_reward="rose"'],
-    "traffic30": [
-        "env.params.initial_speeds=[29.0, 31.5]",
-        "env.params.ev_target_speeds=[29.0, 31.5]",
-    ],
+    "traffic30": TRAFFIC30,
+    "floor15": [*TRAFFIC30, "env.params.target_speeds=[15.0, 22.5, 30.0]"],
+    "floor10": [*TRAFFIC30, "env.params.target_speeds=[10.0, 15.0, 20.0, 25.0, 30.0]"],
 }
-METHODS = ("ttc", "ttc_scs")
 METRICS = ("arrivals", "collisions", "speed", "replaced")
 HERE = Path(__file__).parent
 
 
-def config(method: str, probe: str, seed: int, out: Path):
-    extra = [
-        *PROBES[probe],
-        "run.tensorboard=false",
-        f'run.name="speed-{probe}-{method}"',
-        f"run.seed={seed}",
-    ]
-    return method_config("simple", "full", method, out, extra)
+def config(task: str, method: str, probe: str, seed: int, out: Path):
+    name = f"speed-{probe}-{method}" if task == "simple" else f"speed-{task}-{probe}-{method}"
+    extra = [*PROBES[probe], "run.tensorboard=false", f'run.name="{name}"', f"run.seed={seed}"]
+    return method_config(task, "full", method, out, extra)
 
 
 def main() -> None:
@@ -58,15 +61,18 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("runs/merge-speed"))
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--report-only", action="store_true")
-    ap.add_argument("--probes", nargs="+", default=list(PROBES), choices=list(PROBES))
+    ap.add_argument("--probes", nargs="+", default=list(PROBES)[:4], choices=list(PROBES))
+    ap.add_argument("--task", default="simple", choices=list(THESIS))
+    ap.add_argument("--methods", nargs="+", default=["ttc", "ttc_scs"], choices=METHODS + VARIANTS)
+    ap.add_argument("--name", default="results", help="the outputs' stem beside this file")
     args = ap.parse_args()
     torch.set_num_threads(1)
     rows = []
     for probe in args.probes:
-        for method in METHODS:
+        for method in args.methods:
             finals = []
             for seed in range(args.seeds):
-                cfg = config(method, probe, seed, args.out)
+                cfg = config(args.task, method, probe, seed, args.out)
                 if not args.report_only:
                     train(cfg, resume=True)
                 finals.append(final_values(run_dir_for(cfg)))
@@ -75,8 +81,8 @@ def main() -> None:
                 v = np.array([f[m] for f in finals])
                 row[f"{m}_mean"], row[f"{m}_std"] = float(v.mean()), float(v.std())
             rows.append(row)
-    write_csv(HERE / "results.csv", rows, list(rows[0]))
-    t = THESIS["simple"]
+    write_csv(HERE / f"{args.name}.csv", rows, list(rows[0]))
+    t = THESIS[args.task]
     lines = [
         "| probe | method | arrivals | collisions | speed m/s | replaced | "
         "thesis arrivals / collisions / speed |",
@@ -84,9 +90,9 @@ def main() -> None:
     ]
     for r in rows:
         cells = [f"{r[f'{m}_mean']:.2f} ± {r[f'{m}_std']:.2f}" for m in METRICS]
-        th = "{:g} / {:g} / {:g}".format(*t[r["method"]])
+        th = "{:g} / {:g} / {:g}".format(*t.get(r["method"], t["ttc_scs"]))
         lines.append(f"| {r['probe']} | {r['method']} | " + " | ".join(cells) + f" | {th} |")
-    write_text(HERE / "results.md", "\n".join(lines) + "\n")
+    write_text(HERE / f"{args.name}.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
