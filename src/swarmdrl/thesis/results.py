@@ -61,6 +61,15 @@ STUDIES = (
         TRAFFIC30,
         "the traffic30 reading: traffic at 29-31.5 m/s",
     ),
+    Study(
+        "merge",
+        "hard",
+        "chapter4-hard-traffic30",
+        "full",
+        10,
+        TRAFFIC30,
+        "the traffic30 reading: traffic at 29-31.5 m/s",
+    ),
     Study("roundtrip", "lambda", "chapter5", "long32", 2),
     Study(
         "roundtrip",
