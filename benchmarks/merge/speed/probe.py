@@ -36,16 +36,19 @@ from swarmdrl.experiments.rundir import run_dir_for
 from swarmdrl.experiments.train import train
 from swarmdrl.io import write_csv, write_text
 from swarmdrl.thesis.chapter4 import METHODS, THESIS, VARIANTS, method_config
+from swarmdrl.thesis.results import TRAFFIC30
 
-TRAFFIC30 = ["env.params.initial_speeds=[29.0, 31.5]", "env.params.ev_target_speeds=[29.0, 31.5]"]
-PROBES = {
+SPEED_PROBES = {  # the r_s readings and the traffic's speed (the default probes)
     "scaled": ['env.params.speed_reward="scaled"'],
     "faster": ['env.params.speed_reward="faster"'],
     "rose": ['env.params.speed_reward="rose"'],
-    "traffic30": TRAFFIC30,
+    "traffic30": list(TRAFFIC30),
+}
+FLOOR_PROBES = {  # the AVs' lowest target speed, under traffic30
     "floor15": [*TRAFFIC30, "env.params.target_speeds=[15.0, 22.5, 30.0]"],
     "floor10": [*TRAFFIC30, "env.params.target_speeds=[10.0, 15.0, 20.0, 25.0, 30.0]"],
 }
+PROBES = SPEED_PROBES | FLOOR_PROBES
 METRICS = ("arrivals", "collisions", "speed", "replaced")
 HERE = Path(__file__).parent
 
@@ -61,7 +64,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("runs/merge-speed"))
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--report-only", action="store_true")
-    ap.add_argument("--probes", nargs="+", default=list(PROBES)[:4], choices=list(PROBES))
+    ap.add_argument("--probes", nargs="+", default=list(SPEED_PROBES), choices=list(PROBES))
     ap.add_argument("--task", default="simple", choices=list(THESIS))
     ap.add_argument("--methods", nargs="+", default=["ttc", "ttc_scs"], choices=METHODS + VARIANTS)
     ap.add_argument("--name", default="results", help="the outputs' stem beside this file")
