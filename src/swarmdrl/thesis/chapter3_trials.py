@@ -19,7 +19,7 @@ from swarmdrl.experiments.config import ExperimentConfig, load_config
 from swarmdrl.experiments.evaluate import evaluate_run, saved_evaluation
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.render import render_clip
-from swarmdrl.experiments.report import read_episodes
+from swarmdrl.experiments.report import read_episodes, run_order
 from swarmdrl.experiments.rundir import BEST, FINAL, checkpoint_path, load_run_config
 
 METHODS = ("none", "manual", "random", "stacl", "stacl_share")
@@ -180,14 +180,10 @@ def study_runs(root: Path) -> dict[str, list[Path]]:
     seed order; run groups are named ``ch3-<preset>-<method>`` (:func:`method_config`),
     so the name's end picks the method. A method with no finished run yet (a study in
     parts) has an empty list."""
-
-    def seed(run: Path) -> int:
-        return int(run.name.removeprefix("seed_"))
-
     return {
         m: sorted(
             (r for r in Path(root).glob(f"ch3-*-{m}/seed_*") if (r / "summary.json").exists()),
-            key=seed,
+            key=run_order,
         )
         for m in METHODS
     }
