@@ -64,6 +64,21 @@ def test_huber_bellman_loss_is_squared_near_zero_and_linear_far_away():
     assert float(combined_loss(q, target, None, None, 1.0)[0]) == pytest.approx(4.625)
 
 
+def test_summed_reconstruction_is_eq_5_3s_squared_norm_per_image():
+    g = torch.Generator().manual_seed(2)
+    logits = torch.randn(4, 6, 8, 8, generator=g, dtype=torch.float64, requires_grad=True)
+    ref = torch.rand(4, 6, 8, 8, generator=g, dtype=torch.float64)
+    per_image = 0.5 * ((torch.sigmoid(logits) - ref) ** 2).flatten(1).sum(1)
+    assert torch.allclose(reconstruction_loss(logits, ref, "sum"), per_image.mean())
+    assert torch.autograd.gradcheck(lambda z: reconstruction_loss(z, ref, "sum"), (logits,))
+    q, target = torch.zeros(4), torch.ones(4)
+    mean = combined_loss(q, target, logits, ref, 0.0)[0]
+    summed = combined_loss(q, target, logits, ref, 0.0, recon_reduction="sum")[0]
+    assert float(summed) == pytest.approx(6 * 8 * 8 * float(mean))
+    with pytest.raises(ValueError, match="reduction.*'mean', 'sum'"):
+        reconstruction_loss(logits, ref, "max")
+
+
 @pytest.mark.parametrize("channels_last", [False, True])
 def test_the_fused_reconstruction_loss_has_autograds_value_and_gradient(channels_last):
     g = torch.Generator().manual_seed(1)

@@ -3,7 +3,7 @@ preset (default ``full``: 20 episodes of 1000 steps; lambda as given, reward set
 seed 0), with any config overrides; resumable.
 
     taskset -c 1 python benchmarks/chapter5/probes/probe.py NAME LAMBDA [KEY=VALUE ...] \
-        [--preset full|long|long32] [--out DIR]
+        [--preset full|long|long32|thesis32|...] [--out DIR]
 
 e.g. ``probe.py prog1 0.5 'env.params.reward_mode="shaped"' env.params.progress_reward=1``.
 The runs and what they showed: ``README.md`` beside this file.
@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 
 from swarmdrl.experiments.train import train
-from swarmdrl.thesis.chapter5_trials import trial_config
+from swarmdrl.thesis.chapter5_trials import PRESETS, trial_config
 
 
 def main() -> None:
@@ -25,7 +25,7 @@ def main() -> None:
     ap.add_argument("name")
     ap.add_argument("lam", type=float)
     ap.add_argument("overrides", nargs="*")
-    ap.add_argument("--preset", default="full", choices=["full", "long", "long32"])
+    ap.add_argument("--preset", default="full", choices=sorted(PRESETS))
     ap.add_argument("--out", default="runs/chapter5-probes")
     args = ap.parse_args()
     torch.set_num_threads(1)  # one core per job on these machines

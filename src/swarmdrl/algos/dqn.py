@@ -68,6 +68,12 @@ class DQNConfig:
     recon_lambda: float = param(
         1.0, ge=0, le=1, doc="lambda of Eq. 5.4: lambda Bellman + (1 - lambda) reconstruction"
     )
+    recon_reduction: Literal["mean", "sum"] = param(
+        "mean",
+        doc="Eq. 5.3's reconstruction error: mean over pixels (the text's 'mean squared "
+        "error') or sum over each image's channels and pixels (its 1/2 ||s* - s||^2, a "
+        "reading; C x S x S times larger, so the two terms of Eq. 5.4 are of one scale)",
+    )
     hidden: list[int] = param(default_factory=lambda: [128], ge=1, doc="fully connected layers")
     conv_channels: int = param(32, ge=1, doc="filters of each conv layer (Fig. 5.5)")
     max_grad_norm: float = param(10.0, gt=0, doc="gradient clipping")
@@ -222,33 +228,40 @@ def bellman_targets(
 
 
 class _SigmoidHalfMSE(torch.autograd.Function):
-    """``0.5 * mean((sigmoid(z) - ref) ** 2)`` and its gradient in one forward pass:
+    """``0.5 * sum((sigmoid(z) - ref) ** 2) / n`` and its gradient in one forward pass:
     the gradient ``(s - ref) s (1 - s) / n`` is formed while ``s`` is at hand, which
     saves the separate sigmoid, squared-error and their backward passes over
     ``[B, 6, S, S]`` that autograd would make."""
 
     @staticmethod
-    def forward(ctx: Any, logits: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
+    def forward(ctx: Any, logits: torch.Tensor, ref: torch.Tensor, n: int) -> torch.Tensor:
         s = torch.sigmoid(logits.to(torch.promote_types(logits.dtype, torch.float32)))
         d = s - ref
-        n = d.numel()
         loss = 0.5 * torch.linalg.vector_norm(d).square() / n  # any memory layout, no temporary
         ctx.save_for_backward(s.mul_(1.0 - s).mul_(d).mul_(1.0 / n))
         ctx.dtype = logits.dtype
         return loss
 
     @staticmethod
-    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None]:
+    def backward(ctx: Any, grad: torch.Tensor) -> tuple[torch.Tensor, None, None]:
         (g,) = ctx.saved_tensors
-        return (g * grad).to(ctx.dtype), None
+        return (g * grad).to(ctx.dtype), None, None
 
 
-def reconstruction_loss(logits: torch.Tensor, image: torch.Tensor) -> torch.Tensor:
-    """Eq. 5.3's ``1/2 ||s* - s||^2`` per pixel (mean over batch, channels and pixels) of
-    the decoder's reconstruction ``s* = sigmoid(logits)`` against ``image`` (uint8, or
-    float in [0, 1]); differentiable in ``logits``."""
+def reconstruction_loss(
+    logits: torch.Tensor, image: torch.Tensor, reduction: str = "mean"
+) -> torch.Tensor:
+    """Eq. 5.3's ``1/2 ||s* - s||^2`` of the decoder's reconstruction
+    ``s* = sigmoid(logits)`` ``[B, C, S, S]`` against ``image`` (uint8, or float in
+    [0, 1]); differentiable in ``logits``. ``reduction="mean"``: per value (mean over
+    batch, channels and pixels; the text's "mean squared error"); ``"sum"``: the squared
+    norm of each image, summed over its channels and pixels as Eq. 5.3 is written, mean
+    over the batch (``C * S * S`` times the mean)."""
+    if reduction not in ("mean", "sum"):
+        raise ValueError(f"reduction: {reduction!r}; allowed: 'mean', 'sum'")
     ref = _scaled(image, torch.float32) if image.dtype == torch.uint8 else image.float()
-    return _SigmoidHalfMSE.apply(logits, ref)
+    n = logits.numel() if reduction == "mean" else logits.shape[0]
+    return _SigmoidHalfMSE.apply(logits, ref, n)
 
 
 def combined_loss(
@@ -259,12 +272,13 @@ def combined_loss(
     lam: float,
     weights: torch.Tensor | None = None,
     bellman_loss: str = "squared",
+    recon_reduction: str = "mean",
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Eq. 5.4: ``lam * L_bellman + (1 - lam) * L_reconstruct``.
 
     ``L_bellman`` is Eq. 5.2's squared error, or with ``bellman_loss="huber"`` the smooth
     L1 error (delta 1) (mean over the batch, importance-weighted under prioritized
-    replay); ``L_reconstruct`` is :func:`reconstruction_loss` of the
+    replay); ``L_reconstruct`` is :func:`reconstruction_loss` (``recon_reduction``) of the
     decoder's logits ``recon_logits`` against ``image``. With ``lam == 1`` the
     reconstruction is not computed.
     """
@@ -277,7 +291,7 @@ def combined_loss(
     if lam >= 1.0 or recon_logits is None:
         return bellman, stats
     assert image is not None  # the reconstruction's target comes with its logits
-    rec = reconstruction_loss(recon_logits, image)
+    rec = reconstruction_loss(recon_logits, image, recon_reduction)
     stats["reconstruction"] = float(rec.detach())
     if lam <= 0.0:
         return rec, stats
@@ -523,7 +537,14 @@ class DQN:
         q_taken = q.float().gather(1, action[:, None]).squeeze(1)
         weights = torch.as_tensor(w, device=dev) if cfg.prioritized else None
         loss, stats = combined_loss(
-            q_taken, target, recon, image, cfg.recon_lambda, weights, cfg.bellman_loss
+            q_taken,
+            target,
+            recon,
+            image,
+            cfg.recon_lambda,
+            weights,
+            cfg.bellman_loss,
+            cfg.recon_reduction,
         )
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
