@@ -96,8 +96,9 @@ def test_same_seed_same_scenes_on_both_backends(task):
         np.testing.assert_allclose(getattr(scenes[0], key), getattr(scenes[1], key), atol=1e-12)
 
 
-def scene_sim(avs, evs, obstacle_x=None):
+def scene_sim(avs, evs, obstacle_x=None, av_route=False):
     sim = highway_sim(obstacle_x, n_av=len(avs), n_ev=len(evs))
+    sim.config["av_route"] = av_route
     sim.np_random = np.random.default_rng(1)  # the cars' target speeds
     sim.populate(avs, evs)
     return sim
@@ -132,6 +133,13 @@ def test_merge_from_the_on_ramp_is_highway_envs():
     run_both(sim, [[IDLE, IDLE]] * 6 + [[RIGHT, SLOWER]] * 2 + [[IDLE, IDLE]] * 6)
     assert [c.lane_index[:2] for c in cars] == [("c", "d")] * 2
     assert all(c in sim.road.vehicles for c in cars)
+
+
+@pytest.mark.parametrize("av_route", [False, True])
+def test_an_av_on_lane_1_at_the_exit_takes_the_off_ramp_only_with_a_route(av_route):
+    sim = scene_sim([road.Placement(("d", "e", 1), 40.0, 25.0)], [], av_route=av_route)
+    _, (hw, fast) = run_both(sim, [[IDLE]] * 12)
+    assert hw == fast and list(hw.values()) == ["arrived" if av_route else "missed"]
 
 
 def test_braking_behind_the_obstacle_is_highway_envs():
@@ -187,6 +195,7 @@ def test_fast_backend_passes_the_parallel_api_test():
         {"obs": "ttc", "safety": 3.0},
         {"task": "hard"},
         {"initial_speeds": [25.0, 30.0], "ev_target_speeds": [29.0, 31.5]},
+        {"task": "hard", "obs": "ttc", "safety": 3.0, "av_route": True},
     ],
 )
 def test_both_backends_give_the_same_episodes(params):

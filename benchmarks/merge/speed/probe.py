@@ -48,7 +48,11 @@ FLOOR_PROBES = {  # the AVs' lowest target speed, under traffic30
     "floor15": [*TRAFFIC30, "env.params.target_speeds=[15.0, 22.5, 30.0]"],
     "floor10": [*TRAFFIC30, "env.params.target_speeds=[10.0, 15.0, 20.0, 25.0, 30.0]"],
 }
-PROBES = SPEED_PROBES | FLOOR_PROBES
+THRESHOLD_PROBES = {  # the Safety Check at 5 s (the thesis' 3 s is the methods' own)
+    "traffic30-5s": [*TRAFFIC30, "env.params.safety=5.0"],
+    "floor15-5s": [*FLOOR_PROBES["floor15"], "env.params.safety=5.0"],
+}
+PROBES = SPEED_PROBES | FLOOR_PROBES | THRESHOLD_PROBES
 METRICS = ("arrivals", "collisions", "speed", "replaced")
 HERE = Path(__file__).parent
 

@@ -2,11 +2,13 @@
 episode, their max and mean over episodes 11-20, and the frozen test (``test_gap.py``'s
 row, saved as ``NAME/test.md``):
 
-    python benchmarks/chapter5/probes/readings/table.py   # prints the Markdown table
+    python benchmarks/chapter5/probes/readings/table.py   # prints the Markdown tables
 
 Each probe folder holds its run's ``config.toml``, ``episodes.csv``, ``updates.csv``,
-``summary.json`` and ``test.md``; ``../replay/replay108000`` is the base all of them change
-one thing of.
+``summary.json`` and ``test.md``. The first table's probes change one thing of
+``../replay/replay108000`` (lambda 1.0, long32); the second's, Eq. 5.3's reduction, one
+thing of the ``thesis32`` study's lambda-0.5 trial (its first 20 episodes, from
+``results/chapter5-thesis32/``; lambda 1.0 beside it, whose loss has no reconstruction).
 """
 
 from __future__ import annotations
@@ -31,6 +33,18 @@ PROBES = {
     "one gradient step per env step of the learner (4 envs; base: one per env step of each)": HERE
     / "perlearner",
 }
+THESIS32 = HERE.parents[3] / "results" / "chapter5-thesis32"
+RECONSTRUCTION = {  # thesis32, 20 episodes: Eq. 5.3 per value (the study's) or per image
+    "lambda 1.0 (thesis32 study, first 20 episodes)": THESIS32
+    / "ch5-thesis32-lambda1-A"
+    / "seed_0",
+    "lambda 0.5, mean over values (thesis32 study, first 20 episodes)": THESIS32
+    / "ch5-thesis32-lambda0.5-A"
+    / "seed_0",
+    "lambda 0.5, sum over each image (recsum_lambda0.5)": HERE / "recsum_lambda0.5",
+    "lambda 0.1, sum over each image (recsum_lambda0.1)": HERE / "recsum_lambda0.1",
+}
+EPISODES = 20
 _ARRIVALS = re.compile(r"\| \[([0-9, ]+)\] \| ([0-9.]+) \|")
 
 
@@ -42,24 +56,34 @@ def frozen(run: Path) -> str:
     return f"[{m.group(1)}]: {m.group(2)}" if m else "-"
 
 
-def main() -> None:
+def table(probes: dict[str, Path]) -> None:
+    """One Markdown table of ``probes``' first :data:`EPISODES` episodes. The wall time
+    and frozen test are a run's own (a longer study's whole run: "-")."""
     print(
         "| probe | arrivals per training episode | max | mean, episodes 11-20 | frozen test "
         "at epsilon 0.05 (4 episodes) | gradient steps | wall time |"
     )
     print("|---|---|---|---|---|---|---|")
-    for label, run in PROBES.items():
+    for label, run in probes.items():
         if not (run / "summary.json").exists():
             continue
-        d = read_episodes(run)
-        per = d["arrivals"]  # one row per episode of one environment (36 robots), as the thesis
+        # one row per episode of one environment (36 robots), as the thesis
+        per = read_episodes(run)["arrivals"][:EPISODES]
+        updates = read_columns(run / "updates.csv")
+        steps = updates["optimizer_steps"][updates["agent_step"] <= per.size * 108_000].sum()
         summary = json.loads((run / "summary.json").read_text())
-        steps = f"{read_columns(run / 'updates.csv')['optimizer_steps'].sum():,.0f}"
-        wall = f"{summary['wall_time_s'] / 60:.0f} min"
+        whole = summary["agent_steps"] <= EPISODES * 108_000
+        wall = f"{summary['wall_time_s'] / 60:.0f} min" if whole else "-"
         print(
             f"| {label} | {' '.join(f'{a:g}' for a in per)} | {per.max():g} | "
-            f"{np.mean(per[10:]):.1f} | {frozen(run)} | {steps} | {wall} |"
+            f"{np.mean(per[10:]):.1f} | {frozen(run) if whole else '-'} | {steps:,.0f} | {wall} |"
         )
+
+
+def main() -> None:
+    table(PROBES)
+    print()
+    table(RECONSTRUCTION)
 
 
 if __name__ == "__main__":

@@ -87,6 +87,12 @@ class MergeParams:
         ge=0,
         doc="range of the environmental vehicles' target (IDM desired) speeds, m/s",
     )
+    av_route: bool = param(
+        False,
+        doc="the AVs follow a route to the goal (highway-env's plan_route_to, a reading): at "
+        "the end of the exit section they take the off-ramp from any lane; False: only "
+        "from the exit lane (else they miss the exit)",
+    )
     max_steps: int = param(50, ge=1, doc="decision steps before truncation")
     simulation_frequency: int = param(15, ge=1, doc="highway-env frames per second")
     policy_frequency: int = param(1, ge=1, doc="decisions per second")
@@ -164,6 +170,7 @@ class MergeEnv(BatchedEnv):
             "spawn_spacing": SPAWN_SPACING,
             "speed_range": speed_range,
             "ev_target_speed_range": ev_target_speed_range,
+            "av_route": p.av_route,
             "simulation_frequency": p.simulation_frequency,
             "policy_frequency": p.policy_frequency,
             "action": {
@@ -188,6 +195,7 @@ class MergeEnv(BatchedEnv):
                 spawn_spacing=SPAWN_SPACING,
                 speed_range=speed_range,
                 ev_target_speed_range=ev_target_speed_range,
+                av_route=p.av_route,
             )
         else:
             self.sim = HighwayBatch(E, config, N, p.num_evs, self.num_obstacles)

@@ -610,8 +610,10 @@ class FastMerge:
         spawn_spacing: float = 20.0,
         speed_range: tuple[float, float] = (20.0, 25.0),
         ev_target_speed_range: tuple[float, float] = (22.0, 28.0),
+        av_route: bool = False,
     ):
         self.E, self.n_av, self.n_ev = num_envs, n_av, n_ev
+        self.av_route = av_route
         self.obstacles = [(X_C, 2 * WIDTH)]  # the merge lane's end
         if obstacle_x is not None:
             self.obstacles.append((float(obstacle_x), obstacle_lane * WIDTH))
@@ -677,6 +679,10 @@ class FastMerge:
             i[k, LANE] = i[k, TARGET_LANE] = _closest_lane(x, y, heading)
             if is_av:  # MDPVehicle snaps its target speed to the nearest allowed one
                 f[k, TARGET_SPEED] = self.speeds[_speed_index(p.speed, self.speeds)]
+                if self.av_route:  # plan_route_to("g"): no lane wish
+                    r = [(q, -1) for q, _ in _route(LANE_ROAD[i[k, LANE]], True)]
+                    route[k, : len(r)] = r
+                    i[k, ROUTE_LEN] = len(r)
             else:
                 f[k, TARGET_SPEED] = float(rng.uniform(lo, hi))
                 f[k, TIMER] = (np.sum([x, y]) * np.pi) % CHANGE_DELAY
@@ -730,11 +736,12 @@ class FastMerge:
             f[k, TARGET_SPEED] = v.target_speed
             if v.impact is not None:
                 f[k, [IMPACT_X, IMPACT_Y]], i[k, HAS_IMPACT] = v.impact, 1
-            if i[k, KIND] == EV:
-                f[k, TIMER] = v.timer
-                rows = [(_ROAD_OF[r[:2]], -1 if r[2] is None else int(r[2])) for r in v.route or []]
+            rows = [(_ROAD_OF[r[:2]], -1 if r[2] is None else int(r[2])) for r in v.route or []]
+            if rows:
                 route[k, : len(rows)] = rows
                 i[k, ROUTE_LEN] = len(rows)
+            if i[k, KIND] == EV:
+                f[k, TIMER] = v.timer
                 i[k, AVOID] = LANE_ROW[next(iter(v.avoid))] if v.avoid else -1
         return out
 

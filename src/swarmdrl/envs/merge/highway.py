@@ -131,6 +131,7 @@ class MultiAgentMerge(MergeEnv):
                 "spawn_spacing": 20.0,
                 "speed_range": (20.0, 25.0),
                 "ev_target_speed_range": (22.0, 28.0),
+                "av_route": False,
                 "action": {
                     "type": "MultiAgentAction",
                     "action_config": {"type": "DiscreteMetaAction", "target_speeds": [20, 25, 30]},
@@ -241,6 +242,8 @@ class MultiAgentMerge(MergeEnv):
         make_av = self.action_type.vehicle_class
         for p in avs:
             v = make_av(road, road.network.get_lane(p.lane).position(p.x, 0.0), speed=p.speed)
+            if cfg["av_route"]:  # follow_road then takes the off-ramp at e from any lane
+                v.plan_route_to("g")
             self.controlled_vehicles.append(v)
             road.vehicles.append(v)
         lo, hi = cfg["ev_target_speed_range"]
