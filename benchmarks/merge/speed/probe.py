@@ -52,7 +52,11 @@ THRESHOLD_PROBES = {  # the Safety Check at 5 s (the thesis' 3 s is the methods'
     "traffic30-5s": [*TRAFFIC30, "env.params.safety=5.0"],
     "floor15-5s": [*FLOOR_PROBES["floor15"], "env.params.safety=5.0"],
 }
-PROBES = SPEED_PROBES | FLOOR_PROBES | THRESHOLD_PROBES
+ROUTE_PROBES = {  # AVs routed to the goal: the off-ramp from any lane (env.params.av_route)
+    "traffic30-route": [*TRAFFIC30, "env.params.av_route=true"],
+    "floor15-route": [*FLOOR_PROBES["floor15"], "env.params.av_route=true"],
+}
+PROBES = SPEED_PROBES | FLOOR_PROBES | THRESHOLD_PROBES | ROUTE_PROBES
 METRICS = ("arrivals", "collisions", "speed", "replaced")
 HERE = Path(__file__).parent
 
