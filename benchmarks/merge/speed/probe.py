@@ -57,7 +57,7 @@ ROUTE_PROBES = {  # AVs routed to the goal: the off-ramp from any lane (env.para
     "floor15-route": [*FLOOR_PROBES["floor15"], "env.params.av_route=true"],
 }
 PROBES = SPEED_PROBES | FLOOR_PROBES | THRESHOLD_PROBES | ROUTE_PROBES
-METRICS = ("arrivals", "collisions", "speed", "replaced")
+METRICS = ("arrivals", "collisions", "missed", "speed", "replaced")
 HERE = Path(__file__).parent
 
 
@@ -95,9 +95,9 @@ def main() -> None:
     write_csv(HERE / f"{args.name}.csv", rows, list(rows[0]))
     t = THESIS[args.task]
     lines = [
-        "| probe | method | arrivals | collisions | speed m/s | replaced | "
+        "| probe | method | arrivals | collisions | missed exits | speed m/s | replaced | "
         "thesis arrivals / collisions / speed |",
-        "|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         cells = [f"{r[f'{m}_mean']:.2f} ± {r[f'{m}_std']:.2f}" for m in METRICS]
