@@ -42,7 +42,6 @@ RECONSTRUCTION = {  # thesis32, 20 episodes: Eq. 5.3 per value (the study's) or 
     / "ch5-thesis32-lambda0.5-A"
     / "seed_0",
     "lambda 0.5, sum over each image (recsum_lambda0.5)": HERE / "recsum_lambda0.5",
-    "lambda 0.1, sum over each image (recsum_lambda0.1)": HERE / "recsum_lambda0.1",
 }
 EPISODES = 20
 _ARRIVALS = re.compile(r"\| \[([0-9, ]+)\] \| ([0-9.]+) \|")
