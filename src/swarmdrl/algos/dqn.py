@@ -70,9 +70,8 @@ class DQNConfig:
     )
     recon_reduction: Literal["mean", "sum"] = param(
         "mean",
-        doc="Eq. 5.3's reconstruction error: mean over pixels (the text's 'mean squared "
-        "error') or sum over each image's channels and pixels (its 1/2 ||s* - s||^2, a "
-        "reading; C x S x S times larger, so the two terms of Eq. 5.4 are of one scale)",
+        doc="Eq. 5.3's error: mean over the values (the text's 'mean squared error') or "
+        "sum over each image (its 1/2 ||s* - s||^2, a reading: C x S x S times larger)",
     )
     hidden: list[int] = param(default_factory=lambda: [128], ge=1, doc="fully connected layers")
     conv_channels: int = param(32, ge=1, doc="filters of each conv layer (Fig. 5.5)")
@@ -536,16 +535,8 @@ class DQN:
                 q = q_values(self.net, obs)
         q_taken = q.float().gather(1, action[:, None]).squeeze(1)
         weights = torch.as_tensor(w, device=dev) if cfg.prioritized else None
-        loss, stats = combined_loss(
-            q_taken,
-            target,
-            recon,
-            image,
-            cfg.recon_lambda,
-            weights,
-            cfg.bellman_loss,
-            cfg.recon_reduction,
-        )
+        terms = (recon, image, cfg.recon_lambda, weights, cfg.bellman_loss, cfg.recon_reduction)
+        loss, stats = combined_loss(q_taken, target, *terms)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         nn.utils.clip_grad_norm_(self.net.parameters(), cfg.max_grad_norm)
