@@ -21,6 +21,10 @@ in steps of 5; "slower" goes on braking). Another task, methods and output name:
 
     taskset -c 0 python benchmarks/merge/speed/probe.py --out OUT --task hard \
         --methods ttc_scs_both --probes traffic30 floor15 floor10 --seeds 3 --name floor_hard
+
+The AVs routed to the goal (``env.params.av_route``: the off-ramp from any lane), on top of
+traffic30 and floor15: ``traffic30-route``, ``floor15-route``. The Safety Check at 5 s
+instead of the methods' 3 s: ``traffic30-5s``, ``floor15-5s`` (defined, not yet run).
 """
 
 from __future__ import annotations

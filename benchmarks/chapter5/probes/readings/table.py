@@ -44,6 +44,7 @@ RECONSTRUCTION = {  # thesis32, 20 episodes: Eq. 5.3 per value (the study's) or 
     "lambda 0.5, sum over each image (recsum_lambda0.5)": HERE / "recsum_lambda0.5",
 }
 EPISODES = 20
+EPISODE_STEPS = 36 * 3000  # agent-steps of one episode of one environment (36 robots)
 _ARRIVALS = re.compile(r"\| \[([0-9, ]+)\] \| ([0-9.]+) \|")
 
 
@@ -69,9 +70,9 @@ def table(probes: dict[str, Path]) -> None:
         # one row per episode of one environment (36 robots), as the thesis
         per = read_episodes(run)["arrivals"][:EPISODES]
         updates = read_columns(run / "updates.csv")
-        steps = updates["optimizer_steps"][updates["agent_step"] <= per.size * 108_000].sum()
+        steps = updates["optimizer_steps"][updates["agent_step"] <= per.size * EPISODE_STEPS].sum()
         summary = json.loads((run / "summary.json").read_text())
-        whole = summary["agent_steps"] <= EPISODES * 108_000
+        whole = summary["agent_steps"] <= EPISODES * EPISODE_STEPS
         wall = f"{summary['wall_time_s'] / 60:.0f} min" if whole else "-"
         print(
             f"| {label} | {' '.join(f'{a:g}' for a in per)} | {per.max():g} | "
