@@ -1,10 +1,11 @@
 """The chapter 4 pipeline end to end on a tiny budget (the real runs are in benchmarks/)."""
 
 import csv
+from dataclasses import replace
 
 from swarmdrl.experiments.report import read_episodes
 from swarmdrl.thesis.base import Request
-from swarmdrl.thesis.chapter4 import METHODS, THRESHOLDS
+from swarmdrl.thesis.chapter4 import METHODS, THRESHOLDS, fig_sweep
 from swarmdrl.thesis.registry import reproduce
 
 TINY = [
@@ -14,6 +15,8 @@ TINY = [
     "ppo.hidden=[32, 32]",
     "run.tensorboard=false",
 ]
+
+KEYS = [f"{k}_{s}" for k in ("collisions", "arrivals") for s in ("mean", "std")]
 
 
 def test_reproduce_merge_writes_curves_sweep_and_thesis_table(tmp_path):
@@ -56,6 +59,27 @@ def test_reproduce_merge_writes_curves_sweep_and_thesis_table(tmp_path):
     fast = next(r for r in ref if r["method"] == "ttc_scs" and r["backend"] == "fast")
     assert und[0]["collisions_mean"] == fast["collisions_mean"]
     assert "| TTC + Safety Check | current |" in md
+    assert "Interim" not in md
+    # a study in parts: reporting 2 seeds with 1 trained is an interim report of what
+    # finished, from the evaluations already saved (reused, not repeated)
+    saved = (tmp_path / "ch4-simple-quick-ttc" / "seed_0" / "eval_final_highway.json").stat()
+    interim = reproduce("merge", "simple", replace(request, seeds=2, report_only=True))
+    assert (
+        "**Interim: 3 of 6 trials have finished.**"
+        in interim.report.joinpath("chapter4.md").read_text()
+    )
+    again = (tmp_path / "ch4-simple-quick-ttc" / "seed_0" / "eval_final_highway.json").stat()
+    assert again.st_mtime_ns == saved.st_mtime_ns
+
+
+def test_an_interim_sweep_plots_the_thresholds_trained_so_far(tmp_path):
+    rows = [
+        {"method": m, "threshold": t, "episodes": 2, **dict.fromkeys(KEYS, 1.0)}
+        for m, ts in (("ttc_scs", THRESHOLDS), ("ttc_scs_both", (3.0,)))
+        for t in ts
+    ]
+    fig_sweep(rows, tmp_path)
+    assert (tmp_path / "sweep.png").stat().st_size > 0
 
 
 def test_each_swept_method_trains_a_controller_per_threshold_with_its_own_rules(tmp_path):

@@ -6,7 +6,9 @@ observations with the Safety Check (3 s), K seeds each, then writes ``OUT/report
 arrivals, collisions and speed curves as mean ± std over seeds (Figs. 4.5, 4.6), the
 threshold sweep (1, 3, 5, 7, 9 s: collisions, arrivals and speed over evaluation episodes,
 Fig. 4.8) and ``chapter4.md``, our numbers beside the thesis'. Runs resume: calling the
-command again continues unfinished runs and reuses finished ones.
+command again continues unfinished runs and reuses finished ones; ``--report-only`` on a
+study in parts writes an interim report of the trials finished so far, and the evaluations
+it saves are reused by the final report (committed runs keep them, not their checkpoints).
 
 Threshold sweep: the ``full`` preset trains one controller per threshold and evaluates
 each under its own threshold, 50 episodes (as the thesis); the ``quick`` preset evaluates
@@ -157,7 +159,9 @@ def _sweep_job(job: tuple[str, float, int]) -> dict[str, Any]:
 
 def reproduce(part: str, req: Request) -> Outcome:
     """Train the preset's methods on task ``part`` (and, with the full preset, the sweep's
-    controllers), run the threshold sweep and write ``req.out/report``."""
+    controllers), run the threshold sweep and write ``req.out/report``;
+    ``req.report_only``: report the runs that have finished (a study run in parts: an
+    interim report, whose evaluations the final one reuses)."""
     task, preset, out = part, req.preset, req.out
     pre = PRESETS[preset]
     seeds, methods = req.seeds or pre["seeds"], pre["methods"]
@@ -176,6 +180,7 @@ def reproduce(part: str, req: Request) -> Outcome:
         list(groups.values()),
         report,
         metrics=METRICS + EXTRA_METRICS,
+        finished=True,
         labels={groups[m].name: LABELS[m] for m in methods},
     )
 
@@ -185,7 +190,8 @@ def reproduce(part: str, req: Request) -> Outcome:
         return run_dir_for(cfgs[sweep_name(m, t) if sweep else m])
 
     episodes = pre["sweep_episodes"]
-    points = [(m, t) for m in swept for t in THRESHOLDS]
+    # a study in parts: the controllers trained so far
+    points = [(m, t) for m in swept for t in THRESHOLDS if finished(controller(m, t))]
     sweep_jobs = [(str(controller(m, t)), t, episodes) for m, t in points]
     results = get_executor("process", req.workers).map(_sweep_job, sweep_jobs, "threshold sweep")
     rows = [
@@ -200,9 +206,14 @@ def reproduce(part: str, req: Request) -> Outcome:
     ]
     write_csv(report / "sweep.csv", relative_runs(rows, out), list(rows[0]))
     fig_sweep(rows, report)
-    runs = {m: find_runs(groups[m]) for m in methods}
+    runs = {m: find_runs(groups[m], finished=True)[:seeds] for m in methods}
     finals = {m: [final_values(r) for r in runs[m]] for m in methods}
+    trials = len(methods) * seeds + len(sweep)
+    done = sum(map(len, runs.values())) + sum(finished(run_dir_for(cfgs[m])) for m in sweep)
     md = summary_markdown(task, preset, seeds, finals, rows, cfgs, bool(sweep))
+    if done < trials:  # below the title
+        head, _, rest = md.partition("\n\n")
+        md = f"{head}\n\n**Interim: {done} of {trials} trials have finished.**\n\n{rest}"
     backend = cfgs["ttc_scs"].env.typed.backend
     if backend != "highway":
         reference = reference_check(runs, pre["reference_episodes"], req.workers)
@@ -220,6 +231,11 @@ def reproduce(part: str, req: Request) -> Outcome:
         describe_budget(cfgs["ttc_scs"], seeds, f"{len(methods)} methods, backend {backend}"),
         thesis_share=cfgs["ttc_scs"].run.total_agent_steps / TASK_STEPS[task],
     )
+
+
+def finished(run_dir: Path) -> bool:
+    """Whether the run in ``run_dir`` completed its training (``summary.json``)."""
+    return (run_dir / "summary.json").exists()
 
 
 def _episodes_job(job: tuple[str, dict[str, Any], str, int]) -> list[dict[str, float]]:
@@ -406,9 +422,10 @@ def fig_sweep(rows: list[dict[str, Any]], report: Path) -> None:
     x, width = np.arange(len(THRESHOLDS)), 0.8 / len(methods)
     for ax, key in zip(axes, ("collisions", "arrivals"), strict=True):
         for i, m in enumerate(methods):
-            pts = [r for r in rows if r["method"] == m]
+            pts = [r for r in rows if r["method"] == m]  # an interim sweep: some thresholds
+            at = np.array([THRESHOLDS.index(r["threshold"]) for r in pts])
             ax.bar(
-                x + (i - (len(methods) - 1) / 2) * width,
+                at + (i - (len(methods) - 1) / 2) * width,
                 [r[f"{key}_mean"] for r in pts],
                 width,
                 yerr=[r[f"{key}_std"] for r in pts],
