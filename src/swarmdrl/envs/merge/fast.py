@@ -677,19 +677,19 @@ class FastMerge:
             )
             i[k, [KIND, PRESENT]] = AV if is_av else EV, 1
             i[k, LANE] = i[k, TARGET_LANE] = _closest_lane(x, y, heading)
+            r: list[tuple[int, int]] = []
             if is_av:  # MDPVehicle snaps its target speed to the nearest allowed one
                 f[k, TARGET_SPEED] = self.speeds[_speed_index(p.speed, self.speeds)]
                 if self.av_route:  # plan_route_to("g"): no lane wish
                     r = [(q, -1) for q, _ in _route(LANE_ROAD[i[k, LANE]], True)]
-                    route[k, : len(r)] = r
-                    i[k, ROUTE_LEN] = len(r)
             else:
                 f[k, TARGET_SPEED] = float(rng.uniform(lo, hi))
                 f[k, TIMER] = (np.sum([x, y]) * np.pi) % CHANGE_DELAY
                 r = _route(LANE_ROAD[i[k, LANE]], p.exits)
+                i[k, AVOID] = -1 if p.exits else EXIT_ROW
+            if r:
                 route[k, : len(r)] = r
                 i[k, ROUTE_LEN] = len(r)
-                i[k, AVOID] = -1 if p.exits else EXIT_ROW
         for n, (x, y) in enumerate(self.obstacles):
             k = self.n_av + self.n_ev + n
             f[k, [X, Y, LENGTH, VWIDTH]] = x, y, OBSTACLE_LENGTH, OBSTACLE_WIDTH
