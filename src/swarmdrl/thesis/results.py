@@ -44,6 +44,14 @@ TRAFFIC30 = (
     "env.params.initial_speeds=[29.0, 31.5]",
     "env.params.ev_target_speeds=[29.0, 31.5]",
 )
+#: The floor15-route reading on top of traffic30 (``benchmarks/merge/speed``): the AVs'
+#: target speeds 15 / 22.5 / 30 m/s and the AVs routed to the goal (the off-ramp from any
+#: lane); the thesis gives neither.
+FLOOR15_ROUTE = (
+    *TRAFFIC30,
+    "env.params.target_speeds=[15.0, 22.5, 30.0]",
+    "env.params.av_route=true",
+)
 #: Chapter 5's shaped reward with the progress term (ours, opt-in: ``roundtrip-v0``'s
 #: ``reward_mode``), under which the DQN travels.
 SHAPED = ('env.params.reward_mode="shaped"', "env.params.progress_reward=5.0")
@@ -69,6 +77,15 @@ STUDIES = (
         10,
         TRAFFIC30,
         "the traffic30 reading: traffic at 29-31.5 m/s",
+    ),
+    Study(
+        "merge",
+        "simple",
+        "chapter4-simple-floor15-route",
+        "full",
+        10,
+        FLOOR15_ROUTE,
+        "the floor15-route reading: traffic30, AV target speeds 15-30 m/s, AVs routed",
     ),
     Study("roundtrip", "lambda", "chapter5", "long32", 2),
     Study(
