@@ -230,3 +230,25 @@ def test_speed_reward_readings(reading):
         "rose": lambda r: r[0] == 0.0 and r[1] == pytest.approx(0.2),
     }
     assert expected[reading](rewards), rewards
+
+
+def test_speed_per_av_counts_every_av_once_where_speed_weights_its_steps():
+    env = make(
+        "merge", num_envs=1, seed=0, num_agents=2, num_evs=0, target_speeds=[15.0, 22.5, 30.0]
+    )
+    env.place(
+        0,
+        [Placement(("d", "e", 2), 20.0, 30.0), Placement(("a", "b", 0), 20.0, 15.0)],
+        [],
+    )  # one arrives soon at 30 m/s, the other drives on at 15 m/s
+    sums, steps, info = np.zeros(2), np.zeros(2), {}
+    while "_episode" not in info:
+        was = env.active[0].copy()
+        _, _, term, _, info = env.step(idle(env))
+        driving = was & ~term[0]
+        if "_episode" not in info:  # (else the scene has started anew)
+            sums, steps = sums + np.where(driving, env.traffic.v[0, :2], 0.0), steps + driving
+    episode = {k: v[0] for k, v in info["episode_metrics"].items()}
+    assert episode["speed_per_av"] == pytest.approx((sums / steps).mean())
+    assert episode["speed"] == pytest.approx(sums.sum() / steps.sum())
+    assert episode["speed_per_av"] > episode["speed"] + 2

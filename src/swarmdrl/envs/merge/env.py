@@ -25,7 +25,8 @@ readings of this r_s: ``speed_reward``), -0.05 for a lane-change action. An AV t
 left, or is truncated after ``max_steps`` decision steps (50 s: an AV starting last at
 20 m/s needs about 37 s to the goal). Episode metrics: ``reward`` (mean per AV),
 ``length``, ``arrivals``, ``collisions`` (crashed AVs), ``missed``, ``speed`` (mean AV
-speed while driving, m/s), ``replaced`` (actions the Safety Check replaced).
+speed while driving, m/s, over all AV-steps), ``speed_per_av`` (each AV's mean speed, then
+the mean over AVs, m/s), ``replaced`` (actions the Safety Check replaced).
 """
 
 from __future__ import annotations
@@ -304,6 +305,7 @@ class MergeEnv(BatchedEnv):
                 "collisions": self.ep_count["crashed"].copy(),
                 "missed": self.ep_count["missed"].copy(),
                 "speed": (self.ep["speed"].sum(1) / np.maximum(self.ep["driving"].sum(1), 1)),
+                "speed_per_av": self._speed_per_av(),
                 "replaced": self.ep_count["replaced"].copy(),
             }
             final_obs = obs.copy()
@@ -312,6 +314,15 @@ class MergeEnv(BatchedEnv):
             obs[ids] = self._scene()[ids]
         info = {"executed_action": executed[..., None], "action_replaced": replaced}
         return obs, reward, left & act, truncated, wrap_step_info(info, done, final_obs, metrics)
+
+    def _speed_per_av(self) -> np.ndarray:
+        """Each AV's mean speed while it drove, averaged over the AVs that drove, ``[E]``
+        m/s: every AV counts once, where ``speed`` weights each by its driving steps (so
+        a queued AV more than one that arrived fast); the thesis' "velocity of autonomous
+        vehicles" may be either."""
+        drove = self.ep["driving"] > 0
+        own = self.ep["speed"] / np.maximum(self.ep["driving"], 1)
+        return np.where(drove, own, 0.0).sum(1) / np.maximum(drove.sum(1), 1)
 
     def _speed_term(
         self, speed: np.ndarray, before: np.ndarray | None, executed: np.ndarray
