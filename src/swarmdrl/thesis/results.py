@@ -87,6 +87,15 @@ STUDIES = (
         FLOOR15_ROUTE,
         "the floor15-route reading: traffic30, AV target speeds 15-30 m/s, AVs routed",
     ),
+    Study(
+        "merge",
+        "hard",
+        "chapter4-hard-floor15-route",
+        "full",
+        10,
+        FLOOR15_ROUTE,
+        "the floor15-route reading: traffic30, AV target speeds 15-30 m/s, AVs routed",
+    ),
     Study("roundtrip", "lambda", "chapter5", "long32", 2),
     Study(
         "roundtrip",
