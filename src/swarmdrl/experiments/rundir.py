@@ -102,6 +102,11 @@ def with_seed(cfg: ExperimentConfig, seed: int) -> ExperimentConfig:
     return dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, seed=seed))
 
 
+def run_finished(run_dir: Path) -> bool:
+    """Whether the run in ``run_dir`` completed its training (it wrote ``summary.json``)."""
+    return (Path(run_dir) / "summary.json").exists()
+
+
 def read_summary(run_dir: Path) -> dict[str, Any]:
     """The final numbers of a completed run (``summary.json``)."""
     return json.loads((run_dir / "summary.json").read_text())

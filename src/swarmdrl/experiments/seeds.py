@@ -17,7 +17,7 @@ from tqdm import tqdm
 from swarmdrl.experiments.config import ExperimentConfig
 from swarmdrl.experiments.executors import Executor, get_executor
 from swarmdrl.experiments.report import write_report
-from swarmdrl.experiments.rundir import LATEST, PROGRESS, run_dir_for, with_seed
+from swarmdrl.experiments.rundir import LATEST, PROGRESS, run_dir_for, run_finished, with_seed
 from swarmdrl.experiments.train import train
 
 
@@ -98,7 +98,7 @@ class TrialsView:
         counts = dict.fromkeys(("done", "running", "queued"), 0)
         steps = 0
         for run, total in zip(self.run_dirs, self.totals, strict=True):
-            if (run / "summary.json").exists():
+            if run_finished(run):
                 counts["done"] += 1
                 steps += total
                 continue
@@ -112,10 +112,8 @@ class TrialsView:
         return counts, steps
 
     def describe_start(self) -> str:
-        finished = sum((r / "summary.json").exists() for r in self.run_dirs)
-        resumed = sum(
-            (r / LATEST).exists() and not (r / "summary.json").exists() for r in self.run_dirs
-        )
+        finished = sum(map(run_finished, self.run_dirs))
+        resumed = sum((r / LATEST).exists() and not run_finished(r) for r in self.run_dirs)
         fresh = len(self.run_dirs) - finished - resumed
         return (
             f"{len(self.run_dirs)} trials: reusing {finished} finished, resuming {resumed} "

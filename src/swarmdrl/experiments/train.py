@@ -32,6 +32,7 @@ from swarmdrl.experiments.rundir import (
     prepare_run_dir,
     read_summary,
     run_dir_for,
+    run_finished,
 )
 from swarmdrl.io import write_json, write_text
 from swarmdrl.validation import ConfigError
@@ -195,7 +196,7 @@ def train(
     check_device(cfg.run.device)
     given = Path(run_dir) if run_dir is not None else run_dir_for(cfg)
     run_dir, resuming = prepare_run_dir(cfg, given, resume, overwrite)
-    if resume and (run_dir / "summary.json").exists():
+    if resume and run_finished(run_dir):
         return {"run_dir": str(run_dir), **read_summary(run_dir)}
     torch.set_num_threads(cfg.run.threads)
     seed_everything(cfg.run.seed)

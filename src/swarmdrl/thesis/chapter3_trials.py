@@ -20,7 +20,13 @@ from swarmdrl.experiments.evaluate import evaluate_run, saved_evaluation
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.render import render_clip
 from swarmdrl.experiments.report import read_episodes, run_order
-from swarmdrl.experiments.rundir import BEST, FINAL, checkpoint_path, load_run_config
+from swarmdrl.experiments.rundir import (
+    BEST,
+    FINAL,
+    checkpoint_path,
+    load_run_config,
+    run_finished,
+)
 
 METHODS = ("none", "manual", "random", "stacl", "stacl_share")
 LABELS = {
@@ -182,7 +188,7 @@ def study_runs(root: Path) -> dict[str, list[Path]]:
     parts) has an empty list."""
     return {
         m: sorted(
-            (r for r in Path(root).glob(f"ch3-*-{m}/seed_*") if (r / "summary.json").exists()),
+            (r for r in Path(root).glob(f"ch3-*-{m}/seed_*") if run_finished(r)),
             key=run_order,
         )
         for m in METHODS

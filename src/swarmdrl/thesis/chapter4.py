@@ -30,7 +30,7 @@ from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.evaluate import evaluate_run
 from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import final_values, find_runs, relative_runs, write_report
-from swarmdrl.experiments.rundir import run_dir_for
+from swarmdrl.experiments.rundir import run_dir_for, run_finished
 from swarmdrl.io import atomic_write, pyplot, write_csv, write_text
 from swarmdrl.thesis.base import Outcome, Request, Row, claim, compare, describe_budget, strict_best
 
@@ -191,7 +191,7 @@ def reproduce(part: str, req: Request) -> Outcome:
 
     episodes = pre["sweep_episodes"]
     # a study in parts: the controllers trained so far
-    points = [(m, t) for m in swept for t in THRESHOLDS if finished(controller(m, t))]
+    points = [(m, t) for m in swept for t in THRESHOLDS if run_finished(controller(m, t))]
     sweep_jobs = [(str(controller(m, t)), t, episodes) for m, t in points]
     results = get_executor("process", req.workers).map(_sweep_job, sweep_jobs, "threshold sweep")
     rows = [
@@ -209,7 +209,7 @@ def reproduce(part: str, req: Request) -> Outcome:
     runs = {m: find_runs(groups[m], finished=True)[:seeds] for m in methods}
     finals = {m: [final_values(r) for r in runs[m]] for m in methods}
     trials = len(methods) * seeds + len(sweep)
-    done = sum(map(len, runs.values())) + sum(finished(run_dir_for(cfgs[m])) for m in sweep)
+    done = sum(map(len, runs.values())) + sum(run_finished(run_dir_for(cfgs[m])) for m in sweep)
     md = summary_markdown(task, preset, seeds, finals, rows, cfgs, bool(sweep))
     if done < trials:  # below the title
         head, _, rest = md.partition("\n\n")
@@ -231,11 +231,6 @@ def reproduce(part: str, req: Request) -> Outcome:
         describe_budget(cfgs["ttc_scs"], seeds, f"{len(methods)} methods, backend {backend}"),
         thesis_share=cfgs["ttc_scs"].run.total_agent_steps / TASK_STEPS[task],
     )
-
-
-def finished(run_dir: Path) -> bool:
-    """Whether the run in ``run_dir`` completed its training (``summary.json``)."""
-    return (run_dir / "summary.json").exists()
 
 
 def _episodes_job(job: tuple[str, dict[str, Any], str, int]) -> list[dict[str, float]]:
