@@ -169,6 +169,26 @@ def test_ttc_observation_sees_the_static_obstacle_and_the_safety_check_avoids_it
     assert info["action_replaced"][0, 0] and info["executed_action"][0, 0, 0] == RIGHT
 
 
+@pytest.mark.parametrize("backend", ["fast", "highway"])
+def test_obstacle_lane_puts_the_hard_tasks_obstacle_on_main_lane_1(backend):
+    # an AV on main lane 1 at 25 m/s, 2 s behind x = 380: the Safety Check steers it left
+    # only when the obstacle is on its lane
+    scene = [Placement(("c", "d", 1), 380.0 - 310.0 - 53.5, 25.0)]
+    kw = {"task": "hard", "num_agents": 1, "num_evs": 0, "safety": 3.0, "backend": backend}
+    for lane, replaced in ((0, False), (1, True)):
+        env = make("merge", num_envs=1, seed=0, obstacle_lane=lane, **kw)
+        env.place(0, scene, [])
+        assert env.sim.scene().y[0, -1] == pytest.approx(4.0 * lane)  # the last row
+        _, _, _, _, info = env.step(idle(env))
+        assert info["action_replaced"][0, 0] == replaced
+        if replaced:
+            assert info["executed_action"][0, 0, 0] == LEFT
+    from swarmdrl.validation import ConfigError
+
+    with pytest.raises(ConfigError, match="obstacle_lane"):
+        make("merge", task="hard", obstacle_lane=2)
+
+
 def test_bench_merge_command_prints_json(capsys):
     assert (
         main(

@@ -25,6 +25,15 @@ in steps of 5; "slower" goes on braking). Another task, methods and output name:
 The AVs routed to the goal (``env.params.av_route``: the off-ramp from any lane), on top of
 traffic30 and floor15: ``traffic30-route``, ``floor15-route``. The Safety Check at 5 s
 instead of the methods' 3 s: ``traffic30-5s``, ``floor15-5s`` (defined, not yet run).
+
+The hard task's obstacle ("in the middle of the main lane"; ours: x = 380 m, the road's
+middle, on main lane 0), on top of floor15-route: on main lane 1, the lane the ramp merges
+into (``floor15-route-lane1``, a reading), and no obstacle at all
+(``floor15-route-no-obstacle``, not a reading: what the obstacle costs)::
+
+    taskset -c 0 python benchmarks/merge/speed/probe.py --out OUT --task hard \
+        --methods ttc_scs_both --probes floor15-route floor15-route-lane1 \
+        floor15-route-no-obstacle --seeds 3 --name obstacle_hard
 """
 
 from __future__ import annotations
@@ -60,7 +69,11 @@ ROUTE_PROBES = {  # AVs routed to the goal: the off-ramp from any lane (env.para
     "traffic30-route": [*TRAFFIC30, "env.params.av_route=true"],
     "floor15-route": [*FLOOR_PROBES["floor15"], "env.params.av_route=true"],
 }
-PROBES = SPEED_PROBES | FLOOR_PROBES | THRESHOLD_PROBES | ROUTE_PROBES
+OBSTACLE_PROBES = {  # the hard task's obstacle, under floor15-route
+    "floor15-route-lane1": [*ROUTE_PROBES["floor15-route"], "env.params.obstacle_lane=1"],
+    "floor15-route-no-obstacle": [*ROUTE_PROBES["floor15-route"], "env.params.obstacle=false"],
+}
+PROBES = SPEED_PROBES | FLOOR_PROBES | THRESHOLD_PROBES | ROUTE_PROBES | OBSTACLE_PROBES
 METRICS = ("arrivals", "collisions", "missed", "speed", "replaced")
 HERE = Path(__file__).parent
 

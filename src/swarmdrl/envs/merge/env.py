@@ -77,8 +77,15 @@ class MergeParams:
     )
     num_agents: int | None = param(None, ge=1, le=12, doc="AVs (None: the task's)")
     num_evs: int | None = param(None, ge=0, le=16, doc="environmental vehicles (None: the task's)")
-    obstacle: bool | None = param(None, doc="static obstacle on main lane 0 (None: the task's)")
+    obstacle: bool | None = param(None, doc="static obstacle on a main lane (None: the task's)")
     obstacle_x: float = param(380.0, ge=0, le=X_H, doc="x of that obstacle, m")
+    obstacle_lane: int = param(
+        0,
+        ge=0,
+        le=1,
+        doc="main lane of that obstacle: 0 (the left, ours) or 1 (the one the ramp merges "
+        "into); the thesis says only 'in the middle of the main lane'",
+    )
     ev_exit_prob: float = param(0.3, ge=0, le=1, doc="chance an environmental vehicle exits")
     initial_speeds: list[float] = param(
         default_factory=lambda: [20.0, 25.0], ge=0, doc="range of every vehicle's start speed, m/s"
@@ -168,6 +175,7 @@ class MergeEnv(BatchedEnv):
             "ev_count": p.num_evs,
             "ev_exit_prob": p.ev_exit_prob,
             "obstacle_x": p.obstacle_x if p.obstacle else None,
+            "obstacle_lane": p.obstacle_lane,
             "spawn_spacing": SPAWN_SPACING,
             "speed_range": speed_range,
             "ev_target_speed_range": ev_target_speed_range,
@@ -189,6 +197,7 @@ class MergeEnv(BatchedEnv):
                 N,
                 p.num_evs,
                 config["obstacle_x"],
+                obstacle_lane=p.obstacle_lane,
                 target_speeds=tuple(p.target_speeds),
                 simulation_frequency=p.simulation_frequency,
                 policy_frequency=p.policy_frequency,
