@@ -4,16 +4,15 @@ both of our speed metrics: ``speed`` (every AV-step alike: an AV queued for long
 more than one that arrived fast) and ``speed_per_av`` (each AV's mean, then the mean over
 AVs). The controllers are not retrained: only the measure changes.
 
-    OMP_NUM_THREADS=1 taskset -c 0 python benchmarks/merge/speed_measure.py --task simple \\
+    OMP_NUM_THREADS=1 taskset -c 0 python benchmarks/merge/speed_measure.py \\
         --groups OUT/ch4-simple-full-* --out benchmarks/merge/speed
 
+The task and method come from the groups' names (``ch4-<task>-full-<method>``, one task).
 Writes ``measure_<task>.md``; each evaluation is saved in its run as
 ``eval_final_measure.json`` (checkpoints needed).
 """
 
 from __future__ import annotations
-
-import sys
 
 import numpy as np
 from controllers import parse_args  # beside this script
@@ -27,9 +26,11 @@ KEYS = ("arrivals", "collisions", "speed", "speed_per_av")
 
 
 def main() -> None:
-    task = sys.argv.pop(sys.argv.index("--task") + 1)
-    sys.argv.remove("--task")
     args = parse_args(__doc__)
+    tasks = {g.name.split("-")[1] for g in args.groups}
+    if len(tasks) != 1 or not tasks <= set(THESIS):
+        raise SystemExit(f"--groups: one task's ch4-<task>-full-* folders, got tasks {tasks}")
+    (task,) = tasks
     lines = [
         f"{task} task: the final controllers of each method, every seed, greedy, fast "
         f"backend, {EPISODES} episodes each (`benchmarks/merge/speed_measure.py`); seed "
