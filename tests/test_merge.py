@@ -252,6 +252,24 @@ def test_speed_reward_readings(reading):
     assert expected[reading](rewards), rewards
 
 
+def test_speed_reward_range_maps_as_highway_env_merge_v0_unclipped():
+    # target speeds 15-30 m/s: ours maps 15-30 onto 0-1; merge-v0's [20, 30] pays less
+    # at 22.5 m/s and is negative at 15 m/s
+    kw = {"num_envs": 1, "seed": 0, "num_agents": 1, "num_evs": 0}
+    kw |= {"target_speeds": [15.0, 22.5, 30.0], "lane_change_reward": 0.0}
+    for rng, at15, at22 in ((None, 0.0, 0.1), ([20.0, 30.0], -0.1, 0.05)):
+        env = make("merge", speed_reward_range=rng, **kw)
+        rewards = []
+        for v in (15.0, 22.5):
+            env.place(0, [Placement(("a", "b", 0), 20.0, v)], [])
+            rewards.append(float(env.step(idle(env))[1][0, 0]))
+        assert rewards == [pytest.approx(at15, abs=2e-3), pytest.approx(at22, abs=2e-3)]
+    from swarmdrl.validation import ConfigError
+
+    with pytest.raises(ConfigError, match="speed_reward_range"):
+        make("merge", speed_reward_range=[30.0, 20.0])
+
+
 def test_speed_per_av_counts_every_av_once_where_speed_weights_its_steps():
     env = make(
         "merge", num_envs=1, seed=0, num_agents=2, num_evs=0, target_speeds=[15.0, 22.5, 30.0]

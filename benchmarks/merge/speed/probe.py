@@ -34,6 +34,14 @@ into (``floor15-route-lane1``, a reading), and no obstacle at all
     taskset -c 0 python benchmarks/merge/speed/probe.py --out OUT --task hard \
         --methods ttc_scs_both --probes floor15-route floor15-route-lane1 \
         floor15-route-no-obstacle --seeds 3 --name obstacle_hard
+
+The scaled r_s under the 15 m/s floor: ours maps the target speeds (15-30 m/s) onto 0-1,
+clipped; highway-env's merge-v0 maps its ``reward_speed_range`` [20, 30] m/s whatever the
+target speeds, unclipped (negative below 20 m/s): ``floor15-route-range20``::
+
+    taskset -c 0 python benchmarks/merge/speed/probe.py --out OUT --task hard \
+        --methods ttc_scs_both --probes floor15-route floor15-route-range20 --seeds 3 \
+        --name range_hard
 """
 
 from __future__ import annotations
@@ -73,7 +81,15 @@ OBSTACLE_PROBES = {  # the hard task's obstacle, under floor15-route
     "floor15-route-lane1": [*ROUTE_PROBES["floor15-route"], "env.params.obstacle_lane=1"],
     "floor15-route-no-obstacle": [*ROUTE_PROBES["floor15-route"], "env.params.obstacle=false"],
 }
-PROBES = SPEED_PROBES | FLOOR_PROBES | THRESHOLD_PROBES | ROUTE_PROBES | OBSTACLE_PROBES
+RANGE_PROBES = {  # r_s mapped as highway-env merge-v0 does: [20, 30] m/s, not clipped
+    "floor15-route-range20": [
+        *ROUTE_PROBES["floor15-route"],
+        "env.params.speed_reward_range=[20.0, 30.0]",
+    ],
+}
+PROBES = (
+    SPEED_PROBES | FLOOR_PROBES | THRESHOLD_PROBES | ROUTE_PROBES | OBSTACLE_PROBES | RANGE_PROBES
+)
 METRICS = ("arrivals", "collisions", "missed", "speed", "replaced")
 HERE = Path(__file__).parent
 

@@ -118,6 +118,13 @@ class MergeParams:
         "speed onto 0-1, each decision), 'faster' (r_s for each decision whose executed "
         "action is 'faster'), 'rose' (r_s for each decision in which the AV's speed rose)",
     )
+    speed_reward_range: list[float] | None = param(
+        None,
+        doc="speeds the 'scaled' r_s maps onto 0-1, m/s: None (ours) the slowest and "
+        "fastest target speeds, clipped to 0-1; [low, high] as highway-env merge-v0's "
+        "reward_speed_range (its [20, 30] whatever the target speeds), not clipped: "
+        "below low the term is negative",
+    )
     lane_change_reward: float = param(-0.05, doc="reward per lane-change action")
     ttc_horizon: float = param(
         10.0, gt=0, doc="horizon of the TTC prediction (observation and Safety Check), s"
@@ -136,6 +143,11 @@ class MergeParams:
             )
         if len(self.target_speeds) < 2 or sorted(self.target_speeds) != self.target_speeds:
             raise ConfigError(f"{where}.target_speeds: allowed: >= 2 increasing speeds")
+        rng = self.speed_reward_range
+        if rng is not None and (len(rng) != 2 or rng[0] >= rng[1]):
+            raise ConfigError(
+                f"{where}.speed_reward_range: allowed: None or [low, high], low < high"
+            )
         for key in ("initial_speeds", "ev_target_speeds"):
             lo_hi = getattr(self, key)
             if len(lo_hi) != 2 or lo_hi[0] > lo_hi[1]:
@@ -342,6 +354,9 @@ class MergeEnv(BatchedEnv):
         if self.p.speed_reward == "rose":
             assert before is not None  # step keeps the speeds before it for this reading
             return (speed > before + 1e-6).astype(float)
+        if self.p.speed_reward_range is not None:  # highway-env merge-v0's lmap
+            lo, hi = self.p.speed_reward_range
+            return (speed - lo) / (hi - lo)
         lo, hi = self.speeds[0], self.speeds[-1]
         return np.clip((speed - lo) / (hi - lo), 0, 1)
 
