@@ -5,7 +5,7 @@ from dataclasses import replace
 
 from swarmdrl.experiments.report import read_episodes
 from swarmdrl.thesis.base import Request
-from swarmdrl.thesis.chapter4 import METHODS, THRESHOLDS, fig_sweep
+from swarmdrl.thesis.chapter4 import METHODS, THRESHOLDS, fig_sweep, thesis_rows
 from swarmdrl.thesis.registry import reproduce
 
 TINY = [
@@ -70,6 +70,18 @@ def test_reproduce_merge_writes_curves_sweep_and_thesis_table(tmp_path):
     )
     again = (tmp_path / "ch4-simple-quick-ttc" / "seed_0" / "eval_final_highway.json").stat()
     assert again.st_mtime_ns == saved.st_mtime_ns
+
+
+def test_both_rules_are_set_beside_the_thesis_safety_check_labelled_as_ours():
+    run = {"arrivals": 3.5, "collisions": 0.5, "speed": 26.0}
+    finals = {m: [run] for m in METHODS}
+    sweep = [{"method": "ttc_scs", "threshold": t, "collisions_mean": t} for t in THRESHOLDS]
+    plain = {r.quantity for r in thesis_rows("simple", finals, sweep)}
+    assert not any("ours" in q for q in plain)
+    rows = {r.quantity: r for r in thesis_rows("simple", finals | {"ttc_scs_both": [run]}, sweep)}
+    both = rows["both rules (ours) against TTC + Safety Check: collisions"]
+    assert both.thesis == "0.47" and both.verdict.startswith("matches")
+    assert len(rows) == len(plain) + 3
 
 
 def test_an_interim_sweep_plots_the_thresholds_trained_so_far(tmp_path):

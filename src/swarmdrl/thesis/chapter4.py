@@ -378,17 +378,20 @@ def reference_markdown(rows: list[dict[str, Any]]) -> str:
 def thesis_rows(
     task: str, finals: dict[str, list[dict[str, float]]], sweep_rows: list[dict[str, Any]]
 ) -> list[Row]:
-    """The thesis' section-4.4 numbers and Fig. 4.8's claim beside ours."""
+    """The thesis' section-4.4 numbers and Fig. 4.8's claim beside ours; where the study
+    ran both rules (ours), that method beside the thesis' Safety Check too, labelled."""
     rows = []
     arrived = any(f["arrivals"] > 0 for m in METHODS for f in finals[m])
     nothing = None if arrived else "no method made an arrival"
-    for m in METHODS:
+    ours = [m for m in ("ttc_scs_both",) if m in finals]
+    for m in (*METHODS, *ours):
+        label = LABELS[m] if m in METHODS else "both rules (ours) against TTC + Safety Check"
         for k, metric in enumerate(METRICS):
             rows.append(
                 compare(
                     f"§4.4, Fig. {4.5 if task == 'simple' else 4.6}",
-                    f"{LABELS[m]}: {metric}",
-                    THESIS[task][m][k],
+                    f"{label}: {metric}",
+                    THESIS[task][m if m in METHODS else "ttc_scs"][k],
                     [f[metric] for f in finals[m]],
                     TOLERANCE[metric],
                     not_comparable=nothing,
