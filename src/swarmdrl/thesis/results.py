@@ -55,62 +55,29 @@ FLOOR15_ROUTE = (
 #: Chapter 5's shaped reward with the progress term (ours, opt-in: ``roundtrip-v0``'s
 #: ``reward_mode``), under which the DQN travels.
 SHAPED = ('env.params.reward_mode="shaped"', "env.params.progress_reward=5.0")
+
+
+def chapter4_studies(suffix: str, extra: tuple[str, ...], reading: str) -> tuple[Study, ...]:
+    """Chapter 4's full study on both tasks under one reading (``chapter4-TASK<suffix>``)."""
+    return tuple(
+        Study("merge", task, f"chapter4-{task}{suffix}", "full", 10, extra, reading)
+        for task in ("simple", "hard")
+    )
+
+
 #: The studies at the thesis' budget (chapter 5: the longest a CPU affords, ``long32``);
 #: chapter 4's chosen readings first, then the studies that chose them.
 STUDIES = (
     Study("walljump", "curricula", "chapter3", "full", 10),
-    Study(
-        "merge",
-        "simple",
-        "chapter4-simple-floor15-route",
-        "full",
-        10,
+    *chapter4_studies(
+        "-floor15-route",
         FLOOR15_ROUTE,
         "the chosen readings, floor15-route: traffic30, AV target speeds 15-30 m/s, AVs routed",
     ),
-    Study(
-        "merge",
-        "hard",
-        "chapter4-hard-floor15-route",
-        "full",
-        10,
-        FLOOR15_ROUTE,
-        "the chosen readings, floor15-route: traffic30, AV target speeds 15-30 m/s, AVs routed",
+    *chapter4_studies(
+        "", (), "our first readings: traffic at 20-28 m/s, AV target speeds 20-30 m/s"
     ),
-    Study(
-        "merge",
-        "simple",
-        "chapter4-simple",
-        "full",
-        10,
-        reading="our first readings: traffic at 20-28 m/s, AV target speeds 20-30 m/s",
-    ),
-    Study(
-        "merge",
-        "hard",
-        "chapter4-hard",
-        "full",
-        10,
-        reading="our first readings: traffic at 20-28 m/s, AV target speeds 20-30 m/s",
-    ),
-    Study(
-        "merge",
-        "simple",
-        "chapter4-simple-traffic30",
-        "full",
-        10,
-        TRAFFIC30,
-        "the traffic30 reading: traffic at 29-31.5 m/s",
-    ),
-    Study(
-        "merge",
-        "hard",
-        "chapter4-hard-traffic30",
-        "full",
-        10,
-        TRAFFIC30,
-        "the traffic30 reading: traffic at 29-31.5 m/s",
-    ),
+    *chapter4_studies("-traffic30", TRAFFIC30, "the traffic30 reading: traffic at 29-31.5 m/s"),
     Study("roundtrip", "lambda", "chapter5", "long32", 2),
     Study(
         "roundtrip",
