@@ -221,3 +221,29 @@ def test_curriculum_config_is_validated():
         load_config(
             "walljump_ch3", ['curriculum.teacher="manual"', "curriculum.manual_steps=[1, 2]"]
         )
+
+
+def test_a_stacl_policy_evaluated_on_a_fixed_lesson_keeps_its_votes_and_their_target_share():
+    from swarmdrl.experiments.config import config_from_dict
+    from swarmdrl.experiments.rundir import make_env
+
+    cfg = config_from_dict(
+        {
+            "env": {"name": "walljump", "num_envs": 1, "params": {"num_agents": 2, "max_steps": 3}},
+            "curriculum": {
+                "teacher": "stacl",
+                "lessons": [{"wall_height": 1.0}, {"wall_height": 2.0}, {"wall_height": 3.0}],
+            },
+        }
+    )
+    env = make_env(cfg, seed=0, env_params={"wall_height": 4.0})
+    assert list(env.action_space.nvec)[-1] == 3  # the vote branch, ignored
+    env.reset(seed=0)
+    act = np.zeros((1, 2, len(env.action_space.nvec)), np.int64)
+    act[0, :, -1] = [2, 0]  # one robot votes for the target (the last lesson), one not
+    for _ in range(3):
+        _, _, _, _, info = env.step(act)
+    assert info["_episode"][0]
+    np.testing.assert_allclose(info["episode_metrics"]["vote_target"], [0.5])
+    np.testing.assert_allclose(info["episode_metrics"]["wall_height"], [4.0])
+    assert (env.progress.lesson == 2).all()  # "the target": the env as made

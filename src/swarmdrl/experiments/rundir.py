@@ -92,9 +92,12 @@ def make_env(cfg: ExperimentConfig, seed: int, env_params: dict[str, Any] | None
         )
     if not make_teacher(cur, 1).vote_branch:
         return env
-    teacher = NoCurriculum(1, 0)
-    teacher.vote_branch = len(cur.lessons)  # keep the policy's action layout
-    return CurriculumWrapper(env, teacher, [{}])  # one lesson: the env as made
+    # the target lesson only, each "lesson" the env as made: the policy's action layout is
+    # kept, and vote_target is the share of its (ignored) votes for the target
+    n = len(cur.lessons)
+    teacher = NoCurriculum(n, cur.target_index)
+    teacher.vote_branch = n
+    return CurriculumWrapper(env, teacher, [{}] * n)
 
 
 def with_seed(cfg: ExperimentConfig, seed: int) -> ExperimentConfig:
