@@ -81,6 +81,7 @@ def run(wrapper, steps):
                 episodes.append(
                     {k: v[e] for k, v in info["episode_metrics"].items()}
                     | {"step_reward": reward[e, 0], "at": wrapper.progress.agent_steps}
+                    | {"next": wrapper.progress.lesson[e]}
                 )
     return episodes
 
@@ -154,7 +155,9 @@ def test_stacl_voted_reading_pays_each_agent_the_change_of_the_lesson_it_voted_f
     steps = [(0, 5.0, [0, 1], [0, 0]), (0, 7.0, [0, 1], [2, 0]), (1, 3.0, [0, 1], [2, 0])]
     steps += [(1, 4.0, [1, 0], [1, 2])]  # lesson 1's change is now 1, lesson 0's still 2
     for lesson, reward, votes, expected in steps:
-        got = teacher.agent_bonus(np.array([lesson]), np.array([reward]), np.array([votes]))
+        got = teacher.agent_bonus(
+            np.array([lesson]), np.array([reward]), np.array([votes]), np.array([0])
+        )
         np.testing.assert_allclose(got, [expected])
     # through the wrapper: at the last step agent 0 votes for lesson 0, never played
     # (change 0), agent 1 for lesson 2, played all along (change 1); "played" pays both 1
@@ -170,6 +173,30 @@ def test_stacl_voted_reading_pays_each_agent_the_change_of_the_lesson_it_voted_f
             _, reward, _, _, info = wrapper.step(np.array([[[0, 0 if last else 2], [0, 2]]]))
         assert info["_episode"][0] and (wrapper.progress.lesson == 2).all()
         np.testing.assert_allclose(reward[0] - info["episode_metrics"]["reward"][0], expected)
+
+
+def test_stacl_selected_reading_pays_every_agent_the_change_of_the_lesson_chosen_next():
+    teacher = STACL(3, -1, seed=0, reward="selected")
+    # (played lesson, its episode reward, the lesson chosen next) -> r_s of every agent
+    steps = [(1, 3.0, 1, 0.0), (1, 4.0, 0, 0.0), (0, 5.0, 1, 1.0), (0, 8.0, 0, 3.0)]
+    for lesson, reward, chosen, expected in steps:
+        votes = np.array([[2, 2]])  # what each agent voted does not matter, only the choice
+        got = teacher.agent_bonus(np.array([lesson]), np.array([reward]), votes, np.array([chosen]))
+        np.testing.assert_allclose(got, [[expected, expected]])
+    # through the wrapper, the stub's change per lesson is 1 from its second episode on: an
+    # episode's r_s is 1 when the lesson its environment plays next has had two episodes
+    wrapper = CurriculumWrapper(
+        LessonStub(num_envs=4), STACL(3, -1, seed=0, reward="selected"), LESSONS
+    )
+    episodes = run(wrapper, 90)
+    played: dict[int, int] = {}
+    for at in sorted({e["at"] for e in episodes}):
+        now = [e for e in episodes if e["at"] == at]  # the stub's episodes end together
+        for e in now:
+            played[e["lesson"]] = played.get(e["lesson"], 0) + 1
+        for e in now:
+            assert e["lesson_bonus"] == (1.0 if played.get(e["next"], 0) >= 2 else 0.0)
+    assert {e["lesson_bonus"] for e in episodes} == {0.0, 1.0}
 
 
 def env_count(episodes, e):

@@ -18,7 +18,9 @@ and agent-step counts, so nothing here is specific to an environment. Four teach
   ``k`` is is a reading (``stacl_reward``): ``"played"``, the episode's lesson, the same
   for every agent; or ``"voted"``, for each agent the lesson it voted for at that last
   step ("if the lesson k is selected, the robot j will receive ..."), valued by that
-  lesson's latest change, so an agent's own vote earns it;
+  lesson's latest change, so an agent's own vote earns it; or ``"selected"``, the lesson
+  the episode's votes have just chosen for the next episode, valued by its latest
+  change and the same for every agent, so the votes that chose it earn it;
 * ``stacl_share``: STACL with the temperature applied to vote *shares* ``L / sum(L)``
   (``share_tau``, default 0.25) instead of raw counts. With thousands of votes an
   episode, ``softmax(L / 1)`` is an argmax: a lesson that wins one episode's vote by a
@@ -58,10 +60,11 @@ class CurriculumConfig:
     target: int = param(-1, doc="index of the target lesson (default: the last)")
     tau: float = param(1.0, gt=0, doc="STACL Boltzmann temperature on vote counts")
     share_tau: float = param(0.25, gt=0, doc="stacl_share: temperature on vote shares")
-    stacl_reward: Literal["played", "voted"] = param(
+    stacl_reward: Literal["played", "voted", "selected"] = param(
         "played",
-        doc="STACL's r_s is the change on the episode's lesson (played) or, per agent, on "
-        "the lesson it voted for at the last step (voted)",
+        doc="STACL's r_s is the latest change on the episode's lesson (played), per agent "
+        "on the lesson it voted for at the last step (voted), or on the lesson the "
+        "episode's votes chose for the next episode (selected)",
     )
     manual_steps: list[float] = param(
         default_factory=lambda: [1e6, 2e6, 2e6, 5e6],
@@ -113,10 +116,11 @@ class Teacher:
         return np.zeros(len(lessons))
 
     def agent_bonus(
-        self, lessons: np.ndarray, rewards: np.ndarray, votes: np.ndarray
+        self, lessons: np.ndarray, rewards: np.ndarray, votes: np.ndarray, chosen: np.ndarray
     ) -> np.ndarray:
         """Reward ``[n, N]`` per agent at the last step of those episodes, given each
-        agent's vote on it ``votes [n, N]``: :meth:`bonus` for every agent by default."""
+        agent's vote on it ``votes [n, N]`` and the lessons ``chosen`` ``[n]`` for the
+        episodes that follow: :meth:`bonus` for every agent by default."""
         return np.repeat(self.bonus(lessons, rewards)[:, None], votes.shape[1], 1)
 
     def state_dict(self) -> dict[str, Any]:
@@ -171,7 +175,7 @@ class STACL(Teacher):
         tau: float = 1.0,
         seed: int | None = None,
         shares: bool = False,
-        reward: Literal["played", "voted"] = "played",
+        reward: Literal["played", "voted", "selected"] = "played",
     ):
         """``shares``: the temperature divides vote shares, not counts (``stacl_share``);
         ``reward``: which lesson's change r_s is (``stacl_reward``)."""
@@ -202,11 +206,13 @@ class STACL(Teacher):
         return out
 
     def agent_bonus(
-        self, lessons: np.ndarray, rewards: np.ndarray, votes: np.ndarray
+        self, lessons: np.ndarray, rewards: np.ndarray, votes: np.ndarray, chosen: np.ndarray
     ) -> np.ndarray:
         if self.reward == "played":
-            return super().agent_bonus(lessons, rewards, votes)
+            return super().agent_bonus(lessons, rewards, votes, chosen)
         self.bonus(lessons, rewards)  # the played lessons' changes first
+        if self.reward == "selected":
+            return np.repeat(self.change[chosen][:, None], votes.shape[1], 1)
         return self.change[votes]
 
     def state_dict(self) -> dict[str, Any]:
@@ -308,7 +314,8 @@ class CurriculumWrapper(BatchedWrapper):
             ids = np.flatnonzero(info["_episode"])
             done_lessons = pr.lesson[ids].copy()
             rewards = info[METRICS]["reward"][ids]
-            bonus = self.teacher.agent_bonus(done_lessons, rewards, votes[ids])  # [n, N]
+            chosen = self.teacher.choose(pr.votes[ids], pr.agent_steps)  # the next lessons
+            bonus = self.teacher.agent_bonus(done_lessons, rewards, votes[ids], chosen)  # [n, N]
             last = (term | trunc)[ids]  # the agents acting on the episode's last step
             reward = reward.copy()
             reward[ids] += (bonus * last).astype(np.float32)
@@ -321,7 +328,7 @@ class CurriculumWrapper(BatchedWrapper):
                 episode["vote_target"] = share.astype(np.float32)
             info = {**info, METRICS: episode}
             obs = obs_map(np.copy, obs)
-            _put(obs, ids, self._start(ids, self.teacher.choose(pr.votes[ids], pr.agent_steps)))
+            _put(obs, ids, self._start(ids, chosen))
         return obs, reward, term, trunc, info
 
     def get_state(self) -> dict[str, Any]:
