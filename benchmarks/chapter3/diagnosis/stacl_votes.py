@@ -1,31 +1,32 @@
 """Why STACL does not prefer the target lesson: its votes, its lesson choices and r_s, read
 from a chapter-3 study's committed per-trial files only (no training):
 
-    python benchmarks/chapter3/diagnosis/stacl_votes.py results/chapter3-thesis
+    python benchmarks/chapter3/diagnosis/stacl_votes.py results/chapter3-thesis \
+        --write benchmarks/chapter3/diagnosis/stacl_votes.md
 
-Per STACL seed (counts, the thesis' Eq. 3.2, and vote shares, ours): the swarm's share of
+``DIR`` is a study folder or any folder of STACL run groups (``*stacl*/seed_K``, e.g. the
+probes' runs). Per STACL seed (counts, the thesis' Eq. 3.2, and vote shares, ours): the swarm's share of
 votes for the target lesson (``vote_target``) over each tenth of the budget, the target
 lesson's share of episodes over the same tenths, how often an environment's next lesson
 is the one it just played (the lock-in), the next lesson's chance of being the target
 after episodes that voted for it more (> 0.3) and less (< 0.2) than a quarter, the mean
 ``|r_s|``, and how many of the 16 environments were more than 1,000 steps into an episode
 that had not ended when the budget ran out (episodes that never end in training are in no
-``episodes.csv`` row). Writes ``stacl_votes.md`` beside this file.
+``episodes.csv`` row). Prints a Markdown table per run group (``--write``: also to a file).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from swarmdrl.experiments.report import read_episodes
+from swarmdrl.experiments.report import read_episodes, run_order
+from swarmdrl.experiments.rundir import load_run_config, run_finished
 from swarmdrl.io import write_text
-from swarmdrl.thesis.chapter3_trials import LABELS, study_config, study_runs
 
-HERE = Path(__file__).parent
 TENTHS = 10
 LONG = 1_000  # env-steps: far longer than a crossing of the 1-3 m walls (~150-350)
 
@@ -65,9 +66,19 @@ def seed_row(run: Path, target: int, budget: int, num_steps: int) -> list[str]:
 
 
 def main() -> None:
-    root = Path(sys.argv[1] if len(sys.argv) > 1 else "results/chapter3-thesis")
-    runs = study_runs(root)
-    cfg = study_config(runs, root)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("dir", type=Path)
+    ap.add_argument("--write", type=Path, help="also write the tables to this file")
+    args = ap.parse_args()
+    groups = {
+        g: sorted((r for r in g.glob("seed_*") if run_finished(r)), key=run_order)
+        for g in sorted(args.dir.glob("*stacl*"))
+        if g.is_dir()
+    }
+    groups = {g: rs for g, rs in groups.items() if rs}
+    if not groups:
+        raise SystemExit(f"{args.dir}: no finished run in any *stacl*/seed_K folder")
+    cfg = load_run_config(next(iter(groups.values()))[0])
     target = cfg.curriculum.target_index
     head = [
         "seed",
@@ -79,16 +90,18 @@ def main() -> None:
         "mean abs r_s",
         "envs > 1,000 steps into an unfinished episode at the end",
     ]
-    lines = [f"Study: `{root.name}`, target lesson {target} (the 5 m wall).", ""]
-    for m in ("stacl", "stacl_share"):
-        lines += [f"**{LABELS[m]}**", "", "| " + " | ".join(head) + " |"]
-        lines.append("|---" * len(head) + "|")
-        for r in runs[m]:
+    lines = [f"Folder: `{args.dir.name}`, target lesson {target} (the 5 m wall).", ""]
+    for group, runs in groups.items():
+        c = load_run_config(runs[0]).curriculum
+        lines += [f"**{group.name}** (`{c.teacher}`, r_s `{c.stacl_reward}`)", ""]
+        lines += ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
+        for r in runs:
             row = seed_row(r, target, cfg.run.total_agent_steps, cfg.ppo.num_steps)
             lines.append("| " + " | ".join(row) + " |")
         lines.append("")
     text = "\n".join(lines)
-    write_text(HERE / "stacl_votes.md", text)
+    if args.write:
+        write_text(args.write, text)
     print(text)
 
 
