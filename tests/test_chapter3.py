@@ -141,3 +141,22 @@ def test_the_thesis_preset_is_the_full_study_with_table_3_1s_minibatch_and_ml_ag
     assert thesis.ppo.anneal_lr and thesis.ppo.anneal_ent
     assert thesis.run.total_agent_steps == full.run.total_agent_steps == 10_000_000
     assert thesis.run.name == "ch3-thesis-stacl"  # its own folders beside the full study's
+
+
+def test_episodes_still_open_at_the_end_are_counted_against_the_last_crossings(tmp_path):
+    import json
+
+    from swarmdrl.thesis.chapter3_trials import final_on_target, open_at_end
+
+    # (update it ended at, env, lesson, arrivals, length): 10 env-steps an update
+    rows = [(40, 0, 3, 12, 300), (50, 1, 3, 12, 120), (90, 2, 0, 12, 80), (99, 0, 3, 5, 900)]
+    rows += [(95, 2, 3, 12, 250)]
+    with (tmp_path / "episodes.csv").open("w") as f:
+        f.write("update,agent_step,env,reward,length,arrivals,lesson\n")
+        f.writelines(f"{u},{u * 40},{e},0.1,{n},{a},{k}\n" for u, e, k, a, n in rows)
+    (tmp_path / "summary.json").write_text(json.dumps({"updates": 100}))
+    fin = final_on_target([tmp_path], target=3, needed=12, frac=1.0)
+    assert fin["finished"] == [0.75] and fin["longest_met"] == [300.0]  # the 900 missed
+    # env 0 is 10 steps into its next episode, env 1 500, env 2 50, env 3 never finished one
+    assert open_at_end(tmp_path, num_envs=4, num_steps=10, longer_than=300.0) == 2
+    assert open_at_end(tmp_path, num_envs=4, num_steps=10, longer_than=5.0) == 4

@@ -6,7 +6,10 @@ A study in parts works too: methods or seeds not yet finished are left blank.
 
 Per seed, over the last 10% of its target-lesson (5 m) episodes: mean reward, the share
 that met the arrival target (bold where the seed solves the wall) and, in brackets, the
-share of all its episodes on the 5 m lesson.
+share of all its episodes on the 5 m lesson. A dagger marks a solving seed with half or
+more of its environments, when training stopped, in an episode already longer than any of
+those last crossings (:func:`open_at_end`): its finished episodes say it solves, the
+episodes it was in at the end did not finish.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from swarmdrl.thesis.chapter3_trials import (
     SOLVED,
     arrivals_needed,
     final_on_target,
+    open_at_end,
     study_config,
     study_runs,
 )
@@ -36,7 +40,12 @@ cols = {}
 for m in METHODS:
     f = final_on_target(runs[m], target, needed)
     cols[m] = {
-        int(r.name[5:]): (f["reward"][i], f["finished"][i], f["share"][i])
+        int(r.name[5:]): (
+            f["reward"][i],
+            f["finished"][i],
+            f["share"][i],
+            open_at_end(r, cfg.env.num_envs, cfg.ppo.num_steps, f["longest_met"][i]),
+        )
         for i, r in enumerate(runs[m])
     }
 seeds = sorted(set().union(*[c.keys() for c in cols.values()]))
@@ -48,10 +57,11 @@ for s in seeds:
         if s not in cols[m]:
             cells.append("")
             continue
-        r, fin, sh = cols[m][s]
+        r, fin, sh, open_ = cols[m][s]
         mark = "**" if fin >= SOLVED else ""
         share = "" if m == "none" else f" ({sh:.0%})"
-        cells.append(f"{mark}{r:+.2f}, {fin:.0%}{mark}{share}")
+        dagger = " †" if mark and 2 * open_ >= cfg.env.num_envs else ""
+        cells.append(f"{mark}{r:+.2f}, {fin:.0%}{mark}{share}{dagger}")
     print(f"| {s} | " + " | ".join(cells) + " |")
 print(
     "| solving | "
@@ -60,3 +70,8 @@ print(
     )
     + " |"
 )
+if any(2 * v[3] >= cfg.env.num_envs and v[1] >= SOLVED for c in cols.values() for v in c.values()):
+    print(
+        f"\n† when training stopped, half or more of its {cfg.env.num_envs} environments were "
+        "in an episode already longer than any of the crossings counted"
+    )

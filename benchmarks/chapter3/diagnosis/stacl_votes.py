@@ -10,28 +10,29 @@ votes for the target lesson (``vote_target``) over each tenth of the budget, the
 lesson's share of episodes over the same tenths, how often an environment's next lesson
 is the one it just played (the lock-in), the next lesson's chance of being the target
 after episodes that voted for it more (> 0.3) and less (< 0.2) than a quarter, the mean
-``|r_s|``, and how many of the 16 environments were more than 1,000 steps into an episode
-that had not ended when the budget ran out (episodes that never end in training are in no
-``episodes.csv`` row). Prints a Markdown table per run group (``--write``: also to a file).
+``|r_s|``, and for a seed that solves, how many of its environments were, when the budget
+ran out, in an episode already longer than any of its last 5 m crossings (episodes that
+never end in training are in no ``episodes.csv`` row; ``seed_table.py``'s dagger). Prints a Markdown table per run group (``--write``: also to a file).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
 
+from swarmdrl.experiments.config import ExperimentConfig
 from swarmdrl.experiments.report import read_episodes, run_order
 from swarmdrl.experiments.rundir import load_run_config, run_finished
 from swarmdrl.io import write_text
+from swarmdrl.thesis.chapter3_trials import SOLVED, arrivals_needed, final_on_target, open_at_end
 
 TENTHS = 10
-LONG = 1_000  # env-steps: far longer than a crossing of the 1-3 m walls (~150-350)
 
 
-def seed_row(run: Path, target: int, budget: int, num_steps: int) -> list[str]:
+def seed_row(run: Path, cfg: ExperimentConfig) -> list[str]:
+    target, budget = cfg.curriculum.target_index, cfg.run.total_agent_steps
     d = read_episodes(run)
     tenth = np.minimum((d["agent_step"] * TENTHS / budget).astype(int), TENTHS - 1)
     on = d["lesson"] == target
@@ -50,9 +51,11 @@ def seed_row(run: Path, target: int, budget: int, num_steps: int) -> list[str]:
     def p_target(sel: np.ndarray) -> str:
         return f"{100 * (nxt[sel] == target).mean():.0f}% ({sel.sum()})" if sel.any() else "-"
 
-    updates = json.loads((run / "summary.json").read_text())["updates"]
-    last_end = {int(e): d["update"][d["env"] == e].max() for e in np.unique(d["env"])}
-    long_open = sum((updates - u) * num_steps > LONG for u in last_end.values())
+    fin = final_on_target([run], target, arrivals_needed(cfg))
+    open_cell = "-"
+    if fin["finished"][0] >= SOLVED:
+        num_envs, steps = cfg.env.num_envs, cfg.ppo.num_steps
+        open_cell = str(open_at_end(run, num_envs, steps, fin["longest_met"][0]))
     return [
         run.name[5:],
         series(votes),
@@ -61,7 +64,7 @@ def seed_row(run: Path, target: int, budget: int, num_steps: int) -> list[str]:
         p_target(vt > 0.3),
         p_target(vt < 0.2),
         f"{np.abs(d['lesson_bonus']).mean():.3f}",
-        str(long_open),
+        open_cell,
     ]
 
 
@@ -88,7 +91,7 @@ def main() -> None:
         "P(next = target), target votes > 30% (episodes)",
         "P(next = target), target votes < 20%",
         "mean abs r_s",
-        "envs > 1,000 steps into an unfinished episode at the end",
+        f"solving: of {cfg.env.num_envs} envs, in an episode longer than its last crossings at the end",
     ]
     lines = [f"Folder: `{args.dir.name}`, target lesson {target} (the 5 m wall).", ""]
     for group, runs in groups.items():
@@ -96,7 +99,7 @@ def main() -> None:
         lines += [f"**{group.name}** (`{c.teacher}`, r_s `{c.stacl_reward}`)", ""]
         lines += ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"]
         for r in runs:
-            row = seed_row(r, target, cfg.run.total_agent_steps, cfg.ppo.num_steps)
+            row = seed_row(r, cfg)
             lines.append("| " + " | ".join(row) + " |")
         lines.append("")
     text = "\n".join(lines)

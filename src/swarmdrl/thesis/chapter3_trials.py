@@ -297,14 +297,16 @@ def final_on_target(
 ) -> dict[str, list[float]]:
     """Per seed, over the last ``frac`` of its episodes on the target lesson: mean reward
     and length, the target lesson's share of all episodes (``share``) and of all their
-    steps (``step_share``: episodes weighted by their length), and the share of those
-    last episodes that met the arrival target (``needed`` robots over the wall)."""
+    steps (``step_share``: episodes weighted by their length), the share of those last
+    episodes that met the arrival target (``needed`` robots over the wall) and the
+    longest of those that met it (``longest_met``, env-steps; NaN: none)."""
     out: dict[str, list[float]] = {
         "reward": [],
         "length": [],
         "share": [],
         "step_share": [],
         "finished": [],
+        "longest_met": [],
     }
     for r in runs:
         d = read_episodes(r)
@@ -315,8 +317,25 @@ def final_on_target(
             out[key].append(float(last[key].mean()) if on.any() else np.nan)
         out["share"].append(float(on.mean()))
         out["step_share"].append(float(d["length"][on].sum() / max(d["length"].sum(), 1)))
-        out["finished"].append(float((last["arrivals"] >= needed).mean()) if on.any() else 0.0)
+        met = last["arrivals"] >= needed
+        out["finished"].append(float(met.mean()) if on.any() else 0.0)
+        out["longest_met"].append(float(last["length"][met].max()) if met.any() else np.nan)
     return out
+
+
+def open_at_end(run: Path, num_envs: int, num_steps: int, longer_than: float) -> int:
+    """How many of the ``num_envs`` environments of ``run`` were more than
+    ``longer_than`` env-steps into an episode that had not ended when training stopped:
+    episodes that never end are in no ``episodes.csv`` row, so a seed judged on its
+    finished episodes alone can look better than it was at the end (with ``longer_than``
+    its longest recent crossing, ``final_on_target``'s ``longest_met``). ``num_steps``:
+    env-steps per update (``ppo.num_steps``)."""
+    d = read_episodes(run)
+    updates = json.loads((run / "summary.json").read_text())["updates"]
+    envs = np.unique(d["env"])
+    last = np.array([d["update"][d["env"] == e].max() for e in envs])
+    never = num_envs - len(envs)  # no episode at all: open since the start
+    return int(((updates - last) * num_steps > longer_than).sum()) + never
 
 
 #: A seed *solves* the target wall when at least this share of its last target-lesson
