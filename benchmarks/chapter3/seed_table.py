@@ -24,6 +24,7 @@ from swarmdrl.thesis.chapter3_trials import (
     arrivals_needed,
     final_on_target,
     open_at_end,
+    solves,
     study_config,
     study_runs,
 )
@@ -44,7 +45,10 @@ for m in METHODS:
             f["reward"][i],
             f["finished"][i],
             f["share"][i],
-            open_at_end(r, cfg.env.num_envs, cfg.ppo.num_steps, f["longest_met"][i]),
+            # the dagger: solving on finished episodes, half the envs stuck at the end
+            solves(f["finished"][i])
+            and 2 * open_at_end(r, cfg.env.num_envs, cfg.ppo.num_steps, f["longest_met"][i])
+            >= cfg.env.num_envs,
         )
         for i, r in enumerate(runs[m])
     }
@@ -57,10 +61,10 @@ for s in seeds:
         if s not in cols[m]:
             cells.append("")
             continue
-        r, fin, sh, open_ = cols[m][s]
+        r, fin, sh, late = cols[m][s]
         mark = "**" if fin >= SOLVED else ""
         share = "" if m == "none" else f" ({sh:.0%})"
-        dagger = " †" if mark and 2 * open_ >= cfg.env.num_envs else ""
+        dagger = " †" if late else ""
         cells.append(f"{mark}{r:+.2f}, {fin:.0%}{mark}{share}{dagger}")
     print(f"| {s} | " + " | ".join(cells) + " |")
 print(
@@ -70,7 +74,7 @@ print(
     )
     + " |"
 )
-if any(2 * v[3] >= cfg.env.num_envs and v[1] >= SOLVED for c in cols.values() for v in c.values()):
+if any(v[3] for c in cols.values() for v in c.values()):
     print(
         f"\n† when training stopped, half or more of its {cfg.env.num_envs} environments were "
         "in an episode already longer than any of the crossings counted"

@@ -23,6 +23,7 @@ from swarmdrl.algos.ppo import ActorCritic, sample
 from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.envs.core import shape_of
 from swarmdrl.experiments.rundir import checkpoint_path, load_run_config, make_env
+from swarmdrl.thesis.chapter3_trials import target_wall
 
 
 @torch.inference_mode()
@@ -30,9 +31,7 @@ def branch_stats(run: Path, steps: int, envs: int) -> tuple[list[str], np.ndarra
     """Branch names, mean entropy ``[B]`` and mean top-action probability ``[B]``."""
     cfg = load_run_config(run)
     cfg.env.num_envs = envs
-    cur = cfg.curriculum
-    wall = dict(cur.lessons[cur.target_index]) if cur is not None else {}
-    env = make_env(cfg, cfg.run.seed + 10_000, wall)
+    env = make_env(cfg, cfg.run.seed + 10_000, target_wall(cfg))
     state = load_checkpoint(checkpoint_path(run, "final"), "cpu")
     net = ActorCritic(
         int(np.prod(shape_of(env.observation_space))), list(env.action_space.nvec), cfg.ppo

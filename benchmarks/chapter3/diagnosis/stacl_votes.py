@@ -26,7 +26,7 @@ from swarmdrl.experiments.config import ExperimentConfig
 from swarmdrl.experiments.report import read_episodes, run_order
 from swarmdrl.experiments.rundir import load_run_config, run_finished
 from swarmdrl.io import write_text
-from swarmdrl.thesis.chapter3_trials import SOLVED, arrivals_needed, final_on_target, open_at_end
+from swarmdrl.thesis.chapter3_trials import arrivals_needed, final_on_target, open_at_end, solves
 
 TENTHS = 10
 
@@ -53,7 +53,7 @@ def seed_row(run: Path, cfg: ExperimentConfig) -> list[str]:
 
     fin = final_on_target([run], target, arrivals_needed(cfg))
     open_cell = "-"
-    if fin["finished"][0] >= SOLVED:
+    if solves(fin["finished"][0]):
         num_envs, steps = cfg.env.num_envs, cfg.ppo.num_steps
         open_cell = str(open_at_end(run, num_envs, steps, fin["longest_met"][0]))
     return [
