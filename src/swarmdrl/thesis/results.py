@@ -84,7 +84,7 @@ STUDIES = (
         "lambda",
         "chapter5-thesis32",
         "thesis32",
-        2,
+        3,
         SHAPED,
         "the thesis' 100 episodes at 32 px, the shaped reward (ours); in parts",
     ),
