@@ -12,7 +12,8 @@ is the one it just played (the lock-in), the next lesson's chance of being the t
 after episodes that voted for it more (> 0.3) and less (< 0.2) than a quarter, the mean
 ``|r_s|``, and for a seed that solves, how many of its environments were, when the budget
 ran out, in an episode already longer than any of its last 5 m crossings (episodes that
-never end in training are in no ``episodes.csv`` row; ``seed_table.py``'s dagger). Prints a Markdown table per run group (``--write``: also to a file).
+never end in training are in no ``episodes.csv`` row; ``seed_table.py``'s dagger).
+Prints a Markdown table per run group (``--write``: also to a file).
 """
 
 from __future__ import annotations
