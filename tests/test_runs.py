@@ -327,7 +327,9 @@ def test_a_stop_signal_stops_the_seed_runner_and_nothing_new_starts(tmp_path, si
     args = [
         *SMALL,
         "env.num_envs=8",
-        "run.total_agent_steps=16000",
+        # a budget of ~60 updates: a seed must not finish before the other has started
+        # and passed a checkpoint, even when a loaded machine starts one worker late
+        "run.total_agent_steps=64000",
         "run.checkpoint_every=3",
         "run.tensorboard=false",
         "run.workers=2",
@@ -366,7 +368,7 @@ def test_a_stop_signal_stops_the_seed_runner_and_nothing_new_starts(tmp_path, si
     assert not runs[2].exists(), "a new trial started after Ctrl-C"
     for run in runs[:2]:
         assert not (run / "summary.json").exists()
-        assert 0 < load_checkpoint(run / LATEST)["ppo"]["agent_steps"] < 16_000
+        assert 0 < load_checkpoint(run / LATEST)["ppo"]["agent_steps"] < 64_000
     assert "Traceback" not in err
     resume = err.strip().splitlines()[-1].removeprefix("to continue: swarmdrl ")
     assert resume.endswith("--resume")
