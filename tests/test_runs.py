@@ -324,12 +324,13 @@ def test_a_stop_signal_stops_the_seed_runner_and_nothing_new_starts(tmp_path, si
     """One SIGINT (Ctrl-C) or SIGTERM (`kill PID`) to `swarmdrl train --seeds 3` over two
     worker processes: both running seeds save a checkpoint, the third never starts, no
     worker outlives the driver, and the printed command resumes."""
+    # a budget of ~60 updates: a seed must not finish before the other has started
+    # and passed a checkpoint, even when a loaded machine starts one worker late
+    budget = 64_000
     args = [
         *SMALL,
         "env.num_envs=8",
-        # a budget of ~60 updates: a seed must not finish before the other has started
-        # and passed a checkpoint, even when a loaded machine starts one worker late
-        "run.total_agent_steps=64000",
+        f"run.total_agent_steps={budget}",
         "run.checkpoint_every=3",
         "run.tensorboard=false",
         "run.workers=2",
@@ -368,7 +369,7 @@ def test_a_stop_signal_stops_the_seed_runner_and_nothing_new_starts(tmp_path, si
     assert not runs[2].exists(), "a new trial started after Ctrl-C"
     for run in runs[:2]:
         assert not (run / "summary.json").exists()
-        assert 0 < load_checkpoint(run / LATEST)["ppo"]["agent_steps"] < 64_000
+        assert 0 < load_checkpoint(run / LATEST)["ppo"]["agent_steps"] < budget
     assert "Traceback" not in err
     resume = err.strip().splitlines()[-1].removeprefix("to continue: swarmdrl ")
     assert resume.endswith("--resume")
