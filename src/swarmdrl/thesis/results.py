@@ -69,6 +69,15 @@ def chapter4_studies(suffix: str, extra: tuple[str, ...], reading: str) -> tuple
 #: chapter 4's chosen readings first, then the studies that chose them.
 STUDIES = (
     Study("walljump", "curricula", "chapter3", "full", 10),
+    Study(
+        "walljump",
+        "curricula",
+        "chapter3-thesis",
+        "thesis",
+        10,
+        (),
+        "Table 3.1's minibatch of 256, ML-Agents' schedules where the thesis is silent; in parts",
+    ),
     *chapter4_studies(
         "-floor15-route",
         FLOOR15_ROUTE,
