@@ -1,5 +1,6 @@
 """The frozen check of a chapter-3 study in parts, without its flexibility and robustness
-tests (those evaluate each method's best seed: ~4 h on one core, run once all seeds are in).
+tests (those evaluate each method's best seed, run once all seeds are in: the thesis
+preset's took 27 min on two cores).
 
     python benchmarks/chapter3/frozen.py STUDY [--episodes 20] [--workers 1]
 
