@@ -75,8 +75,7 @@ STUDIES = (
         "chapter3-thesis",
         "thesis",
         10,
-        (),
-        "Table 3.1's minibatch of 256, ML-Agents' schedules where the thesis is silent; in parts",
+        reading="Table 3.1's minibatch of 256, ML-Agents' schedules where the thesis is silent; in parts",
     ),
     *chapter4_studies(
         "-floor15-route",
