@@ -85,9 +85,15 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
         model.unlink()
     reproduce("roundtrip", "lambda", replace(req, report_only=True))
     assert (lam / "chapter5_lambda.md").read_text() == md
+    md = (rewards / "chapter5_rewards.md").read_text()  # the settings' tests are kept too
+    reproduce("roundtrip", "rewards", replace(req, report_only=True))
+    assert (rewards / "chapter5_rewards.md").read_text() == md
     (run / "test_frozen.json").unlink()
     reproduce("roundtrip", "lambda", replace(req, report_only=True))
     assert "| n/a |" in (lam / "chapter5_lambda.md").read_text()
+    rows = reproduce("roundtrip", "rewards", replace(req, report_only=True)).rows
+    assert "| - | - | - |" in (rewards / "chapter5_rewards.md").read_text()
+    assert {r.verdict for r in rows} == {"not comparable: no test of setting A yet"}
     # a study in parts: a lambda with no finished seed yet is a row without numbers
     shutil.rmtree(tmp_path / "ch5-quick-lambda0.1-A")
     rows = {
@@ -139,3 +145,22 @@ def test_snapshots_are_named_after_the_episodes_finished_in_every_environment(tm
     )
     snapshot_callback(learner, tmp_path, [{"reward": 0.0}] * 4)
     assert [p.name for p in (tmp_path / "snapshots").iterdir()] == ["episode_007.png"]
+
+
+def test_the_best_model_is_chosen_among_the_seeds_the_command_names(tmp_path):
+    import pytest
+
+    from swarmdrl.experiments.rundir import run_dir_for
+    from swarmdrl.thesis.chapter5_trials import best_model, trial_config
+
+    cfg = trial_config("quick", 0.5, "A", tmp_path, ["run.seed=1"])  # --set run.seed=1
+    for seed, arrivals in ((0, 90), (1, 20), (2, 30), (3, 80)):  # seed 3: another command's
+        run = run_dir_for(cfg, seed)
+        run.mkdir(parents=True)
+        (run / "episodes.csv").write_text("arrivals\n" + f"{arrivals}\n" * 3)
+        (run / "summary.json").write_text("{}")
+    assert best_model(cfg, 2) == run_dir_for(cfg, 2)  # of seeds 1-2, not 0 or 3
+    (run_dir_for(cfg, 2) / "summary.json").unlink()  # still training
+    assert best_model(cfg, 2) == run_dir_for(cfg, 1)
+    with pytest.raises(FileNotFoundError, match="no finished seed"):
+        best_model(trial_config("quick", 0.5, "A", tmp_path, ["run.seed=5"]), 2)

@@ -18,7 +18,7 @@ from swarmdrl.cli import main
 from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.evaluate import evaluate_run
 from swarmdrl.experiments.report import find_runs, write_report
-from swarmdrl.experiments.rundir import BEST, FINAL, LATEST, RunExistsError
+from swarmdrl.experiments.rundir import BEST, FINAL, LATEST, RunExistsError, finished_seeds
 from swarmdrl.experiments.seeds import run_seeds
 from swarmdrl.experiments.stop import Interrupted
 from swarmdrl.experiments.train import train
@@ -195,6 +195,22 @@ def test_report_compares_several_groups(tmp_path):
     assert groups == ["lr1e-3", "seed_0"]
     curve = [r for r in rows(out / "curves.csv") if r["metric"] == "reward"]
     assert len(curve) == 2 * 50
+
+
+def test_a_study_reports_the_seeds_its_command_names(tmp_path):
+    # `--seeds 2 --set run.seed=1` trains seeds 1 and 2: the report takes those, not
+    # whichever seeds finished first in the folder (seed 0 here)
+    train(small_cfg(tmp_path, "run.tensorboard=false"), progress=False)
+    cfg = small_cfg(tmp_path, "run.tensorboard=false", "run.seed=1", "run.seeds=2")
+    run_seeds(cfg, progress=False)
+    runs = finished_seeds(cfg, 2)
+    assert [r.name for r in runs] == ["seed_1", "seed_2"]
+    (runs[1] / "summary.json").unlink()  # seed 2 still training: left out
+    assert [r.name for r in finished_seeds(cfg, 2)] == ["seed_1"]
+    out = write_report({"named": finished_seeds(cfg, 2)}, tmp_path / "named")
+    assert [(r["group"], r["seeds"]) for r in rows(out / "summary.csv")] == [("named", "1")]
+    with pytest.raises(FileNotFoundError, match="no runs"):
+        write_report({"none": finished_seeds(cfg, 0)}, tmp_path / "none")
 
 
 def test_find_runs_lists_seeds_in_numeric_order(tmp_path):

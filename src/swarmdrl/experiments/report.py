@@ -131,7 +131,7 @@ def final_values(run: Path, frac: float = 0.1) -> dict[str, float]:
 
 
 def write_report(
-    folders: list[Path],
+    folders: list[Path] | dict[str, list[Path]],
     out: Path,
     points: int = 50,
     metrics: tuple[str, ...] | None = None,
@@ -142,13 +142,21 @@ def write_report(
     faint line), ``curves.csv``, ``summary.csv`` and ``summary.md`` into ``out``;
     ``metrics``: the episode metrics to show (default: all); ``finished``: only runs
     that completed; ``labels``: names for the groups (folder name -> label, e.g. the
-    method a run folder holds) in legends and tables."""
+    method a run folder holds) in legends and tables. ``folders`` may instead map each
+    group's name to its runs (the seeds a study names; empty groups left out)."""
     plt = pyplot()
     from matplotlib.ticker import EngFormatter  # matplotlib on use (see io.pyplot)
 
     out = Path(out)
     labels = labels or {}
-    groups = {labels.get(Path(f).name, Path(f).name): find_runs(Path(f), finished) for f in folders}
+    if isinstance(folders, dict):
+        groups = {name: runs for name, runs in folders.items() if runs}
+        if not groups:
+            raise FileNotFoundError(f"{out}: no runs to report in any group")
+    else:
+        groups = {
+            labels.get(Path(f).name, Path(f).name): find_runs(Path(f), finished) for f in folders
+        }
     curves = {name: group_curves(runs, points) for name, runs in groups.items()}
     shown = [m for m in next(iter(curves.values()))[1] if metrics is None or m in metrics]
     fig, axes = plt.subplots(1, len(shown), figsize=(4.2 * len(shown), 3.4), squeeze=False)

@@ -110,6 +110,14 @@ def run_finished(run_dir: Path) -> bool:
     return (Path(run_dir) / "summary.json").exists()
 
 
+def finished_seeds(cfg: ExperimentConfig, seeds: int) -> list[Path]:
+    """The finished runs among ``cfg``'s first ``seeds`` seeds (``cfg.run.seed``,
+    ``cfg.run.seed + 1``, ...: those a ``--seeds`` command trains), in seed order; a study
+    in parts leaves out the seeds still training."""
+    runs = (run_dir_for(cfg, cfg.run.seed + s) for s in range(seeds))
+    return [r for r in runs if run_finished(r)]
+
+
 def read_summary(run_dir: Path) -> dict[str, Any]:
     """The final numbers of a completed run (``summary.json``)."""
     return json.loads((run_dir / "summary.json").read_text())

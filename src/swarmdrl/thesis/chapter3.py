@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from swarmdrl.experiments.report import find_runs, read_episodes, relative_runs, write_report
-from swarmdrl.experiments.rundir import run_dir_for
+from swarmdrl.experiments.report import read_episodes, relative_runs, write_report
+from swarmdrl.experiments.rundir import finished_seeds
 from swarmdrl.experiments.stats import bootstrap_diff_ci, permutation_p
 from swarmdrl.io import atomic_write, pyplot, write_csv, write_text
 from swarmdrl.thesis.base import Outcome, Request, Row, claim, compare, describe_budget, strict_best
@@ -91,15 +91,12 @@ def reproduce(part: str, req: Request) -> Outcome:
     cfgs = {m: method_config(preset, m, out, list(req.extra)) for m in METHODS}
     # seed-major: a study stopped early has every method's first seeds
     req.train([(cfgs[m], s) for s in range(seeds) for m in METHODS])
-    groups = {m: run_dir_for(cfgs[m]).parent for m in METHODS}
-    runs = {m: find_runs(groups[m], finished=True)[:seeds] for m in METHODS}
+    runs = {m: finished_seeds(cfgs[m], seeds) for m in METHODS}  # the seeds this command names
+    if missing := [m for m in METHODS if not runs[m]]:
+        raise FileNotFoundError(f"{out}: no finished seed of {', '.join(missing)} yet")
     report = out / "report"
     write_report(
-        list(groups.values()),
-        report,
-        metrics=("reward", "length", "arrivals"),
-        finished=True,
-        labels={groups[m].name: LABELS[m] for m in METHODS},
+        {LABELS[m]: runs[m] for m in METHODS}, report, metrics=("reward", "length", "arrivals")
     )
 
     cur = cfgs["stacl"].curriculum
@@ -370,7 +367,7 @@ def summary_markdown(
         f"Frozen final checkpoints of the seeds that solve the wall in training: "
         f"share of {episodes} episodes with {needed} robots across.",
         "",
-        "| method | " + " | ".join(f"seed {i}" for i in range(seeds)) + " |",
+        "| method | " + " | ".join(f"seed {cfg.run.seed + i}" for i in range(seeds)) + " |",
         "|---" * (seeds + 1) + "|",
     ]
     for m in METHODS:

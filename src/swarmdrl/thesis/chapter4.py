@@ -29,8 +29,8 @@ import torch
 from swarmdrl.experiments.config import load_config
 from swarmdrl.experiments.evaluate import evaluate_run
 from swarmdrl.experiments.executors import get_executor
-from swarmdrl.experiments.report import final_values, find_runs, relative_runs, write_report
-from swarmdrl.experiments.rundir import run_dir_for, run_finished
+from swarmdrl.experiments.report import final_values, relative_runs, write_report
+from swarmdrl.experiments.rundir import finished_seeds, run_dir_for, run_finished
 from swarmdrl.io import atomic_write, pyplot, write_csv, write_text
 from swarmdrl.thesis.base import Outcome, Request, Row, claim, compare, describe_budget, strict_best
 
@@ -174,15 +174,9 @@ def reproduce(part: str, req: Request) -> Outcome:
     cfgs = {m: method_config(task, preset, m, out, list(req.extra)) for m in (*methods, *sweep)}
     jobs = [(cfgs[m], s) for s in range(seeds) for m in methods]
     req.train(jobs + [(cfgs[m], 0) for m in sweep])  # one controller per threshold (thesis)
-    groups = {m: run_dir_for(cfgs[m]).parent for m in methods}
+    runs = {m: finished_seeds(cfgs[m], seeds) for m in methods}  # the seeds this command names
     report = out / "report"
-    write_report(
-        list(groups.values()),
-        report,
-        metrics=METRICS + EXTRA_METRICS,
-        finished=True,
-        labels={groups[m].name: LABELS[m] for m in methods},
-    )
+    write_report({LABELS[m]: runs[m] for m in methods}, report, metrics=METRICS + EXTRA_METRICS)
 
     # threshold sweep: each threshold's controller (first seed), evaluated under it (the
     # quick preset: the 3-s controller under each threshold)
@@ -206,7 +200,6 @@ def reproduce(part: str, req: Request) -> Outcome:
     ]
     write_csv(report / "sweep.csv", relative_runs(rows, out), list(rows[0]))
     fig_sweep(rows, report)
-    runs = {m: find_runs(groups[m], finished=True)[:seeds] for m in methods}
     finals = {m: [final_values(r) for r in runs[m]] for m in methods}
     trials = len(methods) * seeds + len(sweep)
     done = sum(map(len, runs.values())) + sum(run_finished(run_dir_for(cfgs[m])) for m in sweep)

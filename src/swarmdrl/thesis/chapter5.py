@@ -29,8 +29,8 @@ from swarmdrl.algos.dqn import CameraQNet, vector_of
 from swarmdrl.envs.roundtrip.env import reward_weights
 from swarmdrl.experiments.config import ExperimentConfig
 from swarmdrl.experiments.executors import get_executor
-from swarmdrl.experiments.report import find_runs, read_episodes, write_report
-from swarmdrl.experiments.rundir import load_run_config, make_env, run_dir_for
+from swarmdrl.experiments.report import read_episodes, write_report
+from swarmdrl.experiments.rundir import finished_seeds, load_run_config, make_env
 from swarmdrl.explain.gradcam import ImagePolicy, gradcam, save_gallery
 from swarmdrl.explain.occlusion import PLACES, occlusion_map
 from swarmdrl.io import atomic_write, pyplot, write_csv, write_text
@@ -39,13 +39,13 @@ from swarmdrl.thesis.chapter5_trials import (
     LAMBDAS,
     PRESETS,
     SETTINGS,
-    TEST_SEED,
     best_model,
     evaluate_job,
     frozen_test,
     reward_text,
     snapshot_callback,
     trained_agent,
+    trained_model,
     trial_config,
 )
 
@@ -70,16 +70,18 @@ def reproduce(part: str, req: Request) -> Outcome:
     if part == "lambda":
         seeds = req.seeds or PRESETS[preset]["seeds"]
         cfgs = {lam: trial_config(preset, lam, "A", out, extra) for lam in LAMBDAS}
-        rows, figures = _lambda_report(_train(req, cfgs, seeds), report, preset, req.workers)
+        rows, figures = _lambda_report(_train(req, cfgs, seeds), seeds, report, preset, req.workers)
     elif part == "rewards":
         seeds = req.seeds or 1
         cfgs = {s: trial_config(preset, 0.5, s, out, extra) for s in SETTINGS}
-        rows, figures = _rewards_report(_train(req, cfgs, seeds), report, preset, req.workers)
+        rows, figures = _rewards_report(
+            _train(req, cfgs, seeds), seeds, report, preset, req.workers
+        )
     else:
         seeds = req.seeds or 1
         cfgs = {"A": trial_config(preset, 0.5, "A", out, extra)}
         rows, figures = _occlusion_report(
-            _train(req, cfgs, seeds)["A"], report, preset, req.workers
+            _train(req, cfgs, seeds)["A"], seeds, report, preset, req.workers
         )
     cfg = next(iter(cfgs.values()))
     p = PRESETS[preset]
@@ -101,19 +103,16 @@ def _train(
 
 # -- reports ---------------------------------------------------------------------------------
 def _lambda_report(
-    cfgs: dict[float, ExperimentConfig], report: Path, preset: str, workers: int
+    cfgs: dict[float, ExperimentConfig], seeds: int, report: Path, preset: str, workers: int
 ) -> tuple[list[Row], list[Path]]:
-    groups = {lam: run_dir_for(c).parent for lam, c in cfgs.items()}
     p = PRESETS[preset]
     # finished runs only: a study reported in parts has seeds (or lambdas) still training
-    found = {lam: _finished(group) for lam, group in groups.items()}
+    found = {lam: finished_seeds(c, seeds) for lam, c in cfgs.items()}
     write_report(
-        [g for lam, g in groups.items() if found[lam]],
+        {f"lambda {lam:g}": runs for lam, runs in found.items()},
         report,
         points=p["episodes"],
         metrics=("arrivals", "collisions", "reward"),
-        finished=True,
-        labels={g.name: f"lambda {lam:g}" for lam, g in groups.items()},
     )
     every = "step" if p["train_every"] == 1 else f"{p['train_every']} steps"
     lines = [
@@ -217,14 +216,6 @@ def _lambda_report(
     return thesis, [report / "arrivals.png", report / "curves.png"]
 
 
-def _finished(group: Path) -> list[Path]:
-    """The finished runs in ``group``; none where it has none yet."""
-    try:
-        return find_runs(group, finished=True)
-    except FileNotFoundError:
-        return []
-
-
 def _fig_arrivals(per_episode: dict[float, np.ndarray], path: Path) -> None:
     """Arrivals per episode (``[seeds, episodes]`` per lambda): each seed faint, the
     seed mean bold, its max marked (Fig. 5.6)."""
@@ -247,46 +238,53 @@ def _fig_arrivals(per_episode: dict[float, np.ndarray], path: Path) -> None:
 
 
 def _rewards_report(
-    cfgs: dict[str, ExperimentConfig], report: Path, preset: str, workers: int
+    cfgs: dict[str, ExperimentConfig], seeds: int, report: Path, preset: str, workers: int
 ) -> tuple[list[Row], list[Path]]:
     p = PRESETS[preset]
-    best = {s: best_model(c) for s, c in cfgs.items()}
-    jobs = [(str(best[s]), None, p["test_episodes"], TEST_SEED) for s in SETTINGS]
-    tests = dict(
-        zip(
-            SETTINGS,
-            get_executor("process", workers).map(evaluate_job, jobs, "test episodes"),
-            strict=True,
-        )
-    )
+    # a study in parts: the settings with a finished seed, each tested once (the test is
+    # kept in its run, so a later part reports it without the model)
+    best = {s: best_model(c, seeds) for s, c in cfgs.items() if finished_seeds(c, seeds)}
+    jobs = [(str(run), p["test_episodes"]) for run in best.values()]
+    found = get_executor("process", workers).map(frozen_test, jobs, "test episodes")
     keys = ("arrivals", "collisions", "near_steps")
+    tests = {
+        s: [dict(zip(keys, ep, strict=True)) for ep in zip(*(t[k] for k in keys), strict=True)]
+        for s, t in zip(best, found, strict=True)
+        if t is not None and all(k in t for k in keys)
+    }
+    report.mkdir(parents=True, exist_ok=True)
+    for s in tests:
+        _explain_model(best[s], s, report)
+    first = cfgs["A"].run.seed
+    named = f"seed {first}" if seeds == 1 else f"seeds {first}-{first + seeds - 1}"
     rows = [
         {"setting": s, "episode": i, **{k: r[k] for k in keys}}
-        for s in SETTINGS
+        for s in tests
         for i, r in enumerate(tests[s])
     ]
-    report.mkdir(parents=True, exist_ok=True)
-    write_csv(report / "tests.csv", rows, list(rows[0]))
-    _fig_tests(tests, report / "tests.png")
-    for s in SETTINGS:
-        _explain_model(best[s], s, report)
+    if rows:
+        write_csv(report / "tests.csv", rows, list(rows[0]))
+        _fig_tests(tests, report / "tests.png")
     lines = [
         f"# Chapter 5, reward settings ({preset} preset)",
         "",
         f"Best model of each setting (lambda 0.5; {reward_text(cfgs['A'])}), "
         f"{p['test_episodes']} test episodes "
-        f"of {p['max_steps']} steps at epsilon 0.05 (thesis: 50 episodes).",
+        f"of {p['max_steps']} steps at epsilon 0.05, frozen (thesis: 50 episodes). "
+        f"A setting's model: its best finished trial of {named} ("
+        + ", ".join(f"{s} {best[s].name}" for s in best)
+        + ").",
         "",
         "| setting | (r_d, r_l, r_f, r_p) | arrivals (ours) | collisions (ours) | "
         "r_p events (the thesis' count) | thesis |",
         "|---|---|---|---|---|---|",
     ]
-
     for s in SETTINGS:
-        a = np.array([r["arrivals"] for r in tests[s]], float)
-        c = np.array([r["collisions"] for r in tests[s]], float)
-        near = np.array([r["near_steps"] for r in tests[s]], float)
         w = ", ".join(f"{x:g}" for x in reward_weights(cfgs[s].env.typed_params())[:4])
+        if s not in tests:
+            lines.append(f"| {s} | ({w}) | - | - | - | {THESIS_REWARDS[s]} |")
+            continue
+        a, c, near = (np.array([r[k] for r in tests[s]], float) for k in keys)
         lines.append(
             f"| {s} | ({w}) | {a.mean():.1f} ± {a.std():.1f} | "
             f"{c.mean():.0f} ± {c.std():.0f} | {near.mean():.0f} ± {near.std():.0f} | "
@@ -294,7 +292,8 @@ def _rewards_report(
         )
     lines += [
         "",
-        "Collisions: onsets of contact (a robot's move refused after a free step); "
+        "-: no finished trial of the setting yet (a study in parts). Collisions: onsets of "
+        "contact (a robot's move refused after a free step); "
         "r_p events: robot-steps with an IR distance below 0.5 m, what the thesis' "
         "r_p counts. Figures: `tests.png` "
         "(Fig. 5.12), `gradcam_<setting>.png` (Figs. 5.13-5.15), `swarm_<setting>.png` "
@@ -302,19 +301,21 @@ def _rewards_report(
     ]
     write_text(report / "chapter5_rewards.md", "\n".join(lines) + "\n")
     mean = {
-        k: {s: np.mean([r[k] for r in tests[s]]) for s in SETTINGS}
-        for k in ("arrivals", "collisions")
+        k: {s: np.mean([r[k] for r in tests[s]]) for s in tests} for k in ("arrivals", "collisions")
     }
-    ours = {k: ", ".join(f"{s} {v[s]:.1f}" for s in SETTINGS) for k, v in mean.items()}
+    ours = {k: ", ".join(f"{s} {x:.1f}" for s, x in v.items()) for k, v in mean.items()}
     arrivals, collisions = mean["arrivals"], mean["collisions"]
     twins = [
         f"{x} and {y}"
         for i, x in enumerate(SETTINGS)
         for y in SETTINGS[i + 1 :]
-        if tests[x] == tests[y]
+        if x in tests and tests[x] == tests.get(y)
     ]
+    missing = [s for s in SETTINGS if s not in tests]
     why = (
-        f"settings {twins[0]} played identical test episodes"
+        f"no test of setting {', '.join(missing)} yet"
+        if missing
+        else f"settings {twins[0]} played identical test episodes"
         if twins
         else None
         if sum(arrivals.values()) > 0
@@ -326,7 +327,7 @@ def _rewards_report(
             "setting with the most arrivals",
             "A",
             ours["arrivals"],
-            strict_best(arrivals) == "A",
+            bool(tests) and strict_best(arrivals) == "A",
             why,
         ),
         claim(
@@ -334,7 +335,9 @@ def _rewards_report(
             "setting with the fewest arrivals and most collisions",
             "B",
             f"{ours['arrivals']}; collisions {ours['collisions']}",
-            strict_best(arrivals, highest=False) == "B" and strict_best(collisions) == "B",
+            bool(tests)
+            and strict_best(arrivals, highest=False) == "B"
+            and strict_best(collisions) == "B",
             why,
         ),
         claim(
@@ -342,16 +345,20 @@ def _rewards_report(
             "setting with the fewest collisions",
             "C",
             ours["collisions"],
-            strict_best(collisions, highest=False) == "C",
+            bool(tests) and strict_best(collisions, highest=False) == "C",
             why,
         ),
     ]
-    return thesis, [report / "tests.png", report / "gradcam_A.png", report / "swarm_A.png"]
+    figures = [report / "tests.png", report / "gradcam_A.png", report / "swarm_A.png"]
+    return thesis, [f for f in figures if f.exists()]
 
 
 def _explain_model(run: Path, setting: str, report: Path, steps: int = 120) -> None:
-    """Grad-CAM gallery of six robots' frames and a top-down snapshot after ``steps``."""
+    """Grad-CAM gallery of six robots' frames and a top-down snapshot after ``steps``;
+    nothing when the model is gone (a study in parts keeps the earlier part's figures)."""
 
+    if not trained_model(run).exists():
+        return
     cfg = load_run_config(run)
     assert cfg.dqn is not None  # chapter 5's runs are DQN runs
     env = make_env(cfg, 20_000)
@@ -387,7 +394,7 @@ def _fig_tests(tests: dict[str, list[dict[str, Any]]], path: Path) -> None:
         "near_steps": "r_p events (IR < 0.5 m)",
     }
     for ax, (key, title) in zip(axes, titles.items(), strict=True):
-        ax.boxplot([[r[key] for r in tests[s]] for s in SETTINGS], tick_labels=list(SETTINGS))
+        ax.boxplot([[r[key] for r in t] for t in tests.values()], tick_labels=list(tests))
         ax.set_title(f"{title} per test episode", fontsize=10)
         ax.set_xlabel("reward setting")
     fig.tight_layout()
@@ -396,10 +403,10 @@ def _fig_tests(tests: dict[str, list[dict[str, Any]]], path: Path) -> None:
 
 
 def _occlusion_report(
-    cfg: ExperimentConfig, report: Path, preset: str, workers: int
+    cfg: ExperimentConfig, seeds: int, report: Path, preset: str, workers: int
 ) -> tuple[list[Row], list[Path]]:
     p = PRESETS[preset]
-    run = best_model(cfg)
+    run = best_model(cfg, seeds)
     places: list[str | None] = [None, *PLACES]
     jobs = [(str(run), place, p["occlusion_episodes"], 30_000) for place in places]
     results = get_executor("process", workers).map(evaluate_job, jobs, "occlusion tests")

@@ -17,8 +17,15 @@ from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.envs import env_class
 from swarmdrl.experiments.config import ExperimentConfig, load_config
 from swarmdrl.experiments.evaluate import evaluate
-from swarmdrl.experiments.report import find_runs, read_episodes
-from swarmdrl.experiments.rundir import BEST, FINAL, load_run_config, make_env, run_dir_for
+from swarmdrl.experiments.report import read_episodes
+from swarmdrl.experiments.rundir import (
+    BEST,
+    FINAL,
+    finished_seeds,
+    load_run_config,
+    make_env,
+    run_dir_for,
+)
 from swarmdrl.explain.occlusion import Occluded
 from swarmdrl.explain.reconstruction import save_snapshot
 from swarmdrl.io import write_json
@@ -174,13 +181,16 @@ def reward_text(cfg: ExperimentConfig) -> str:
     return f'{mode[params.reward_mode]} (`reward_mode = "{params.reward_mode}"`){progress}'
 
 
-def best_model(cfg: ExperimentConfig) -> Path:
-    """The finished seed of ``cfg`` with the most arrivals in its last three episodes."""
+def best_model(cfg: ExperimentConfig, seeds: int) -> Path:
+    """Of ``cfg``'s first ``seeds`` seeds (:func:`finished_seeds`), the finished one with
+    the most arrivals in its last three episodes."""
 
     def score(run: Path) -> float:
         return float(read_episodes(run)["arrivals"][-3:].mean())
 
-    return max(find_runs(run_dir_for(cfg).parent, finished=True), key=score)
+    if not (runs := finished_seeds(cfg, seeds)):
+        raise FileNotFoundError(f"{run_dir_for(cfg).parent}: no finished seed of {seeds}")
+    return max(runs, key=score)
 
 
 def trained_model(run: Path) -> Path:
@@ -228,17 +238,17 @@ FROZEN_TEST = "test_frozen.json"  # a lambda trial's frozen test, kept in its ru
 
 
 def frozen_test(job: tuple[str, int]) -> dict[str, Any] | None:
-    """``(run, episodes)``: the arrivals and collisions of ``episodes`` test episodes of
+    """``(run, episodes)``: the arrivals, collisions and r_p events of ``episodes`` test episodes of
     the run's trained model, frozen, at its ``dqn.eval_epsilon``, saved in the run as
     :data:`FROZEN_TEST` and read from there when it was taken with the same episodes
     (committed runs keep no checkpoints); None when neither is there."""
     run, episodes = Path(job[0]), job[1]
-    path = run / FROZEN_TEST
+    path, model = run / FROZEN_TEST, trained_model(run)
     if path.exists():
         saved = json.loads(path.read_text())
-        if saved["episodes"] == episodes:
+        # a test saved before it counted r_p events is taken again where the model is
+        if saved["episodes"] == episodes and ("near_steps" in saved or not model.exists()):
             return saved
-    model = trained_model(run)
     if not model.exists():
         return None
     torch.set_num_threads(1)  # one process per core
@@ -250,7 +260,7 @@ def frozen_test(job: tuple[str, int]) -> dict[str, Any] | None:
         "epsilon": cfg.dqn.eval_epsilon,
         "seed": TEST_SEED,
         "checkpoint": model.stem,
-        **{k: [float(t[k]) for t in tests] for k in ("arrivals", "collisions")},
+        **{k: [float(t[k]) for t in tests] for k in ("arrivals", "collisions", "near_steps")},
     }
     write_json(path, result)
     return result
