@@ -97,12 +97,13 @@ PRESETS: dict[str, dict[str, Any]] = {
 # read as time steps (x 36 robots: 108,000 transitions) and double DQN targets (ours:
 # the thesis does not say it uses them); in float32, the thesis' numerics and at 32 px
 # 1.5x faster than bfloat16 on a CPU without AMX (benchmarks/dqn/precision.md); ~2 h a
-# trial on one core
+# trial on one core; Table 5.9's 30 occlusion test episodes per place (~50 min on a core)
 PRESETS["thesis32"] = {
     **PRESETS["long32"],
     "episodes": 100,
     "precision": "float32",
     "overrides": ["dqn.buffer_size=108000", "dqn.double=true"],
+    "occlusion_episodes": 30,
 }
 
 
