@@ -125,6 +125,10 @@ def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path
     assert (t32.dqn.buffer_size, t32.dqn.double, t32.env.num_envs) == (108_000, False, 4)
     assert t32.dqn.precision == "float32"  # long32's bfloat16 is slower at 32 px here
     assert trial_config("thesis32", 1.0, "A", tmp_path, []).dqn.double
+    t100 = trial_config("thesis32-target100", 0.5, "A", tmp_path, [])
+    assert (t100.dqn.target_update, t100.dqn.buffer_size, t100.dqn.double) == (100, 108_000, True)
+    assert t100.run.name == "ch5-thesis32-target100-lambda0.5-A"
+    assert trial_config("thesis32", 0.5, "A", tmp_path, []).dqn.target_update == 500
 
 
 def test_snapshots_are_named_after_the_episodes_finished_in_every_environment(tmp_path):

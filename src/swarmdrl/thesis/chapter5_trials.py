@@ -105,6 +105,14 @@ PRESETS["thesis32"] = {
     "overrides": ["dqn.buffer_size=108000", "dqn.double=true"],
     "occlusion_episodes": 30,
 }
+# thesis32 with the target network copied every 100 gradient steps (500 above): the
+# period the thesis leaves open (its Eq. 5.2 takes max Q(s', a') from the network being
+# trained, i.e. no target network at all); in 20-episode probes it doubles thesis32's
+# arrivals at lambda 1.0 and 0.5 (benchmarks/chapter5/probes/readings)
+PRESETS["thesis32-target100"] = {
+    **PRESETS["thesis32"],
+    "overrides": [*PRESETS["thesis32"]["overrides"], "dqn.target_update=100"],
+}
 
 
 def trial_config(
