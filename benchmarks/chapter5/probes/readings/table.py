@@ -8,7 +8,8 @@ Each probe folder holds its run's ``config.toml``, ``episodes.csv``, ``updates.c
 ``summary.json`` and ``test.md``. The first table's probes change one thing of
 ``../replay/replay108000`` (lambda 1.0, long32); the second's, Eq. 5.3's reduction, one
 thing of the ``thesis32`` study's lambda-0.5 trial (its first 20 episodes, from
-``results/chapter5-thesis32/``; lambda 1.0 beside it, whose loss has no reconstruction).
+``results/chapter5-thesis32/``; lambda 1.0 beside it, whose loss has no reconstruction);
+the third's, the target network and the learning rate, one thing of its lambda-1.0 trial.
 """
 
 from __future__ import annotations
@@ -42,6 +43,31 @@ RECONSTRUCTION = {  # thesis32, 20 episodes: Eq. 5.3 per value (the study's) or 
     / "ch5-thesis32-lambda0.5-A"
     / "seed_0",
     "lambda 0.5, sum over each image (recsum_lambda0.5)": HERE / "recsum_lambda0.5",
+}
+# thesis32, 20 episodes: one change each of the study's own trial (lambda 1.0, seed 0;
+# the lead again with seed 1 and at lambda 0.5), beside the study's three seeds' first 20
+# episodes (the spread a change has to beat)
+STUDY = THESIS32 / "ch5-thesis32-lambda1-A"
+THESIS32_PROBES = {
+    **{
+        f"lambda 1.0, thesis32 study seed {s} (first 20 episodes)": STUDY / f"seed_{s}"
+        for s in range(3)
+    },
+    "no target network: Eq. 5.2's max over Q(s', a'; theta) (target1)": HERE / "target1",
+    "target copy every 50 gradient steps (target50)": HERE / "target50",
+    "target copy every 100 gradient steps (target100; study: 500)": HERE / "target100",
+    "target100, seed 1": HERE / "target100_seed1",
+    "target100, seed 2": HERE / "target100_seed2",
+    "learning rate 5e-4 (lr5e-4; study: 2.5e-4)": HERE / "lr5e-4",
+    "learning rate 1e-3 (lr1e-3)": HERE / "lr1e-3",
+    **{
+        f"lambda 0.5, thesis32 study seed {s} (first 20 episodes)": THESIS32
+        / "ch5-thesis32-lambda0.5-A"
+        / f"seed_{s}"
+        for s in range(3)
+    },
+    "lambda 0.5, target100": HERE / "target100_lambda0.5",
+    "lambda 0.5, target100, seed 1": HERE / "target100_lambda0.5_seed1",
 }
 EPISODES = 20
 EPISODE_STEPS = 36 * 3000  # agent-steps of one episode of one environment (36 robots)
@@ -84,6 +110,8 @@ def main() -> None:
     table(PROBES)
     print()
     table(RECONSTRUCTION)
+    print()
+    table(THESIS32_PROBES)
 
 
 if __name__ == "__main__":
