@@ -292,8 +292,9 @@ def _rewards_report(
         )
     lines += [
         "",
-        "-: no finished trial of the setting yet (a study in parts). Collisions: onsets of "
-        "contact (a robot's move refused after a free step); "
+        "-: no test of the setting yet (a study in parts: no finished trial, or one with "
+        "neither its model nor a saved test). Collisions: onsets of contact (a robot's move "
+        "refused after a free step); "
         "r_p events: robot-steps with an IR distance below 0.5 m, what the thesis' "
         "r_p counts. Figures: `tests.png` "
         "(Fig. 5.12), `gradcam_<setting>.png` (Figs. 5.13-5.15), `swarm_<setting>.png` "

@@ -108,7 +108,8 @@ PRESETS["thesis32"] = {
 # thesis32 with the target network copied every 100 gradient steps (500 above): the
 # period the thesis leaves open (its Eq. 5.2 takes max Q(s', a') from the network being
 # trained, i.e. no target network at all); in 20-episode probes it doubles thesis32's
-# arrivals at lambda 1.0 and 0.5 (benchmarks/chapter5/probes/readings)
+# arrivals at lambda 1.0 (3 of 3 seeds), at lambda 0.5 in 1 of 2 seeds
+# (benchmarks/chapter5/probes/readings)
 PRESETS["thesis32-target100"] = {
     **PRESETS["thesis32"],
     "overrides": [*PRESETS["thesis32"]["overrides"], "dqn.target_update=100"],
@@ -247,8 +248,8 @@ FROZEN_TEST = "test_frozen.json"  # a lambda trial's frozen test, kept in its ru
 
 
 def frozen_test(job: tuple[str, int]) -> dict[str, Any] | None:
-    """``(run, episodes)``: the arrivals, collisions and r_p events of ``episodes`` test episodes of
-    the run's trained model, frozen, at its ``dqn.eval_epsilon``, saved in the run as
+    """``(run, episodes)``: the arrivals, collisions and r_p events of ``episodes`` test
+    episodes of the run's trained model, frozen, at its ``dqn.eval_epsilon``, saved in the run as
     :data:`FROZEN_TEST` and read from there when it was taken with the same episodes
     (committed runs keep no checkpoints); None when neither is there."""
     run, episodes = Path(job[0]), job[1]
