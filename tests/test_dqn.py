@@ -134,6 +134,26 @@ def test_one_update_of_each_variant_on_camera_observations():
         assert all(p.dtype == torch.float32 for p in agent.net.parameters())  # master weights
 
 
+def test_adam_eps_damps_the_steps_of_small_gradients():
+    env = make("roundtrip", num_envs=1, seed=0, image_size=32, num_agents=4)
+    moves = {}
+    for eps in (1e-8, 1e-2):
+        cfg = DQNConfig(learning_starts=2, iteration_steps=2, batch_size=8, lr=1e-3, adam_eps=eps)
+        agent = DQN(env, cfg, seed=3)
+        agent.train_iteration()  # fills the replay; learning starts at its last step
+        before = [p.detach().clone() for p in agent.net.parameters()]
+        agent.gradient_step()
+        moves[eps] = torch.cat(
+            [
+                (p.detach() - b).abs().flatten()
+                for p, b in zip(agent.net.parameters(), before, strict=True)
+            ]
+        )
+    # Adam's early steps are ~lr * sign(g) with a tiny eps; eps 1e-2 shrinks those of |g| << 1e-2
+    assert moves[1e-8].max() == pytest.approx(1e-3, rel=0.05)
+    assert moves[1e-2].mean() < 0.5 * moves[1e-8].mean()
+
+
 def test_bfloat16_forward_passes_stay_close_to_float32():
     env = make("roundtrip", num_envs=1, seed=0, image_size=32, num_agents=4)
     agent = DQN(env, DQNConfig(recon_lambda=0.5))

@@ -41,6 +41,12 @@ class DQNConfig:
     counts transitions (one per robot and step)."""
 
     lr: float = param(2.5e-4, gt=0, doc="Adam learning rate")
+    adam_eps: float = param(
+        1e-8,
+        gt=0,
+        doc="Adam's epsilon (torch's default; ChainerRL's DQN examples use 1e-2, which damps "
+        "the steps of parameters with small gradients)",
+    )
     gamma: float = param(0.95, ge=0, le=1, doc="discount")
     buffer_size: int = param(3000, ge=1, doc="replay capacity, transitions")
     batch_size: int = param(32, ge=1, doc="transitions per minibatch")
@@ -406,7 +412,7 @@ class DQN:
             self.net = self.net.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
             self.target = self.target.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self.target.load_state_dict(self.net.state_dict())
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=cfg.lr)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
         self.replay = Replay(env.observation_space, cfg.buffer_size, cfg.prioritized, cfg.per_alpha)
         self.seed, self.rng = seed, np.random.default_rng(seed)
         self.total_agent_steps = total_agent_steps
