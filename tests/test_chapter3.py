@@ -132,6 +132,23 @@ def test_frozen_solves_scores_only_the_seeds_that_solve_in_training(tmp_path):
     assert np.isnan(greedy["stacl"][0]) and greedy["stacl"][1] is None
 
 
+def test_the_frozen_table_puts_each_seed_under_its_own_column(tmp_path):
+    """With seed 1 still training, seed 2's share sits under "seed 2", not "seed 1"."""
+    from swarmdrl.experiments.rundir import run_dir_for
+    from swarmdrl.thesis.chapter3 import frozen_table
+
+    cfgs = {m: method_config("quick", m, tmp_path, []) for m in METHODS}
+    runs = {m: [run_dir_for(cfgs[m], s) for s in (0, 2)] for m in METHODS}
+    frozen = {
+        "sampled": {m: [None, 0.9] for m in METHODS},
+        "greedy": {m: [float("nan"), 0.25] for m in METHODS},
+    }
+    lines = frozen_table(runs, frozen, cfgs, seeds=3)
+    assert lines[0] == "| method | seed 0 | seed 1 | seed 2 |"
+    assert "| STACL, sampled |  |  | 90% |" in lines
+    assert "| STACL, greedy | n/a |  | 25% |" in lines
+
+
 def test_the_thesis_preset_is_the_full_study_with_table_3_1s_minibatch_and_ml_agents_schedules(
     tmp_path,
 ):

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from swarmdrl.experiments.report import read_episodes, relative_runs, write_report
-from swarmdrl.experiments.rundir import finished_seeds
+from swarmdrl.experiments.rundir import finished_seeds, run_dir_for
 from swarmdrl.experiments.stats import bootstrap_diff_ci, permutation_p
 from swarmdrl.io import atomic_write, pyplot, write_csv, write_text
 from swarmdrl.thesis.base import Outcome, Request, Row, claim, compare, describe_budget, strict_best
@@ -313,6 +313,30 @@ def thesis_rows(
     return rows
 
 
+def frozen_table(
+    runs: dict[str, list[Path]],
+    frozen: dict[str, dict[str, list[float | None]]],
+    cfgs: dict[str, Any],
+    seeds: int,
+) -> list[str]:
+    """The per-seed frozen shares (``frozen`` from :func:`frozen_solves`, one entry per run
+    of ``runs``) as Markdown rows, each under its own seed's column: a seed still training
+    (no finished run) is an empty cell, not the next seed's."""
+    first = cfgs["stacl"].run.seed
+    lines = [
+        "| method | " + " | ".join(f"seed {first + i}" for i in range(seeds)) + " |",
+        "|---" * (seeds + 1) + "|",
+    ]
+    for m in METHODS:
+        at = {run: i for i, run in enumerate(runs[m])}
+        by_seed = [at.get(run_dir_for(cfgs[m], first + s)) for s in range(seeds)]
+        for how, shares in frozen.items():
+            xs = [None if i is None else shares[m][i] for i in by_seed]
+            cells = ["" if x is None else "n/a" if np.isnan(x) else f"{100 * x:.0f}%" for x in xs]
+            lines.append(f"| {LABELS[m]}, {how} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def summary_markdown(
     runs, fin, frozen, needed, flex_rows, robust_rows, preset, seeds, cfgs
 ) -> tuple[str, list[Row]]:
@@ -367,17 +391,7 @@ def summary_markdown(
         f"Frozen final checkpoints of the seeds that solve the wall in training: "
         f"share of {episodes} episodes with {needed} robots across.",
         "",
-        "| method | " + " | ".join(f"seed {cfg.run.seed + i}" for i in range(seeds)) + " |",
-        "|---" * (seeds + 1) + "|",
-    ]
-    for m in METHODS:
-        for how, shares in frozen.items():
-            cells = [
-                "" if x is None else "n/a" if np.isnan(x) else f"{100 * x:.0f}%" for x in shares[m]
-            ]
-            cells += [""] * (seeds - len(cells))
-            lines.append(f"| {LABELS[m]}, {how} | " + " | ".join(cells) + " |")
-    lines += [
+        *frozen_table(runs, frozen, cfgs, seeds),
         "",
         "Do the methods differ? Final target-lesson reward, difference of the seed "
         "means (row minus column method), its 95% bootstrap interval and a two-sided "
