@@ -16,7 +16,7 @@ from swarmdrl.algos.dqn import (
     epsilon,
     reconstruction_loss,
 )
-from swarmdrl.checkpoint import load_checkpoint
+from swarmdrl.checkpoint import load_checkpoint, save_checkpoint
 from swarmdrl.envs import make
 from swarmdrl.experiments.config import config_from_dict
 from swarmdrl.experiments.evaluate import evaluate_run
@@ -199,6 +199,55 @@ def test_resume_from_a_state_dict_continues_exactly():
     b.train_iteration()
     for pa, pb in zip(a.net.parameters(), b.net.parameters(), strict=True):
         assert torch.equal(pa, pb)
+
+
+def test_n_step_returns_sum_n_rewards_and_stop_where_an_episode_ends():
+    from swarmdrl.algos.replay import NStep
+
+    ns = NStep(3, gamma=0.5)
+    obs = [{"x": np.array([[10.0 * t], [10.0 * t + 1]])} for t in range(5)]  # 2 robots
+    done = [np.array([False, False]), np.array([False, True]), *[np.array([False, False])] * 3]
+    outs = []
+    for t in range(5):
+        step = (obs[t], np.array([t, t]), np.array([1.0, 2.0]), obs[t + 1] if t < 4 else obs[t])
+        outs.append(ns.push(*step, np.array([False, done[t][1]]), done[t]))
+    assert outs[0] is None and outs[1] is None
+    o, a, ret, nxt, term, disc = outs[2]  # the transitions of step 0
+    assert o["x"][:, 0].tolist() == [0.0, 1.0] and a.tolist() == [0, 0]
+    # robot 0: 1 + 0.5 + 0.25, from obs 3; robot 1's episode ended at step 1: 2 + 1, terminal
+    assert ret.tolist() == [1.75, 3.0] and disc.tolist() == [0.125, 0.25]
+    assert nxt["x"][:, 0].tolist() == [30.0, 21.0] and term.tolist() == [False, True]
+    _, _, ret, nxt, term, disc = outs[3]  # step 1: robot 1's last step of its episode
+    assert ret.tolist() == [1.75, 2.0] and disc.tolist() == [0.125, 0.5] and term[1]
+    _, _, ret, _, term, _ = outs[4]  # step 2: robot 1 in its next episode, whole again
+    assert ret.tolist() == [1.75, 3.5] and not term.any()
+
+
+def test_n_step_dqn_learns_and_resumes_exactly_from_a_checkpoint_file(tmp_path):
+    def agent():
+        env = make("roundtrip", num_envs=1, seed=0, image_size=32, num_agents=4)
+        cfg = DQNConfig(learning_starts=4, iteration_steps=6, batch_size=8, n_step=3)
+        return DQN(env, cfg, seed=2)
+
+    torch.manual_seed(0)
+    a = agent()
+    a.train_iteration()
+    assert a.replay.size == 4 * (6 - 2)  # a transition leaves n - 1 steps later
+    assert np.allclose(a.replay.discount[: a.replay.size], 0.95**3)
+    save_checkpoint(tmp_path / "latest.pt", a.state_dict())  # the window of n - 1 steps too
+    state = load_checkpoint(tmp_path / "latest.pt")
+    _, stats = a.train_iteration()
+    assert stats["optimizer_steps"] == 6 and np.isfinite(stats["loss"])
+    torch.manual_seed(1)  # the state, not the seed, makes the rest
+    b = agent()
+    b.load_state_dict(state)
+    b.train_iteration()
+    for pa, pb in zip(a.net.parameters(), b.net.parameters(), strict=True):
+        assert torch.equal(pa, pb)
+    reach = make("reach", num_envs=1, seed=0, num_agents=4)  # its agents leave when done
+    with pytest.raises(ValueError, match="n_step"):
+        for _ in range(20):
+            DQN(reach, DQNConfig(n_step=2, iteration_steps=200)).train_iteration()
 
 
 @pytest.mark.parametrize("precision", ["float32", "bfloat16"])

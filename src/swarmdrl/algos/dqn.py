@@ -2,10 +2,10 @@
 
 Reads top to bottom: hyper-parameters (:class:`DQNConfig`, thesis Section 5.2.5 values as
 defaults), the networks (an MLP for vector observations; for camera observations the
-network of thesis Fig. 5.5 with its deconvnet decoder, :class:`CameraQNet`), the replay
-buffer (uniform or prioritized), the epsilon schedule, the loss of Eq. 5.4, and
-:class:`DQN`, which acts epsilon-greedily for all ``E x N`` robots at once and learns
-every ``train_every`` environment steps.
+network of thesis Fig. 5.5 with its deconvnet decoder, :class:`CameraQNet`), the epsilon
+schedule, the loss of Eq. 5.4, and :class:`DQN`, which acts epsilon-greedily for all
+``E x N`` robots at once and learns every ``train_every`` environment steps from its
+replay (:mod:`swarmdrl.algos.replay`: uniform or prioritized, one-step or n-step).
 
 ``MultiDiscrete`` action spaces are flattened into one discrete set (their product).
 Observations: a float ``Box`` or a ``Dict`` with a uint8 ``"image"`` ``[C, H, W]`` and
@@ -14,7 +14,6 @@ float vectors (concatenated in key order).
 
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -24,6 +23,7 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from torch import nn
 
+from swarmdrl.algos.replay import NStep, Replay
 from swarmdrl.envs.core import (
     BatchedEnv,
     finished_episodes,
@@ -69,6 +69,9 @@ class DQNConfig:
     double: bool = param(False, doc="double DQN targets")
     dueling: bool = param(False, doc="dueling value/advantage heads")
     prioritized: bool = param(False, doc="proportional prioritized replay")
+    n_step: int = param(
+        1, ge=1, doc="steps of the return before the bootstrap (ours, opt-in; Eq. 5.2: 1)"
+    )
     per_alpha: float = param(0.6, ge=0, doc="priority exponent")
     per_beta: float = param(0.4, ge=0, le=1, doc="importance-weight exponent at the start")
     recon_lambda: float = param(
@@ -224,10 +227,14 @@ def vector_of(obs: dict[str, torch.Tensor]) -> torch.Tensor:
 
 # -- losses ----------------------------------------------------------------------------------
 def bellman_targets(
-    reward: torch.Tensor, next_q: torch.Tensor, terminal: torch.Tensor, gamma: float
+    reward: torch.Tensor,
+    next_q: torch.Tensor,
+    terminal: torch.Tensor,
+    gamma: float | torch.Tensor,
 ) -> torch.Tensor:
     """``r + gamma * max_a' Q(s', a')``, without the bootstrap where ``terminal``
-    (``next_q``: ``[B, A]``, or ``[B]`` already chosen, e.g. double DQN)."""
+    (``next_q``: ``[B, A]``, or ``[B]`` already chosen, e.g. double DQN; ``gamma``: a
+    float, or ``[B]`` factors of n-step returns)."""
     best = next_q.max(-1).values if next_q.dim() == 2 else next_q
     return reward + gamma * (1.0 - terminal.float()) * best
 
@@ -315,74 +322,6 @@ def epsilon(step: int, cfg: DQNConfig) -> float:
     return cfg.eps_start + (cfg.eps_end - cfg.eps_start) * (step - t0) / span
 
 
-# -- replay ----------------------------------------------------------------------------------
-class Replay:
-    """Ring buffer of transitions (observations in their own dtype: images stay uint8).
-
-    Prioritized: proportional priorities ``p^alpha`` (new transitions get the current
-    maximum), sampled with importance weights ``(N p)^-beta`` normalised by their max.
-    """
-
-    def __init__(self, obs_space: spaces.Space, capacity: int, prioritized: bool, alpha: float):
-        self.capacity, self.size, self.pos = capacity, 0, 0
-        parts = obs_space.spaces if isinstance(obs_space, spaces.Dict) else {"obs": obs_space}
-        self.keys = list(parts)
-        self.obs = {k: np.zeros((capacity, *shape_of(s)), s.dtype) for k, s in parts.items()}
-        self.next_obs = {k: np.zeros_like(v) for k, v in self.obs.items()}
-        self.action = np.zeros(capacity, np.int64)
-        self.reward = np.zeros(capacity, np.float32)
-        self.terminal = np.zeros(capacity, np.bool_)
-        self.prioritized, self.alpha = prioritized, alpha
-        self.priority = np.zeros(capacity, np.float64)
-
-    def add(
-        self,
-        obs: dict,
-        action: np.ndarray,
-        reward: np.ndarray,
-        next_obs: dict,
-        terminal: np.ndarray,
-    ) -> None:
-        """Add ``n`` transitions (each array's first axis)."""
-        n = len(action)
-        idx = (self.pos + np.arange(n)) % self.capacity
-        if n > self.capacity:  # only the newest fit
-            idx, sl = idx[-self.capacity :], slice(n - self.capacity, n)
-        else:
-            sl = slice(0, n)
-        for k in self.keys:
-            self.obs[k][idx] = obs[k][sl]
-            self.next_obs[k][idx] = next_obs[k][sl]
-        self.action[idx], self.reward[idx], self.terminal[idx] = (
-            action[sl],
-            reward[sl],
-            terminal[sl],
-        )
-        top = self.priority[: self.size].max() if self.size else 1.0
-        self.priority[idx] = top
-        self.pos = int((self.pos + n) % self.capacity)
-        self.size = min(self.size + n, self.capacity)
-
-    def sample(self, n: int, rng: np.random.Generator, beta: float):
-        """Indices ``[n]`` and importance weights ``[n]`` (ones when uniform)."""
-        if not self.prioritized:
-            return rng.integers(0, self.size, n), np.ones(n, np.float32)
-        p = self.priority[: self.size] ** self.alpha
-        p /= p.sum()
-        idx = rng.choice(self.size, n, p=p)
-        w = (self.size * p[idx]) ** (-beta)
-        return idx, (w / w.max()).astype(np.float32)
-
-    def update_priorities(self, idx: np.ndarray, td: np.ndarray) -> None:
-        self.priority[idx] = np.abs(td) + 1e-6
-
-    def state_dict(self) -> dict[str, Any]:
-        return {k: copy.deepcopy(v) for k, v in vars(self).items()}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        vars(self).update(state)
-
-
 # -- the learner -------------------------------------------------------------------------------
 class DQN:
     """Shared-Q DQN over a batched environment.
@@ -414,6 +353,7 @@ class DQN:
         self.target.load_state_dict(self.net.state_dict())
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
         self.replay = Replay(env.observation_space, cfg.buffer_size, cfg.prioritized, cfg.per_alpha)
+        self.nstep = NStep(cfg.n_step, cfg.gamma) if cfg.n_step > 1 else None
         self.seed, self.rng = seed, np.random.default_rng(seed)
         self.total_agent_steps = total_agent_steps
         self.agent_steps = self.env_steps = self.updates = self.optimizer_steps = 0
@@ -479,13 +419,22 @@ class DQN:
             for e, metrics in finished_episodes(info):
                 episodes.append({"agent_step": self.agent_steps, "env": e, **metrics})
             flat_next = _flat_rows(real_next, m)
-            self.replay.add(
+            row = (
                 flat_obs,
                 self.flatten(executed.reshape(E * N, -1))[m],
                 reward.reshape(-1)[m],
                 flat_next,
                 term.reshape(-1)[m],
             )
+            if self.nstep is None:
+                self.replay.add(*row)
+            else:
+                if not m.all():
+                    raise ValueError("dqn.n_step > 1 needs every robot acting at every step")
+                ended = np.repeat(info.get("_episode", np.zeros(E, bool)), N)
+                nstep = self.nstep.push(*row, term.reshape(-1) | ended)
+                if nstep is not None:
+                    self.replay.add(*nstep)
             self.obs = next_obs
             self.env_steps += 1
             self.agent_steps += int(m.sum())
@@ -529,7 +478,8 @@ class DQN:
             if cfg.double:  # the online net chooses, the target net evaluates
                 choice = q_values(self.net, nxt).argmax(-1, keepdim=True)
                 next_q = next_q.gather(1, choice).squeeze(1)
-        target = bellman_targets(reward, next_q, terminal, cfg.gamma)
+        gamma = cfg.gamma if self.nstep is None else torch.as_tensor(rb.discount[idx], device=dev)
+        target = bellman_targets(reward, next_q, terminal, gamma)
         recon, image = None, None
         with self.autocast():  # the losses below in float32
             if isinstance(self.net, CameraQNet):
@@ -564,6 +514,7 @@ class DQN:
             "optimizer": self.optimizer.state_dict(),
             "replay": self.replay.state_dict(),
             "rng": self.rng.bit_generator.state,
+            **({} if self.nstep is None else {"nstep": self.nstep.state_dict()}),
             "counters": (
                 self.agent_steps,
                 self.env_steps,
@@ -581,6 +532,8 @@ class DQN:
         self.optimizer.load_state_dict(state["optimizer"])
         self.replay.load_state_dict(state["replay"])
         self.rng.bit_generator.state = state["rng"]
+        if self.nstep is not None:
+            self.nstep.load_state_dict(state["nstep"])
         (self.agent_steps, self.env_steps, self.updates, self.optimizer_steps, self.replaced) = (
             state["counters"]
         )

@@ -9,7 +9,8 @@ Each probe folder holds its run's ``config.toml``, ``episodes.csv``, ``updates.c
 ``../replay/replay108000`` (lambda 1.0, long32); the second's, Eq. 5.3's reduction, one
 thing of the ``thesis32`` study's lambda-0.5 trial (its first 20 episodes, from
 ``results/chapter5-thesis32/``; lambda 1.0 beside it, whose loss has no reconstruction);
-the third's, the target network and the learning rate, one thing of its lambda-1.0 trial.
+the third's, the target network and the learning rate, one thing of its lambda-1.0 trial;
+the fourth's one thing of the ``thesis32-target100`` preset's lambda-1.0 trial.
 """
 
 from __future__ import annotations
@@ -69,6 +70,15 @@ THESIS32_PROBES = {
     "lambda 0.5, target100": HERE / "target100_lambda0.5",
     "lambda 0.5, target100, seed 1": HERE / "target100_lambda0.5_seed1",
 }
+# thesis32-target100, 20 episodes: one change each of its lambda-1.0 seed-0 trial (the
+# target100 probe: the same config), the readings after the target period
+TARGET100_PROBES = {
+    "target100 (the thesis32-target100 preset; seed 0)": HERE / "target100",
+    "ChainerRL's DQN defaults: Huber error, Adam lr 1e-3 with eps 1e-2": HERE
+    / "chainerrl_target100",
+    "dueling heads (dueling_target100)": HERE / "dueling_target100",
+    "prioritized replay (prioritized_target100)": HERE / "prioritized_target100",
+}
 EPISODES = 20
 EPISODE_STEPS = 36 * 3000  # agent-steps of one episode of one environment (36 robots)
 _ARRIVALS = re.compile(r"\| \[([0-9, ]+)\] \| ([0-9.]+) \|")
@@ -112,6 +122,8 @@ def main() -> None:
     table(RECONSTRUCTION)
     print()
     table(THESIS32_PROBES)
+    print()
+    table(TARGET100_PROBES)
 
 
 if __name__ == "__main__":
