@@ -96,6 +96,15 @@ STUDIES = (
         SHAPED,
         "the thesis' 100 episodes at 32 px, the shaped reward (ours); in parts",
     ),
+    Study(
+        "roundtrip",
+        "lambda",
+        "chapter5-thesis32-target100",
+        "thesis32-target100",
+        3,
+        SHAPED,
+        "thesis32 with the target network copied every 100 gradient steps (a reading); in parts",
+    ),
 )
 #: Committed reports that need the trained checkpoints (not committed) to rebuild.
 FROM_CHECKPOINTS = {

@@ -78,6 +78,11 @@ TARGET100_PROBES = {
     / "chainerrl_target100",
     "dueling heads (dueling_target100)": HERE / "dueling_target100",
     "prioritized replay (prioritized_target100)": HERE / "prioritized_target100",
+    "one gradient step per env step of the learner, a copy every 25 (perlearner_target100)": HERE
+    / "perlearner_target100",
+    "no gradient clipping (noclip_target100; ours: max norm 10)": HERE / "noclip_target100",
+    "one environment of 36 robots, as the thesis (env1_target100)": HERE / "env1_target100",
+    "3-step returns (nstep3_target100; ours)": HERE / "nstep3_target100",
 }
 EPISODES = 20
 EPISODE_STEPS = 36 * 3000  # agent-steps of one episode of one environment (36 robots)
