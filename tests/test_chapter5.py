@@ -128,6 +128,9 @@ def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path
     t100 = trial_config("thesis32-target100", 0.5, "A", tmp_path, [])
     assert (t100.dqn.target_update, t100.dqn.buffer_size, t100.dqn.double) == (100, 108_000, True)
     assert t100.run.name == "ch5-thesis32-target100-lambda0.5-A"
+    n3 = trial_config("thesis32-nstep3", 0.5, "A", tmp_path, [])
+    assert (n3.dqn.n_step, n3.dqn.target_update, n3.dqn.double) == (3, 100, True)
+    assert t100.dqn.n_step == 1
     assert trial_config("thesis32", 0.5, "A", tmp_path, []).dqn.target_update == 500
 
 

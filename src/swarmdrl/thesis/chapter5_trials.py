@@ -114,6 +114,13 @@ PRESETS["thesis32-target100"] = {
     **PRESETS["thesis32"],
     "overrides": [*PRESETS["thesis32"]["overrides"], "dqn.target_update=100"],
 }
+# thesis32-target100 with 3-step returns (ours, not the thesis': its Eq. 5.2 is one-step):
+# the probes' lead after the target period, max 55 and 60 in 20 episodes in 2 of 2 seeds
+# against target100's 48 and 49 (benchmarks/chapter5/probes/readings)
+PRESETS["thesis32-nstep3"] = {
+    **PRESETS["thesis32-target100"],
+    "overrides": [*PRESETS["thesis32-target100"]["overrides"], "dqn.n_step=3"],
+}
 
 
 def trial_config(

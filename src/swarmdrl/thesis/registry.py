@@ -66,7 +66,16 @@ CHAPTERS: dict[str, Chapter] = {
         5,
         "Explainable DQN for a camera-driven swarm on the round trip",
         ("lambda", "rewards", "occlusion"),
-        ("quick", "full", "long", "long32", "thesis", "thesis32", "thesis32-target100"),
+        (
+            "quick",
+            "full",
+            "long",
+            "long32",
+            "thesis",
+            "thesis32",
+            "thesis32-target100",
+            "thesis32-nstep3",
+        ),
         "swarmdrl.thesis.chapter5",
         "chapter5",
         {

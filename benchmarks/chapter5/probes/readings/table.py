@@ -83,6 +83,8 @@ TARGET100_PROBES = {
     "no gradient clipping (noclip_target100; ours: max norm 10)": HERE / "noclip_target100",
     "one environment of 36 robots, as the thesis (env1_target100)": HERE / "env1_target100",
     "3-step returns (nstep3_target100; ours)": HERE / "nstep3_target100",
+    "3-step returns, seed 1": HERE / "nstep3_target100_seed1",
+    "target100, seed 1 (the probe of the third table)": HERE / "target100_seed1",
 }
 EPISODES = 20
 EPISODE_STEPS = 36 * 3000  # agent-steps of one episode of one environment (36 robots)
