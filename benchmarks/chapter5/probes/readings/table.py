@@ -84,6 +84,8 @@ TARGET100_PROBES = {
     "one environment of 36 robots, as the thesis (env1_target100)": HERE / "env1_target100",
     "3-step returns (nstep3_target100; ours)": HERE / "nstep3_target100",
     "3-step returns, seed 1": HERE / "nstep3_target100_seed1",
+    "3-step returns and dueling heads (duelnstep3_target100; n-step ours)": HERE
+    / "duelnstep3_target100",
     "target100, seed 1 (the probe of the third table)": HERE / "target100_seed1",
 }
 EPISODES = 20
