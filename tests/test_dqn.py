@@ -245,9 +245,10 @@ def test_n_step_dqn_learns_and_resumes_exactly_from_a_checkpoint_file(tmp_path):
     for pa, pb in zip(a.net.parameters(), b.net.parameters(), strict=True):
         assert torch.equal(pa, pb)
     reach = make("reach", num_envs=1, seed=0, num_agents=4)  # its agents leave when done
+    learner = DQN(reach, DQNConfig(n_step=2, iteration_steps=200))
     with pytest.raises(ValueError, match="n_step"):
         for _ in range(20):
-            DQN(reach, DQNConfig(n_step=2, iteration_steps=200)).train_iteration()
+            learner.train_iteration()
 
 
 @pytest.mark.parametrize("precision", ["float32", "bfloat16"])

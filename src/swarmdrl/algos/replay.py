@@ -107,8 +107,9 @@ class NStep:
         """Add one step (rows ``[M]``; ``done``: the robot's episode ended, terminal or
         truncated); returns ``(obs, action, return, next_obs, terminal, discount)`` of the
         step ``n - 1`` before, or None while the window fills."""
-        step = {"obs": obs, "action": action, "reward": reward, "next": next_obs}
-        self.window.append({**step, "terminal": terminal, "done": done})
+        self.window.append(
+            dict(obs=obs, action=action, reward=reward, next=next_obs, terminal=terminal, done=done)
+        )
         if len(self.window) < self.n:
             return None
         w, self.window = self.window, self.window[1:]
@@ -119,7 +120,14 @@ class NStep:
         k = np.arange(self.n)[:, None]
         weights = np.where(k <= cut, self.gamma ** k.astype(np.float32), 0.0)
         ret = (weights * np.stack([s["reward"] for s in w])).sum(0).astype(np.float32)
-        nxt = {key: np.stack([s["next"][key] for s in w])[cut, rows] for key in obs}
+        # the last step's observations, but where an episode ended inside the window (no
+        # stack of all n steps' images to pick one row each)
+        ended = cut < self.n - 1
+        nxt = {}
+        for key in obs:
+            nxt[key] = w[-1]["next"][key].copy() if ended.any() else w[-1]["next"][key]
+            for j in np.unique(cut[ended]):
+                nxt[key][cut == j] = w[j]["next"][key][cut == j]
         terminal_ = np.stack([s["terminal"] for s in w])[cut, rows]
         discount = (self.gamma ** (cut + 1.0)).astype(np.float32)
         return w[0]["obs"], w[0]["action"], ret, nxt, terminal_, discount
