@@ -40,6 +40,7 @@ from swarmdrl.thesis.chapter5_trials import (
     PRESETS,
     SETTINGS,
     best_model,
+    best_of,
     evaluate_job,
     frozen_test,
     reward_text,
@@ -243,7 +244,8 @@ def _rewards_report(
     p = PRESETS[preset]
     # a study in parts: the settings with a finished seed, each tested once (the test is
     # kept in its run, so a later part reports it without the model)
-    best = {s: best_model(c, seeds) for s, c in cfgs.items() if finished_seeds(c, seeds)}
+    runs = {s: finished_seeds(c, seeds) for s, c in cfgs.items()}
+    best = {s: best_of(r) for s, r in runs.items() if r}
     jobs = [(str(run), p["test_episodes"]) for run in best.values()]
     found = get_executor("process", workers).map(frozen_test, jobs, "test episodes")
     keys = ("arrivals", "collisions", "near_steps")

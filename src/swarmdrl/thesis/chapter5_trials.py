@@ -198,16 +198,18 @@ def reward_text(cfg: ExperimentConfig) -> str:
     return f'{mode[params.reward_mode]} (`reward_mode = "{params.reward_mode}"`){progress}'
 
 
+def best_of(runs: list[Path]) -> Path:
+    """Of finished ``runs`` (at least one), the one with the most arrivals in its last
+    three episodes."""
+    return max(runs, key=lambda run: float(read_episodes(run)["arrivals"][-3:].mean()))
+
+
 def best_model(cfg: ExperimentConfig, seeds: int) -> Path:
     """Of ``cfg``'s first ``seeds`` seeds (:func:`finished_seeds`), the finished one with
-    the most arrivals in its last three episodes."""
-
-    def score(run: Path) -> float:
-        return float(read_episodes(run)["arrivals"][-3:].mean())
-
+    the most arrivals in its last three episodes (:func:`best_of`)."""
     if not (runs := finished_seeds(cfg, seeds)):
         raise FileNotFoundError(f"{run_dir_for(cfg).parent}: no finished seed of {seeds}")
-    return max(runs, key=score)
+    return best_of(runs)
 
 
 def trained_model(run: Path) -> Path:
