@@ -5,6 +5,7 @@ import shutil
 from dataclasses import replace
 
 from swarmdrl.experiments.render import render_clip
+from swarmdrl.experiments.report import read_episodes
 from swarmdrl.thesis.base import Request
 from swarmdrl.thesis.registry import reproduce
 
@@ -47,7 +48,12 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     for s in "ABC":
         for name in (f"gradcam_{s}.png", f"swarm_{s}.png"):
             assert (rewards / name).stat().st_size > 0, name
-    assert "| C | (1, 1, 5, -5) |" in (rewards / "chapter5_rewards.md").read_text()
+    md = (rewards / "chapter5_rewards.md").read_text()
+    assert "| C | (1, 1, 5, -5) |" in md and "while learning: arrivals" in md
+    # beside the frozen test, the model's trial while it learnt: its last 10 episodes
+    learnt = read_episodes(tmp_path / "ch5-quick-lambda0.5-A" / "seed_0")["arrivals"][-10:]
+    row = next(line for line in md.splitlines() if line.startswith("| A |"))
+    assert f"| {learnt.mean():.1f} ± {learnt.std():.1f} |" in row
     tests = (rewards / "tests.csv").read_text().splitlines()
     assert tests[0] == "setting,episode,arrivals,collisions,near_steps" and len(tests) > 3
 
@@ -92,7 +98,7 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     reproduce("roundtrip", "lambda", replace(req, report_only=True))
     assert "| n/a |" in (lam / "chapter5_lambda.md").read_text()
     rows = reproduce("roundtrip", "rewards", replace(req, report_only=True)).rows
-    assert "| - | - | - |" in (rewards / "chapter5_rewards.md").read_text()
+    assert "| - | - | - | - |" in (rewards / "chapter5_rewards.md").read_text()
     assert {r.verdict for r in rows} == {"not comparable: no test of setting A yet"}
     # a study in parts: a lambda with no finished seed yet is a row without numbers
     shutil.rmtree(tmp_path / "ch5-quick-lambda0.1-A")

@@ -278,22 +278,26 @@ def _rewards_report(
         + ").",
         "",
         "| setting | (r_d, r_l, r_f, r_p) | arrivals (ours) | collisions (ours) | "
-        "r_p events (the thesis' count) | thesis |",
-        "|---|---|---|---|---|---|",
+        "r_p events (the thesis' count) | while learning: arrivals, last 10 training "
+        "episodes (ours) | thesis |",
+        "|---|---|---|---|---|---|---|",
     ]
     for s in SETTINGS:
         w = ", ".join(f"{x:g}" for x in reward_weights(cfgs[s].env.typed_params())[:4])
         if s not in tests:
-            lines.append(f"| {s} | ({w}) | - | - | - | {THESIS_REWARDS[s]} |")
+            lines.append(f"| {s} | ({w}) | - | - | - | - | {THESIS_REWARDS[s]} |")
             continue
         a, c, near = (np.array([r[k] for r in tests[s]], float) for k in keys)
+        learning = read_episodes(best[s])["arrivals"][-10:]
         lines.append(
             f"| {s} | ({w}) | {a.mean():.1f} ± {a.std():.1f} | "
             f"{c.mean():.0f} ± {c.std():.0f} | {near.mean():.0f} ± {near.std():.0f} | "
-            f"{THESIS_REWARDS[s]} |"
+            f"{learning.mean():.1f} ± {learning.std():.1f} | {THESIS_REWARDS[s]} |"
         )
     lines += [
         "",
+        "While learning: the same model's trial in its last 10 training episodes (the "
+        "network still updating, epsilon at the schedule's floor), beside the frozen test. "
         "-: no test of the setting yet (a study in parts: no finished trial, or one with "
         "neither its model nor a saved test). Collisions: onsets of contact (a robot's move "
         "refused after a free step); "
