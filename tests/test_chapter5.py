@@ -37,6 +37,7 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
         assert (lam / name).stat().st_size > 0, name
     md = (lam / "chapter5_lambda.md").read_text()
     assert "| 0.5 | 1 |" in md and "| 81 |" in md and "frozen test arrivals (ours) |" in md
+    assert "DQN readings: a replay of" in md
     run = tmp_path / "ch5-quick-lambda0.5-A" / "seed_0"
     saved = json.loads((run / "test_frozen.json").read_text())  # kept with the run's files
     assert saved["episodes"] == 2 and len(saved["arrivals"]) == 2 and saved["epsilon"] == 0.05
@@ -113,7 +114,7 @@ def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path
     import pytest
 
     from swarmdrl.algos.dqn import epsilon
-    from swarmdrl.thesis.chapter5_trials import PRESETS, trial_config
+    from swarmdrl.thesis.chapter5_trials import PRESETS, learner_text, trial_config
 
     long = trial_config("long", 0.5, "A", tmp_path, [])
     thesis = trial_config("thesis", 0.5, "A", tmp_path, [])  # one environment, 3000 steps
@@ -137,6 +138,13 @@ def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path
     n3 = trial_config("thesis32-nstep3", 0.5, "A", tmp_path, [])
     assert (n3.dqn.n_step, n3.dqn.target_update, n3.dqn.double) == (3, 100, True)
     assert t100.dqn.n_step == 1
+    # every report's caption names the readings and what is ours
+    assert learner_text(n3) == (
+        "readings: a replay of 108,000 transitions (thesis: 3000, no unit), the target "
+        "network copied every 100 gradient steps (thesis: none); ours: double DQN targets, "
+        "3-step returns"
+    )
+    assert "ours" not in learner_text(t32)  # --set dqn.double=false: readings only
     assert trial_config("thesis32", 0.5, "A", tmp_path, []).dqn.target_update == 500
 
 

@@ -43,6 +43,7 @@ from swarmdrl.thesis.chapter5_trials import (
     best_of,
     evaluate_job,
     frozen_test,
+    learner_text,
     reward_text,
     snapshot_callback,
     trained_agent,
@@ -122,7 +123,8 @@ def _lambda_report(
         f"{p['episodes']} episodes of {p['max_steps']} steps, {p['image_size']} px "
         f"cameras, reward setting A under {reward_text(next(iter(cfgs.values())))}, "
         f"an update every {every} (thesis: 100 "
-        "episodes of 3000 steps, 128 px, every step). Max arrivals: the highest "
+        "episodes of 3000 steps, 128 px, every step); DQN "
+        f"{learner_text(next(iter(cfgs.values())))}. Max arrivals: the highest "
         "episode of the seed-mean arrivals curve (as the thesis), while learning. "
         f"Frozen test: each seed's trained model (best, else final) in {p['test_episodes']} "
         "test episodes without updates, epsilon 0.05, mean ± std over all of them "
@@ -270,7 +272,8 @@ def _rewards_report(
     lines = [
         f"# Chapter 5, reward settings ({preset} preset)",
         "",
-        f"Best model of each setting (lambda 0.5; {reward_text(cfgs['A'])}), "
+        f"Best model of each setting (lambda 0.5; {reward_text(cfgs['A'])}; DQN "
+        f"{learner_text(cfgs['A'])}), "
         f"{p['test_episodes']} test episodes "
         f"of {p['max_steps']} steps at epsilon 0.05, frozen (thesis: 50 episodes). "
         f"A setting's model: its best finished trial of {named} ("
@@ -441,7 +444,8 @@ def _occlusion_report(
     lines = [
         f"# Chapter 5, occlusion ({preset} preset)",
         "",
-        f"Best setting-A model (lambda 0.5; {reward_text(cfg)}), a grey square of half "
+        f"Best setting-A model (lambda 0.5; {reward_text(cfg)}; DQN {learner_text(cfg)}), "
+        "a grey square of half "
         "the image side over "
         f"every robot's camera, {p['occlusion_episodes']} episodes per place (thesis: 30; "
         f"Table 5.9). Thesis: {THESIS_OCCLUSION}.",

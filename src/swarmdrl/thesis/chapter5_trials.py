@@ -189,6 +189,28 @@ def snapshot_callback(learner: Any, run_dir: Path, episodes: list[dict[str, Any]
     )
 
 
+def learner_text(cfg: ExperimentConfig) -> str:
+    """The DQN's readings of what the thesis leaves open and its extras (ours), for a
+    report's caption: every table names what is not the thesis'."""
+    d = cfg.dqn
+    assert d is not None  # chapter 5's runs are DQN runs
+    extras = [
+        name
+        for on, name in (
+            (d.double, "double DQN targets"),
+            (d.n_step > 1, f"{d.n_step}-step returns"),
+            (d.dueling, "dueling heads"),
+            (d.prioritized, "prioritized replay"),
+        )
+        if on
+    ]
+    ours = f"; ours: {', '.join(extras)}" if extras else ""
+    return (
+        f"readings: a replay of {d.buffer_size:,} transitions (thesis: 3000, no unit), "
+        f"the target network copied every {d.target_update} gradient steps (thesis: none)" + ours
+    )
+
+
 def reward_text(cfg: ExperimentConfig) -> str:
     """The reward a trial trains on, as a report's header states it: the mode, and r_g
     where the progress term is on (e.g. ``the thesis reward as written``)."""
