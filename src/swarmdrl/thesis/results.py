@@ -105,6 +105,15 @@ STUDIES = (
         SHAPED,
         "thesis32 with the target network copied every 100 gradient steps (a reading); in parts",
     ),
+    Study(
+        "roundtrip",
+        "lambda",
+        "chapter5-thesis32-nstep3",
+        "thesis32-nstep3",
+        3,
+        SHAPED,
+        "thesis32-target100 with 3-step returns (ours, not the thesis'); in parts",
+    ),
 )
 #: Committed reports that need the trained checkpoints (not committed) to rebuild.
 FROM_CHECKPOINTS = {
