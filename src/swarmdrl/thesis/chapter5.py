@@ -117,14 +117,15 @@ def _lambda_report(
         metrics=("arrivals", "collisions", "reward"),
     )
     every = "step" if p["train_every"] == 1 else f"{p['train_every']} steps"
+    first = next(iter(cfgs.values()))  # the lambdas share the reward and the learner
     lines = [
         f"# Chapter 5, lambda experiment ({preset} preset)",
         "",
         f"{p['episodes']} episodes of {p['max_steps']} steps, {p['image_size']} px "
-        f"cameras, reward setting A under {reward_text(next(iter(cfgs.values())))}, "
+        f"cameras, reward setting A under {reward_text(first)}, "
         f"an update every {every} (thesis: 100 "
         "episodes of 3000 steps, 128 px, every step); DQN "
-        f"{learner_text(next(iter(cfgs.values())))}. Max arrivals: the highest "
+        f"{learner_text(first)}. Max arrivals: the highest "
         "episode of the seed-mean arrivals curve (as the thesis), while learning. "
         f"Frozen test: each seed's trained model (best, else final) in {p['test_episodes']} "
         "test episodes without updates, epsilon 0.05, mean ± std over all of them "
