@@ -6,6 +6,7 @@ from dataclasses import replace
 
 from swarmdrl.experiments.render import render_clip
 from swarmdrl.experiments.report import read_episodes
+from swarmdrl.explain.occlusion import PLACES
 from swarmdrl.thesis.base import Request
 from swarmdrl.thesis.registry import reproduce
 
@@ -95,6 +96,12 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     md = (rewards / "chapter5_rewards.md").read_text()  # the settings' tests are kept too
     reproduce("roundtrip", "rewards", replace(req, report_only=True))
     assert (rewards / "chapter5_rewards.md").read_text() == md
+    md = (occlusion / "chapter5_occlusion.md").read_text()  # and the occlusion test
+    reproduce("roundtrip", "occlusion", replace(req, report_only=True))
+    assert (occlusion / "chapter5_occlusion.md").read_text() == md
+    saved = json.loads((run / "test_occlusion.json").read_text())
+    assert saved["episodes"] == 2 and set(saved["places"]) == {"none", *PLACES}
+    assert len(saved["places"]["centre"]["arrivals"]) == 2
     (run / "test_frozen.json").unlink()
     reproduce("roundtrip", "lambda", replace(req, report_only=True))
     assert "| n/a |" in (lam / "chapter5_lambda.md").read_text()

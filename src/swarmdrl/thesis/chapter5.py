@@ -41,9 +41,9 @@ from swarmdrl.thesis.chapter5_trials import (
     SETTINGS,
     best_model,
     best_of,
-    evaluate_job,
     frozen_test,
     learner_text,
+    occlusion_test,
     reward_text,
     snapshot_callback,
     trained_agent,
@@ -417,25 +417,24 @@ def _occlusion_report(
     cfg: ExperimentConfig, seeds: int, report: Path, preset: str, workers: int
 ) -> tuple[list[Row], list[Path]]:
     p = PRESETS[preset]
+    assert cfg.dqn is not None  # chapter 5's runs are DQN runs
     run = best_model(cfg, seeds)
-    places: list[str | None] = [None, *PLACES]
-    jobs = [(str(run), place, p["occlusion_episodes"], 30_000) for place in places]
-    results = get_executor("process", workers).map(evaluate_job, jobs, "occlusion tests")
+    tests = occlusion_test(run, [None, *PLACES], p["occlusion_episodes"], workers)
     report.mkdir(parents=True, exist_ok=True)
     rows = []
-    for place, eps in zip(places, results, strict=True):
-        a = np.array([e["arrivals"] for e in eps], float)
+    for place, t in tests.items():
+        a = np.array(t["arrivals"], float)
         rows.append(
             {
-                "occlusion": place or "none",
+                "occlusion": place,
                 "episodes": len(a),
                 "max": a.max(),
                 "min": a.min(),
                 "median": float(np.median(a)),
                 "std": a.std(),
                 "mean": a.mean(),
-                "reward": np.mean([e["reward"] for e in eps]),
-                "collisions": np.mean([e["collisions"] for e in eps]),
+                "reward": np.mean(t["reward"]),
+                "collisions": np.mean(t["collisions"]),
             }
         )
     write_csv(report / "occlusion.csv", rows, list(rows[0]))
@@ -445,8 +444,9 @@ def _occlusion_report(
     lines = [
         f"# Chapter 5, occlusion ({preset} preset)",
         "",
-        f"Best setting-A model (lambda 0.5; {reward_text(cfg)}; DQN {learner_text(cfg)}), "
-        "a grey square of half "
+        f"Best setting-A model ({run.name} of {seeds} seed(s): the most arrivals in its last "
+        f"three training episodes; lambda 0.5; {reward_text(cfg)}; DQN {learner_text(cfg)}), "
+        f"frozen, at epsilon {cfg.dqn.eval_epsilon:g}; a grey square of half "
         "the image side over "
         f"every robot's camera, {p['occlusion_episodes']} episodes per place (thesis: 30; "
         f"Table 5.9). Thesis: {THESIS_OCCLUSION}.",
@@ -469,23 +469,15 @@ def _occlusion_report(
             f"{r['median']:.1f} | {r['std']:.1f} | {text} | {r['reward']:.0f} | "
             f"{rchange} | {r['collisions']:.0f} |"
         )
-    # one frame: how much covering each place lowers the chosen action's Q-value
-
-    env = make_env(load_run_config(run), 40_000)
-    agent = trained_agent(run, env)
-    obs = agent.obs
-    vec = vector_of({k: torch.as_tensor(v[0, :1]) for k, v in obs.items()})
-    image = torch.as_tensor(obs["image"][0, 0])
-    size = image.shape[-1]
-    drop = occlusion_map(ImagePolicy(agent.net, vec), image, max(size // 8, 1), max(size // 16, 1))
-    _fig_occlusion_map(
-        obs["image"][0, 0, env.current_frame].transpose(1, 2, 0), drop, report / "occlusion_map.png"
-    )
-    lines += [
-        "",
-        "Figure: `occlusion_map.png`, one frame and the drop of its chosen action's "
-        "Q-value when a grey patch covers each place.",
-    ]
+    figure = report / "occlusion_map.png"
+    if trained_model(run).exists():  # a study in parts keeps the earlier part's figure
+        _occlusion_figure(run, figure)
+    if figure.exists():
+        lines += [
+            "",
+            "Figure: `occlusion_map.png`, one frame and the drop of its chosen action's "
+            "Q-value when a grey patch covers each place.",
+        ]
     write_text(report / "chapter5_occlusion.md", "\n".join(lines) + "\n")
     thesis = [
         compare(
@@ -499,7 +491,21 @@ def _occlusion_report(
         )
         for place in ("upper_left", "centre")
     ]
-    return thesis, [report / "occlusion_map.png"]
+    return thesis, [figure] if figure.exists() else []
+
+
+def _occlusion_figure(run: Path, path: Path) -> None:
+    """One frame of the run's model and how much covering each place of it lowers the
+    chosen action's Q-value."""
+
+    env = make_env(load_run_config(run), 40_000)
+    agent = trained_agent(run, env)
+    obs = agent.obs
+    vec = vector_of({k: torch.as_tensor(v[0, :1]) for k, v in obs.items()})
+    image = torch.as_tensor(obs["image"][0, 0])
+    size = image.shape[-1]
+    drop = occlusion_map(ImagePolicy(agent.net, vec), image, max(size // 8, 1), max(size // 16, 1))
+    _fig_occlusion_map(obs["image"][0, 0, env.current_frame].transpose(1, 2, 0), drop, path)
 
 
 def _fig_occlusion_map(frame: np.ndarray, drop: np.ndarray, path: Path) -> None:

@@ -17,6 +17,7 @@ from swarmdrl.checkpoint import load_checkpoint
 from swarmdrl.envs import env_class
 from swarmdrl.experiments.config import ExperimentConfig, load_config
 from swarmdrl.experiments.evaluate import evaluate
+from swarmdrl.experiments.executors import get_executor
 from swarmdrl.experiments.report import read_episodes
 from swarmdrl.experiments.rundir import (
     BEST,
@@ -305,3 +306,43 @@ def frozen_test(job: tuple[str, int]) -> dict[str, Any] | None:
     }
     write_json(path, result)
     return result
+
+
+OCCLUSION_TEST = "test_occlusion.json"  # a run's occlusion test, kept in its run folder
+OCCLUSION_SEED = 30_000  # its episodes' scenes: none a training or frozen-test episode saw
+OCCLUSION_METRICS = ("arrivals", "reward", "collisions")
+
+
+def occlusion_test(
+    run: Path, places: list[str | None], episodes: int, workers: int
+) -> dict[str, dict[str, list[float]]]:
+    """The arrivals, reward and collisions of ``episodes`` test episodes of the run's
+    trained model, frozen, its cameras occluded at each of ``places`` (None: not), by
+    place name ("none" for None). Saved in the run as :data:`OCCLUSION_TEST` and read
+    from there when taken with the same episodes (committed runs keep no checkpoints);
+    only the places missing there are tested, on ``workers`` processes."""
+
+    path = run / OCCLUSION_TEST
+    saved = json.loads(path.read_text()) if path.exists() else {}
+    if saved.get("episodes") != episodes or saved.get("seed") != OCCLUSION_SEED:
+        saved = {"episodes": episodes, "seed": OCCLUSION_SEED, "places": {}}
+    missing = [p for p in places if (p or "none") not in saved["places"]]
+    if missing:
+        if not trained_model(run).exists():
+            raise FileNotFoundError(
+                f"{run}: no trained model and no saved occlusion test of {episodes} episodes "
+                f"for {', '.join(p or 'none' for p in missing)}"
+            )
+        saved["checkpoint"] = trained_model(run).stem
+        executor = get_executor("process", workers)
+        for i in range(0, len(missing), workers):  # saved as they finish: a stop resumes
+            chunk = missing[i : i + workers]
+            jobs = [(str(run), p, episodes, OCCLUSION_SEED) for p in chunk]
+            for place, eps in zip(
+                chunk, executor.map(evaluate_job, jobs, "occlusion tests"), strict=True
+            ):
+                saved["places"][place or "none"] = {
+                    k: [float(e[k]) for e in eps] for k in OCCLUSION_METRICS
+                }
+            write_json(path, saved)
+    return {p or "none": saved["places"][p or "none"] for p in places}
