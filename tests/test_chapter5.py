@@ -62,15 +62,18 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     outcome = reproduce("roundtrip", "occlusion", req)
     occlusion = outcome.report
     assert [r.quantity[:22] for r in outcome.rows] == [
+        "no occlusion: median t",
         "occluded upper-left: c",
         "occluded centre: chang",
     ]
     md = (occlusion / "chapter5_occlusion.md").read_text()
     assert "| upper_left |" in md and "~70%" in md
+    none = next(line for line in md.splitlines() if line.startswith("| none |"))
+    assert none.endswith("| 117 / 79 / 97.5 / 12.56 |")  # Table 5.9 beside ours
     # the tiny model never arrives: there is no change of the arrivals to measure
     none = next(r for r in (occlusion / "occlusion.csv").read_text().splitlines() if "none" in r)
     assert float(none.split(",")[6]) == 0
-    assert "n/a (none to cut)" in md and {r.verdict for r in outcome.rows} == {"no result"}
+    assert "n/a (none to cut)" in md and {r.verdict for r in outcome.rows[1:]} == {"no result"}
     assert (occlusion / "occlusion_map.png").stat().st_size > 0
 
     # a trained DQN renders as a clip

@@ -58,6 +58,15 @@ THESIS_REWARDS = {
     "C": "fewer arrivals than A; fewest collisions",
 }
 THESIS_OCCLUSION = "upper-left and centre cut arrivals by ~70%; other places matter less"
+# Table 5.9: arrivals in 30 test episodes per place, max / min / median / std
+THESIS_TABLE_5_9 = {
+    "none": (117, 79, 97.5, 12.56),
+    "upper_left": (41, 23, 32, 5.09),
+    "upper_right": (80, 46, 59, 7.30),
+    "lower_left": (77, 48, 63.5, 9.35),
+    "lower_right": (97, 46, 76.5, 13.13),
+    "centre": (34, 18, 26, 3.65),
+}
 MAX_ARRIVALS_TOL = 0.1  # a fraction of the thesis' max arrivals
 OCCLUSION_TOL = 0.3  # a fraction of the thesis' change of the mean arrivals (-70%: ±21 points)
 THESIS_EPISODES, THESIS_STEPS = 100, 3000  # Section 5.2.5: episodes of at most 3000 steps
@@ -455,8 +464,8 @@ def _occlusion_report(
         "collisions (what the policy was trained on, and its side effect).",
         "",
         "| occlusion | arrivals max | min | median | std | change of the mean | reward "
-        "| reward change | collisions |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| reward change | collisions | thesis (Table 5.9): max / min / median / std |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         first = r is rows[0]
@@ -467,7 +476,9 @@ def _occlusion_report(
         lines.append(
             f"| {r['occlusion']} | {r['max']:.0f} | {r['min']:.0f} | "
             f"{r['median']:.1f} | {r['std']:.1f} | {text} | {r['reward']:.0f} | "
-            f"{rchange} | {r['collisions']:.0f} |"
+            f"{rchange} | {r['collisions']:.0f} | "
+            + " / ".join(f"{x:g}" for x in THESIS_TABLE_5_9[r["occlusion"]])
+            + " |"
         )
     figure = report / "occlusion_map.png"
     if trained_model(run).exists():  # a study in parts keeps the earlier part's figure
@@ -480,16 +491,26 @@ def _occlusion_report(
         ]
     write_text(report / "chapter5_occlusion.md", "\n".join(lines) + "\n")
     thesis = [
-        compare(
+        compare(  # the frozen model's own level, which the changes are relative to
             "Table 5.9",
-            f"occluded {place.replace('_', '-')}: change of the mean arrivals, %",
-            -70.0,
-            change[place],
-            OCCLUSION_TOL,
-            0,
-            "~-70%",
-        )
-        for place in ("upper_left", "centre")
+            "no occlusion: median test arrivals per episode",
+            THESIS_TABLE_5_9["none"][2],
+            rows[0]["median"],
+            MAX_ARRIVALS_TOL,
+            1,
+        ),
+        *(
+            compare(
+                "Table 5.9",
+                f"occluded {place.replace('_', '-')}: change of the mean arrivals, %",
+                -70.0,
+                change[place],
+                OCCLUSION_TOL,
+                0,
+                "~-70%",
+            )
+            for place in ("upper_left", "centre")
+        ),
     ]
     return thesis, [figure] if figure.exists() else []
 

@@ -114,6 +114,15 @@ STUDIES = (
         SHAPED,
         "thesis32-target100 with 3-step returns (ours, not the thesis'); in parts",
     ),
+    Study(
+        "roundtrip",
+        "occlusion",
+        "chapter5-thesis32-nstep3",
+        "thesis32-nstep3",
+        3,
+        SHAPED,
+        "thesis32-nstep3's best lambda-0.5 model (3-step returns: ours)",
+    ),
 )
 #: Committed reports that need the trained checkpoints (not committed) to rebuild.
 FROM_CHECKPOINTS = {
