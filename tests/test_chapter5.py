@@ -4,6 +4,8 @@ import json
 import shutil
 from dataclasses import replace
 
+import pytest
+
 from swarmdrl.experiments.render import render_clip
 from swarmdrl.experiments.report import read_episodes
 from swarmdrl.explain.occlusion import PLACES
@@ -105,6 +107,10 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     saved = json.loads((run / "test_occlusion.json").read_text())
     assert saved["episodes"] == 2 and set(saved["places"]) == {"none", *PLACES}
     assert len(saved["places"]["centre"]["arrivals"]) == 2
+    del saved["places"]["centre"]  # a test cut short: the missing place needs the model
+    (run / "test_occlusion.json").write_text(json.dumps(saved))
+    with pytest.raises(FileNotFoundError, match="no trained model .* for centre"):
+        reproduce("roundtrip", "occlusion", replace(req, report_only=True))
     (run / "test_frozen.json").unlink()
     reproduce("roundtrip", "lambda", replace(req, report_only=True))
     assert "| n/a |" in (lam / "chapter5_lambda.md").read_text()
