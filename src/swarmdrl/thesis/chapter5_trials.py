@@ -326,23 +326,22 @@ def occlusion_test(
     saved = json.loads(path.read_text()) if path.exists() else {}
     if saved.get("episodes") != episodes or saved.get("seed") != OCCLUSION_SEED:
         saved = {"episodes": episodes, "seed": OCCLUSION_SEED, "places": {}}
-    missing = [p for p in places if (p or "none") not in saved["places"]]
+    names = {p or "none": p for p in places}  # the saved file's name of each place
+    missing = [name for name in names if name not in saved["places"]]
     if missing:
-        if not trained_model(run).exists():
+        model = trained_model(run)
+        if not model.exists():
             raise FileNotFoundError(
                 f"{run}: no trained model and no saved occlusion test of {episodes} episodes "
-                f"for {', '.join(p or 'none' for p in missing)}"
+                f"for {', '.join(missing)}"
             )
-        saved["checkpoint"] = trained_model(run).stem
+        saved["checkpoint"] = model.stem
         executor = get_executor("process", workers)
         for i in range(0, len(missing), workers):  # saved as they finish: a stop resumes
             chunk = missing[i : i + workers]
-            jobs = [(str(run), p, episodes, OCCLUSION_SEED) for p in chunk]
-            for place, eps in zip(
-                chunk, executor.map(evaluate_job, jobs, "occlusion tests"), strict=True
-            ):
-                saved["places"][place or "none"] = {
-                    k: [float(e[k]) for e in eps] for k in OCCLUSION_METRICS
-                }
+            jobs = [(str(run), names[name], episodes, OCCLUSION_SEED) for name in chunk]
+            found = executor.map(evaluate_job, jobs, "occlusion tests")
+            for name, eps in zip(chunk, found, strict=True):
+                saved["places"][name] = {k: [float(e[k]) for e in eps] for k in OCCLUSION_METRICS}
             write_json(path, saved)
-    return {p or "none": saved["places"][p or "none"] for p in places}
+    return {name: saved["places"][name] for name in names}
