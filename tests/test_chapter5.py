@@ -10,6 +10,7 @@ from swarmdrl.experiments.render import render_clip
 from swarmdrl.experiments.report import read_episodes
 from swarmdrl.explain.occlusion import PLACES
 from swarmdrl.thesis.base import Request
+from swarmdrl.thesis.chapter5_trials import model_digest, trained_model
 from swarmdrl.thesis.registry import reproduce
 
 TINY = [
@@ -44,6 +45,7 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     run = tmp_path / "ch5-quick-lambda0.5-A" / "seed_0"
     saved = json.loads((run / "test_frozen.json").read_text())  # kept with the run's files
     assert saved["episodes"] == 2 and len(saved["arrivals"]) == 2 and saved["epsilon"] == 0.05
+    assert saved["model_sha256"] == model_digest(trained_model(run))
     assert "reward setting A under the thesis reward as written" in md
 
     outcome = reproduce("roundtrip", "rewards", req)
@@ -83,6 +85,11 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     clip = render_clip("roundtrip", str(run), tmp_path / "dqn.gif", steps=3, every=1)
     assert clip["frames"] == 4
     assert reproduce("roundtrip", "lambda", req).report == lam  # finished runs are reused
+    # a saved test of another model (the run trained again since) is taken again
+    stale = {**saved, "model_sha256": "0" * 64, "arrivals": [-1.0, -1.0]}
+    (run / "test_frozen.json").write_text(json.dumps(stale))
+    reproduce("roundtrip", "lambda", replace(req, report_only=True))
+    assert json.loads((run / "test_frozen.json").read_text()) == saved
     # reported while another seed trains, the report holds the finished seeds only
     training = run.parent / "seed_1"
     training.mkdir()

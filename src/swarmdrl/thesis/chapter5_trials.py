@@ -6,6 +6,7 @@ them and writes the reports.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 from typing import Any
@@ -275,6 +276,20 @@ def evaluate_job(job: tuple[str, str | None, int, int]) -> list[dict[str, Any]]:
     return evaluate_model(Path(run), episodes, seed, place)
 
 
+def model_digest(model: Path) -> str:
+    """The SHA-256 of a checkpoint file's bytes: a saved test names the model it tested."""
+    return hashlib.sha256(model.read_bytes()).hexdigest()
+
+
+def saved_for(saved: dict[str, Any], model: Path) -> bool:
+    """Whether a test ``saved`` in a run was taken of ``model`` as it is now: true where the
+    model is gone (committed runs keep none) or the test predates the digest, false where
+    the run's model was trained again since."""
+    if not model.exists() or "model_sha256" not in saved:
+        return True
+    return bool(saved["model_sha256"] == model_digest(model))
+
+
 TEST_SEED = 10_000  # test episodes start from scenes no training episode saw
 FROZEN_TEST = "test_frozen.json"  # a lambda trial's frozen test, kept in its run folder
 
@@ -282,14 +297,16 @@ FROZEN_TEST = "test_frozen.json"  # a lambda trial's frozen test, kept in its ru
 def frozen_test(job: tuple[str, int]) -> dict[str, Any] | None:
     """``(run, episodes)``: the arrivals, collisions and r_p events of ``episodes`` test
     episodes of the run's trained model, frozen, at its ``dqn.eval_epsilon``, saved in the run as
-    :data:`FROZEN_TEST` and read from there when it was taken with the same episodes
-    (committed runs keep no checkpoints); None when neither is there."""
+    :data:`FROZEN_TEST` and read from there when it was taken with the same episodes of
+    the same model (:func:`saved_for`; committed runs keep no checkpoints); None when
+    neither is there."""
     run, episodes = Path(job[0]), job[1]
     path, model = run / FROZEN_TEST, trained_model(run)
     if path.exists():
         saved = json.loads(path.read_text())
         # a test saved before it counted r_p events is taken again where the model is
-        if saved["episodes"] == episodes and ("near_steps" in saved or not model.exists()):
+        fresh = "near_steps" in saved or not model.exists()
+        if saved["episodes"] == episodes and fresh and saved_for(saved, model):
             return saved
     if not model.exists():
         return None
@@ -302,6 +319,7 @@ def frozen_test(job: tuple[str, int]) -> dict[str, Any] | None:
         "epsilon": cfg.dqn.eval_epsilon,
         "seed": TEST_SEED,
         "checkpoint": model.stem,
+        "model_sha256": model_digest(model),
         **{k: [float(t[k]) for t in tests] for k in ("arrivals", "collisions", "near_steps")},
     }
     write_json(path, result)
@@ -319,23 +337,24 @@ def occlusion_test(
     """The arrivals, reward and collisions of ``episodes`` test episodes of the run's
     trained model, frozen, its cameras occluded at each of ``places`` (None: not), by
     place name ("none" for None). Saved in the run as :data:`OCCLUSION_TEST` and read
-    from there when taken with the same episodes (committed runs keep no checkpoints);
-    only the places missing there are tested, on ``workers`` processes."""
+    from there when taken with the same episodes of the same model (:func:`saved_for`;
+    committed runs keep no checkpoints); only the places missing there are tested, on
+    ``workers`` processes."""
 
-    path = run / OCCLUSION_TEST
+    path, model = run / OCCLUSION_TEST, trained_model(run)
     saved = json.loads(path.read_text()) if path.exists() else {}
-    if saved.get("episodes") != episodes or saved.get("seed") != OCCLUSION_SEED:
+    same = saved.get("episodes") == episodes and saved.get("seed") == OCCLUSION_SEED
+    if not (same and saved_for(saved, model)):
         saved = {"episodes": episodes, "seed": OCCLUSION_SEED, "places": {}}
     names = {p or "none": p for p in places}  # the saved file's name of each place
     missing = [name for name in names if name not in saved["places"]]
     if missing:
-        model = trained_model(run)
         if not model.exists():
             raise FileNotFoundError(
                 f"{run}: no trained model and no saved occlusion test of {episodes} episodes "
                 f"for {', '.join(missing)}"
             )
-        saved["checkpoint"] = model.stem
+        saved["checkpoint"], saved["model_sha256"] = model.stem, model_digest(model)
         executor = get_executor("process", workers)
         for i in range(0, len(missing), workers):  # saved as they finish: a stop resumes
             chunk = missing[i : i + workers]
