@@ -10,7 +10,8 @@ Each probe folder holds its run's ``config.toml``, ``episodes.csv``, ``updates.c
 thing of the ``thesis32`` study's lambda-0.5 trial (its first 20 episodes, from
 ``results/chapter5-thesis32/``; lambda 1.0 beside it, whose loss has no reconstruction);
 the third's, the target network and the learning rate, one thing of its lambda-1.0 trial;
-the fourth's one thing of the ``thesis32-target100`` preset's lambda-1.0 trial.
+the fourth's one thing of the ``thesis32-target100`` preset's lambda-1.0 trial; the
+fifth's the replay's size of the ``thesis32-nstep3`` preset.
 """
 
 from __future__ import annotations
@@ -88,6 +89,22 @@ TARGET100_PROBES = {
     / "duelnstep3_target100",
     "target100, seed 1 (the probe of the third table)": HERE / "target100_seed1",
 }
+# thesis32-nstep3, 20 episodes: the replay as the thesis' window of 3000 time steps of
+# every environment (4 x 3000 x 36 transitions), beside the preset's own first episodes
+NSTEP3 = HERE.parents[3] / "results" / "chapter5-thesis32-nstep3"
+NSTEP3_PROBES = {
+    "3-step returns (nstep3_target100; the thesis32-nstep3 preset)": HERE / "nstep3_target100",
+    "3-step returns, seed 1": HERE / "nstep3_target100_seed1",
+    "replay 432,000 transitions (buf432k_nstep3; preset: 108,000)": HERE / "buf432k_nstep3",
+    "replay 432,000, seed 1": HERE / "buf432k_nstep3_seed1",
+    **{
+        f"lambda 0.5, thesis32-nstep3 study seed {s} (first 20 episodes)": NSTEP3
+        / "ch5-thesis32-nstep3-lambda0.5-A"
+        / f"seed_{s}"
+        for s in range(3)
+    },
+    "lambda 0.5, replay 432,000 (buf432k_nstep3_lambda0.5)": HERE / "buf432k_nstep3_lambda0.5",
+}
 EPISODES = 20
 EPISODE_STEPS = 36 * 3000  # agent-steps of one episode of one environment (36 robots)
 _ARRIVALS = re.compile(r"\| \[([0-9, ]+)\] \| ([0-9.]+) \|")
@@ -133,6 +150,8 @@ def main() -> None:
     table(THESIS32_PROBES)
     print()
     table(TARGET100_PROBES)
+    print()
+    table(NSTEP3_PROBES)
 
 
 if __name__ == "__main__":
