@@ -281,13 +281,16 @@ def model_digest(model: Path) -> str:
     return hashlib.sha256(model.read_bytes()).hexdigest()
 
 
-def saved_for(saved: dict[str, Any], model: Path) -> bool:
-    """Whether a test ``saved`` in a run was taken of ``model`` as it is now: true where the
-    model is gone (committed runs keep none) or the test predates the digest, false where
-    the run's model was trained again since."""
-    if not model.exists() or "model_sha256" not in saved:
-        return True
-    return bool(saved["model_sha256"] == model_digest(model))
+def present_digest(model: Path) -> str | None:
+    """:func:`model_digest` of ``model``, None where it is gone (committed runs keep none)."""
+    return model_digest(model) if model.exists() else None
+
+
+def saved_for(saved: dict[str, Any], digest: str | None) -> bool:
+    """Whether a test ``saved`` in a run was taken of the model whose digest is ``digest``
+    (:func:`present_digest`): true where the model is gone or the test predates the
+    digest, false where the run's model was trained again since."""
+    return digest is None or saved.get("model_sha256", digest) == digest
 
 
 TEST_SEED = 10_000  # test episodes start from scenes no training episode saw
@@ -302,13 +305,14 @@ def frozen_test(job: tuple[str, int]) -> dict[str, Any] | None:
     neither is there."""
     run, episodes = Path(job[0]), job[1]
     path, model = run / FROZEN_TEST, trained_model(run)
+    digest = present_digest(model)
     if path.exists():
         saved = json.loads(path.read_text())
         # a test saved before it counted r_p events is taken again where the model is
-        fresh = "near_steps" in saved or not model.exists()
-        if saved["episodes"] == episodes and fresh and saved_for(saved, model):
+        fresh = "near_steps" in saved or digest is None
+        if saved["episodes"] == episodes and fresh and saved_for(saved, digest):
             return saved
-    if not model.exists():
+    if digest is None:
         return None
     torch.set_num_threads(1)  # one process per core
     tests = evaluate_model(run, episodes, TEST_SEED)
@@ -319,7 +323,7 @@ def frozen_test(job: tuple[str, int]) -> dict[str, Any] | None:
         "epsilon": cfg.dqn.eval_epsilon,
         "seed": TEST_SEED,
         "checkpoint": model.stem,
-        "model_sha256": model_digest(model),
+        "model_sha256": digest,
         **{k: [float(t[k]) for t in tests] for k in ("arrivals", "collisions", "near_steps")},
     }
     write_json(path, result)
@@ -342,19 +346,20 @@ def occlusion_test(
     ``workers`` processes."""
 
     path, model = run / OCCLUSION_TEST, trained_model(run)
+    digest = present_digest(model)
     saved = json.loads(path.read_text()) if path.exists() else {}
     same = saved.get("episodes") == episodes and saved.get("seed") == OCCLUSION_SEED
-    if not (same and saved_for(saved, model)):
+    if not (same and saved_for(saved, digest)):
         saved = {"episodes": episodes, "seed": OCCLUSION_SEED, "places": {}}
     names = {p or "none": p for p in places}  # the saved file's name of each place
     missing = [name for name in names if name not in saved["places"]]
     if missing:
-        if not model.exists():
+        if digest is None:
             raise FileNotFoundError(
                 f"{run}: no trained model and no saved occlusion test of {episodes} episodes "
                 f"for {', '.join(missing)}"
             )
-        saved["checkpoint"], saved["model_sha256"] = model.stem, model_digest(model)
+        saved["checkpoint"], saved["model_sha256"] = model.stem, digest
         executor = get_executor("process", workers)
         for i in range(0, len(missing), workers):  # saved as they finish: a stop resumes
             chunk = missing[i : i + workers]
