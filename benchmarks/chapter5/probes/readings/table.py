@@ -36,7 +36,16 @@ PROBES = {
     "one gradient step per env step of the learner (4 envs; base: one per env step of each)": HERE
     / "perlearner",
 }
-THESIS32 = HERE.parents[3] / "results" / "chapter5-thesis32"
+RESULTS = HERE.parents[3] / "results"
+THESIS32 = RESULTS / "chapter5-thesis32"
+
+
+def study_seeds(trial: Path, what: str) -> dict[str, Path]:
+    """A committed study's ``trial`` folder's three seeds, labelled ``what`` and the seed
+    (their first 20 episodes: the spread a probe has to beat)."""
+    return {f"{what} seed {s} (first 20 episodes)": trial / f"seed_{s}" for s in range(3)}
+
+
 RECONSTRUCTION = {  # thesis32, 20 episodes: Eq. 5.3 per value (the study's) or per image
     "lambda 1.0 (thesis32 study, first 20 episodes)": THESIS32
     / "ch5-thesis32-lambda1-A"
@@ -51,10 +60,7 @@ RECONSTRUCTION = {  # thesis32, 20 episodes: Eq. 5.3 per value (the study's) or 
 # episodes (the spread a change has to beat)
 STUDY = THESIS32 / "ch5-thesis32-lambda1-A"
 THESIS32_PROBES = {
-    **{
-        f"lambda 1.0, thesis32 study seed {s} (first 20 episodes)": STUDY / f"seed_{s}"
-        for s in range(3)
-    },
+    **study_seeds(STUDY, "lambda 1.0, thesis32 study"),
     "no target network: Eq. 5.2's max over Q(s', a'; theta) (target1)": HERE / "target1",
     "target copy every 50 gradient steps (target50)": HERE / "target50",
     "target copy every 100 gradient steps (target100; study: 500)": HERE / "target100",
@@ -62,12 +68,7 @@ THESIS32_PROBES = {
     "target100, seed 2": HERE / "target100_seed2",
     "learning rate 5e-4 (lr5e-4; study: 2.5e-4)": HERE / "lr5e-4",
     "learning rate 1e-3 (lr1e-3)": HERE / "lr1e-3",
-    **{
-        f"lambda 0.5, thesis32 study seed {s} (first 20 episodes)": THESIS32
-        / "ch5-thesis32-lambda0.5-A"
-        / f"seed_{s}"
-        for s in range(3)
-    },
+    **study_seeds(THESIS32 / "ch5-thesis32-lambda0.5-A", "lambda 0.5, thesis32 study"),
     "lambda 0.5, target100": HERE / "target100_lambda0.5",
     "lambda 0.5, target100, seed 1": HERE / "target100_lambda0.5_seed1",
 }
@@ -91,18 +92,13 @@ TARGET100_PROBES = {
 }
 # thesis32-nstep3, 20 episodes: the replay as the thesis' window of 3000 time steps of
 # every environment (4 x 3000 x 36 transitions), beside the preset's own first episodes
-NSTEP3 = HERE.parents[3] / "results" / "chapter5-thesis32-nstep3"
+NSTEP3 = RESULTS / "chapter5-thesis32-nstep3"
 NSTEP3_PROBES = {
     "3-step returns (nstep3_target100; the thesis32-nstep3 preset)": HERE / "nstep3_target100",
     "3-step returns, seed 1": HERE / "nstep3_target100_seed1",
     "replay 432,000 transitions (buf432k_nstep3; preset: 108,000)": HERE / "buf432k_nstep3",
     "replay 432,000, seed 1": HERE / "buf432k_nstep3_seed1",
-    **{
-        f"lambda 0.5, thesis32-nstep3 study seed {s} (first 20 episodes)": NSTEP3
-        / "ch5-thesis32-nstep3-lambda0.5-A"
-        / f"seed_{s}"
-        for s in range(3)
-    },
+    **study_seeds(NSTEP3 / "ch5-thesis32-nstep3-lambda0.5-A", "lambda 0.5, thesis32-nstep3 study"),
     "lambda 0.5, replay 432,000 (buf432k_nstep3_lambda0.5)": HERE / "buf432k_nstep3_lambda0.5",
 }
 EPISODES = 20
