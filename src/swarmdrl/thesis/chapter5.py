@@ -127,6 +127,7 @@ def _lambda_report(
     )
     every = "step" if p["train_every"] == 1 else f"{p['train_every']} steps"
     first = next(iter(cfgs.values()))  # the lambdas share the reward and the learner
+    assert first.dqn is not None  # chapter 5's runs are DQN runs
     lines = [
         f"# Chapter 5, lambda experiment ({preset} preset)",
         "",
@@ -137,7 +138,7 @@ def _lambda_report(
         f"{learner_text(first)}. Max arrivals: the highest "
         "episode of the seed-mean arrivals curve (as the thesis), while learning. "
         f"Frozen test: each seed's trained model (best, else final) in {p['test_episodes']} "
-        "test episodes without updates, epsilon 0.05, mean ± std over all of them "
+        f"test episodes without updates, epsilon {first.dqn.eval_epsilon:g}, mean ± std over all of them "
         "(n/a: a seed's model is gone and its test was not saved).",
         "",
         "| lambda | seeds | max arrivals (ours) | max arrivals (thesis) | "
@@ -270,6 +271,7 @@ def _rewards_report(
     for s in tests:
         _explain_model(best[s], s, report)
     first = cfgs["A"].run.seed
+    assert cfgs["A"].dqn is not None  # chapter 5's runs are DQN runs
     named = f"seed {first}" if seeds == 1 else f"seeds {first}-{first + seeds - 1}"
     rows = [
         {"setting": s, "episode": i, **{k: r[k] for k in keys}}
@@ -285,7 +287,7 @@ def _rewards_report(
         f"Best model of each setting (lambda 0.5; {reward_text(cfgs['A'])}; DQN "
         f"{learner_text(cfgs['A'])}), "
         f"{p['test_episodes']} test episodes "
-        f"of {p['max_steps']} steps at epsilon 0.05, frozen (thesis: 50 episodes). "
+        f"of {p['max_steps']} steps at epsilon {cfgs['A'].dqn.eval_epsilon:g}, frozen (thesis: 50 episodes). "
         f"A setting's model: its best finished trial of {named} ("
         + ", ".join(f"{s} {best[s].name}" for s in best)
         + ").",
