@@ -109,8 +109,9 @@ def test_ir_distances_match_the_geometry():
     assert ir[2] == pytest.approx(1.0) and ir[6] == pytest.approx(1.0)
 
 
-def test_robots_never_overlap_leave_the_field_or_enter_obstacles():
-    env = make("roundtrip", num_envs=2, seed=3, image_size=8, max_steps=100_000)
+@pytest.mark.parametrize("contact", ["stop", "slide"])
+def test_robots_never_overlap_leave_the_field_or_enter_obstacles(contact):
+    env = make("roundtrip", num_envs=2, seed=3, image_size=8, max_steps=100_000, contact=contact)
     env.reset(seed=3)
     rng = np.random.default_rng(3)
     forwardish = np.array([0.1, 0.5, 0.15, 0.15, 0.05, 0.05])  # mostly driving
@@ -232,6 +233,27 @@ def test_a_refused_move_is_a_collision_and_pressing_on_counts_once():
     step(env, [IDLE])
     *_, info = step(env, [FORWARD])  # a new collision after a step without one
     assert info["episode_metrics"]["collisions"][0] == 2
+
+
+@pytest.mark.parametrize("contact", ["stop", "slide"])
+def test_a_robot_pressed_on_a_wall_at_45_degrees_stops_or_slides_along_it(contact):
+    env, _ = scene([[20.0 - 0.55, 0.0]], heading=math.pi / 4, contact=contact)
+    step(env, [FORWARD])  # 0.1 m at 45 degrees: 0.07 m into the wall, 0.07 m along it
+    along = 0.1 / math.sqrt(2) if contact == "slide" else 0.0
+    assert env.pos[0, 0] == pytest.approx([20.0 - 0.55, along])
+    assert env.blocked[0, 0]  # sliding or not, it touched the wall
+
+
+def test_a_robot_slides_round_another_along_the_tangent_and_head_on_stays():
+    xy = [[0.0, 0.0], [1.05, 0.3]]  # robot 1 ahead and to the left of robot 0
+    env, _ = scene(xy, heading=0.0, contact="slide")
+    step(env, [FORWARD, IDLE])
+    d = env.pos[0, 1] - env.pos[0, 0]
+    assert np.linalg.norm(d) >= 1.0 - 1e-9 and env.pos[0, 0, 1] < 0  # pushed off to the right
+    assert env.pos[0, 0, 0] > 0  # and on along the tangent
+    env, _ = scene([[0.0, 0.0], [1.05, 0.0]], heading=0.0, contact="slide")
+    step(env, [FORWARD, IDLE])
+    assert env.pos[0, 0] == pytest.approx([0.0, 0.0])  # no tangent to slide along
 
 
 def test_seeded_runs_are_identical_and_state_restores_exactly():

@@ -136,14 +136,17 @@ def _lambda_report(
         f"an update every {every} (thesis: 100 "
         "episodes of 3000 steps, 128 px, every step); DQN "
         f"{learner_text(first)}. Max arrivals: the highest "
-        "episode of the seed-mean arrivals curve (as the thesis), while learning. "
+        "episode of the seed-mean arrivals curve (as the thesis' Fig. 5.6), while "
+        'learning; the thesis\' "74 times at maximum (averaged by 5 trials)" reads also as '
+        "the mean of each seed's highest episode (a reading: the seeds' maxima column). "
         f"Frozen test: each seed's trained model (best, else final) in {p['test_episodes']} "
         f"test episodes without updates, epsilon {first.dqn.eval_epsilon:g}, mean ± std over all of them "
         "(n/a: a seed's model is gone and its test was not saved).",
         "",
         "| lambda | seeds | max arrivals (ours) | max arrivals (thesis) | "
+        "mean of the seeds' maxima (ours) | "
         "last-episode arrivals (ours) | frozen test arrivals (ours) |",
-        "|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|",
     ]
     rows, per_episode = [], {}
     jobs = [(str(r), p["test_episodes"]) for runs in found.values() for r in runs]
@@ -158,9 +161,16 @@ def _lambda_report(
         if not runs:  # a study reported in parts: this lambda has no finished seed yet
             nan = float("nan")
             rows.append(
-                {"lambda": lam, "seeds": 0, "max_arrivals": nan, "last_mean": nan, "last_std": nan}
+                {
+                    "lambda": lam,
+                    "seeds": 0,
+                    "max_arrivals": nan,
+                    "seed_max_mean": nan,
+                    "last_mean": nan,
+                    "last_std": nan,
+                }
             )
-            lines.append(f"| {lam:g} | 0 | - | {THESIS_MAX_ARRIVALS[lam]} | - | - |")
+            lines.append(f"| {lam:g} | 0 | - | {THESIS_MAX_ARRIVALS[lam]} | - | - | - |")
             continue
         frozen = [tested[str(r)] for r in runs]
         test = "n/a"
@@ -177,13 +187,14 @@ def _lambda_report(
                 "lambda": lam,
                 "seeds": len(runs),
                 "max_arrivals": float(curve.max()),
+                "seed_max_mean": float(per_episode[lam].max(1).mean()),
                 "last_mean": float(last.mean()),
                 "last_std": float(last.std()),
             }
         )
         lines.append(
             f"| {lam:g} | {len(runs)} | {curve.max():.1f} | {THESIS_MAX_ARRIVALS[lam]} "
-            f"| {last.mean():.1f} ± {last.std():.1f} | {test} |"
+            f"| {per_episode[lam].max(1).mean():.1f} | {last.mean():.1f} ± {last.std():.1f} | {test} |"
         )
         # the first seed that saved snapshots (a run placed in the study may have none)
         snaps = next((s for r in runs if (s := sorted(r.glob("snapshots/episode_*.png")))), [])

@@ -101,6 +101,11 @@ class RoundTripParams:
     proximity: float = param(0.5, ge=0, doc="r_p applies when an IR distance is below this, m")
     max_speed: float = param(1.0, gt=0, doc="wheel speed of action value 1, m/s")
     dt: float = param(0.1, gt=0, doc="decision period, s")
+    contact: Literal["stop", "slide"] = param(
+        "stop",
+        doc="a blocked move: stop (stay put) or slide (move along what it touches, as "
+        "the rigid bodies of the thesis' Unity would)",
+    )
     max_steps: int = param(3000, ge=1, doc="decision steps per episode")
     start_spacing: float = param(1.5, gt=0, doc="grid spacing of the start positions, m")
     threads: int = param(0, ge=0, doc="numba threads (0: every core this process may use)")
@@ -278,6 +283,7 @@ class RoundTripEnv(BatchedEnv):
             p.robot_diameter,
             p.dt,
             self.blocked,
+            p.contact == "slide",
         )
         centre_x = np.where(self.dest == 0, -sc.hx, sc.hx)
         arrived = (self.pos[..., 0] - centre_x) ** 2 + self.pos[..., 1] ** 2 < sc.land_r**2

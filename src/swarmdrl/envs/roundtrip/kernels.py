@@ -105,33 +105,53 @@ def landmark_hit(sc, side, ox, oy, dx, dy):
 
 
 @njit(cache=True, inline="always")
-def _disc_free(sc, pos, e, i, x, y, n):
-    """Whether robot ``i`` of env ``e`` fits at (x, y): inside the field, outside every
-    obstacle and every other robot."""
+def _contact(sc, pos, e, i, x, y, n):
+    """Whether robot ``i`` of env ``e`` would overlap something at (x, y) (a wall, an
+    obstacle or another robot), and the unit normal of the first such contact, towards
+    the robot ((0, 0) where it fits or the normal is undefined)."""
     r = sc.radius
-    if abs(x) > sc.hx - r or abs(y) > sc.hy - r:
-        return False
+    if x > sc.hx - r or x < r - sc.hx:
+        return True, (-1.0 if x > 0 else 1.0), 0.0
+    if y > sc.hy - r or y < r - sc.hy:
+        return True, 0.0, (-1.0 if y > 0 else 1.0)
     obs = sc.obstacles
     for k in range(obs.shape[0]):
         qx = min(max(x, obs[k, 0]), obs[k, 1])
         qy = min(max(y, obs[k, 2]), obs[k, 3])
-        if (x - qx) ** 2 + (y - qy) ** 2 < r * r:
-            return False
-    d2 = 4.0 * r * r
+        d2 = (x - qx) ** 2 + (y - qy) ** 2
+        if d2 < r * r:
+            d = math.sqrt(d2)
+            if d == 0.0:  # the centre on the box: no normal
+                return True, 0.0, 0.0
+            return True, (x - qx) / d, (y - qy) / d
     for j in range(n):
-        if j != i and (pos[e, j, 0] - x) ** 2 + (pos[e, j, 1] - y) ** 2 < d2:
-            return False
-    return True
+        dx, dy = x - pos[e, j, 0], y - pos[e, j, 1]
+        d2 = dx * dx + dy * dy
+        if j != i and d2 < 4.0 * r * r:
+            d = math.sqrt(d2)
+            if d == 0.0:
+                return True, 0.0, 0.0
+            return True, dx / d, dy / d
+    return False, 0.0, 0.0
+
+
+@njit(cache=True, inline="always")
+def _disc_free(sc, pos, e, i, x, y, n):
+    """Whether robot ``i`` of env ``e`` fits at (x, y): inside the field, outside every
+    obstacle and every other robot."""
+    return not _contact(sc, pos, e, i, x, y, n)[0]
 
 
 @njit(cache=True, parallel=True)
-def physics_step(sc, pos, heading, wheels, actions, speed, wheelbase, dt, blocked):
+def physics_step(sc, pos, heading, wheels, actions, speed, wheelbase, dt, blocked, slide):
     """Move every robot one decision step (in place).
 
     ``wheels``: float64 [A, 2] target (v_left, v_right) per action, in units of ``speed``
     (m/s); ``actions``: int64 [E, N]. Robots turn freely; a robot moves forward only if its
-    new position is free (robots move in index order, so no two ever overlap), else it
-    stays and ``blocked[e, i]`` is set: a collision.
+    new position is free (robots move in index order, so no two ever overlap), else
+    ``blocked[e, i]`` is set (a collision) and it stays, or, with ``slide``, moves by the
+    part of its step along what it touched (the tangent of the first contact) where that
+    is free, as a rigid body pressed on a frictionless surface.
     """
     E, N = actions.shape
     for e in prange(E):
@@ -144,13 +164,18 @@ def physics_step(sc, pos, heading, wheels, actions, speed, wheelbase, dt, blocke
             v = 0.5 * (vl + vr) * dt
             blocked[e, i] = False
             if v > 0.0:
-                x = pos[e, i, 0] + v * math.cos(th)
-                y = pos[e, i, 1] + v * math.sin(th)
-                if _disc_free(sc, pos, e, i, x, y, N):
-                    pos[e, i, 0] = x
-                    pos[e, i, 1] = y
-                else:
-                    blocked[e, i] = True
+                dx, dy = v * math.cos(th), v * math.sin(th)
+                x, y = pos[e, i, 0] + dx, pos[e, i, 1] + dy
+                hit, nx, ny = _contact(sc, pos, e, i, x, y, N)
+                if not hit:
+                    pos[e, i, 0], pos[e, i, 1] = x, y
+                    continue
+                blocked[e, i] = True
+                into = dx * nx + dy * ny  # < 0: the step presses on the contact
+                if slide and into < 0.0:
+                    x, y = pos[e, i, 0] + dx - into * nx, pos[e, i, 1] + dy - into * ny
+                    if _disc_free(sc, pos, e, i, x, y, N):
+                        pos[e, i, 0], pos[e, i, 1] = x, y
 
 
 @njit(cache=True, inline="always")
