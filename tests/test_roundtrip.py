@@ -256,6 +256,18 @@ def test_a_robot_slides_round_another_along_the_tangent_and_head_on_stays():
     assert env.pos[0, 0] == pytest.approx([0.0, 0.0])  # no tangent to slide along
 
 
+@pytest.mark.parametrize(
+    "charge, charged",
+    [("contact", [1, 0, 0]), ("blocked", [1, 1, 0]), ("near", [1, 1, 1])],
+)
+def test_shaped_r_p_charges_a_contact_once_every_refused_move_or_every_step_near(charge, charged):
+    env, _ = scene(
+        [[20.0 - 0.55, 0.0]], reward_mode="shaped", proximity_charge=charge
+    )  # against the wall, facing it
+    paid = [step(env, [a])[1][0, 0] for a in (FORWARD, FORWARD, IDLE)]
+    assert paid == pytest.approx([REWARD_SETTINGS["A"][3] * c for c in charged])
+
+
 def test_seeded_runs_are_identical_and_state_restores_exactly():
     def run(env, n=15, seed=5):
         rng = np.random.default_rng(seed)

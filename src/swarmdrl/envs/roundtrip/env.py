@@ -79,6 +79,11 @@ class RoundTripParams:
         doc="r_g per metre gained on the path round the obstacles to the "
         "destination (0: off; benchmarks/chapter5 trains with 5)",
     )
+    proximity_charge: Literal["contact", "blocked", "near"] = param(
+        "contact",
+        doc="shaped: r_p on a contact's onset, on every refused move, or at every step "
+        "near something (as the thesis' r_p)",
+    )
     shaping_gamma: float = param(
         1.0, gt=0, le=1, doc="shaped: discount of the potential terms (1: they telescope)"
     )
@@ -177,7 +182,9 @@ class RoundTripEnv(BatchedEnv):
     covers and ``gamma_s = shaping_gamma`` (1: the terms telescope to the share at the end
     minus the share at the start, so turning back and forth earns nothing; set it to the
     learner's gamma for exact policy invariance, Ng et al. 1999); ``r_p`` is charged once
-    per contact (a refused move after a free one) instead of every step near something;
+    per contact (a refused move after a free one) instead of every step near something
+    (``proximity_charge = "blocked"``: every refused move; ``"near"``: every step near
+    something, as the thesis);
     ``r_d`` is ``SHAPED_ARRIVAL`` = 300 (``arrival_reward`` overrides it in either mode),
     so an arrival outweighs the contacts of a leg even under setting C (``r_p`` = -5).
     The settings keep their ``r_l``, ``r_f`` and ``r_p``.
@@ -307,11 +314,12 @@ class RoundTripEnv(BatchedEnv):
             )
         else:  # potential-based: Phi = share of the image in view; r_p once per contact
             g, px = p.shaping_gamma, float(p.image_size**2)
+            charged = {"contact": contact, "blocked": self.blocked, "near": self.near}
             terms = (
                 arrived,
                 (g * self.land_px - land_before) / px,
                 (g * self.led_px - led_before) / px,
-                contact,
+                charged[p.proximity_charge],
                 progress,
             )
         terms = np.stack(terms, -1) * self.rewards  # [E, N, 5]
