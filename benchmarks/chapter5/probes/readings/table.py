@@ -11,7 +11,8 @@ thing of the ``thesis32`` study's lambda-0.5 trial (its first 20 episodes, from
 ``results/chapter5-thesis32/``; lambda 1.0 beside it, whose loss has no reconstruction);
 the third's, the target network and the learning rate, one thing of its lambda-1.0 trial;
 the fourth's one thing of the ``thesis32-target100`` preset's lambda-1.0 trial; the
-fifth's the replay's size of the ``thesis32-nstep3`` preset.
+fifth's the replay's size of the ``thesis32-nstep3`` preset; the sixth's one thing of
+that preset against the frozen swarm's knots.
 """
 
 from __future__ import annotations
@@ -101,9 +102,20 @@ NSTEP3_PROBES = {
     **study_seeds(NSTEP3 / "ch5-thesis32-nstep3-lambda0.5-A", "lambda 0.5, thesis32-nstep3 study"),
     "lambda 0.5, replay 432,000 (buf432k_nstep3_lambda0.5)": HERE / "buf432k_nstep3_lambda0.5",
 }
+# thesis32-nstep3, 20 episodes, lambda 1.0: what the frozen swarm's knots suggest
+# (results/chapter5-thesis32-nstep3/stalls/): sliding contacts, r_p on every refused move,
+# 5-step returns, beside the preset's two seeds
+STALL_PROBES = {
+    "3-step returns (nstep3_target100; the thesis32-nstep3 preset)": HERE / "nstep3_target100",
+    "3-step returns, seed 1": HERE / "nstep3_target100_seed1",
+    "contacts slide (slide_nstep3; preset: a refused robot stays)": HERE / "slide_nstep3",
+    "contacts slide, seed 1": HERE / "slide_nstep3_seed1",
+    "5-step returns (nstep5; preset: 3)": HERE / "nstep5",
+    "5-step returns, seed 1": HERE / "nstep5_seed1",
+}
 EPISODES = 20
 EPISODE_STEPS = 36 * 3000  # agent-steps of one episode of one environment (36 robots)
-_ARRIVALS = re.compile(r"\| \[([0-9, ]+)\] \| ([0-9.]+) \|")
+_ARRIVALS = re.compile(r"\| 0\.05 \| frozen \| \[([0-9, ]+)\] \| ([0-9.]+) \|")
 
 
 def frozen(run: Path) -> str:
@@ -148,6 +160,8 @@ def main() -> None:
     table(TARGET100_PROBES)
     print()
     table(NSTEP3_PROBES)
+    print()
+    table(STALL_PROBES)
 
 
 if __name__ == "__main__":
