@@ -1,5 +1,6 @@
 """The chapter 5 pipeline end to end on a tiny budget (the real runs are in benchmarks/)."""
 
+import csv
 import json
 import shutil
 from dataclasses import replace
@@ -42,6 +43,9 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     md = (lam / "chapter5_lambda.md").read_text()
     assert "| 0.5 | 1 |" in md and "| 81 |" in md and "frozen test arrivals (ours) |" in md
     assert "DQN readings: a replay of" in md
+    # the thesis' "at maximum (averaged by 5 trials)" both ways: one seed's max is its mean
+    rows = list(csv.DictReader((lam / "lambda.csv").open()))
+    assert [r["seed_max_mean"] for r in rows] == [r["max_arrivals"] for r in rows]
     run = tmp_path / "ch5-quick-lambda0.5-A" / "seed_0"
     saved = json.loads((run / "test_frozen.json").read_text())  # kept with the run's files
     assert saved["episodes"] == 2 and len(saved["arrivals"]) == 2 and saved["epsilon"] == 0.05
