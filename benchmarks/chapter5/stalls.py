@@ -26,8 +26,9 @@ MOVED = 0.01  # m a step that counts as moving
 
 
 def stalls(run: Path, eps: float, steps: int, seed: int = 10_000) -> dict[str, object]:
-    """Greedy action shares ``[A]``, stalled shares every 100 steps, arrivals ``[E]`` and
-    the final top view of environment 0 (RGB ``[H, W, 3]``) of ``steps`` test steps."""
+    """Greedy action shares ``[A]`` and their names, stalled shares every 100 steps,
+    arrivals ``[E]`` and the final top view of environment 0 (RGB ``[H, W, 3]``) of
+    ``steps`` test steps."""
     torch.manual_seed(seed)
     env = make_env(load_run_config(run), seed)
     agent = trained_agent(run, env)
@@ -48,6 +49,7 @@ def stalls(run: Path, eps: float, steps: int, seed: int = 10_000) -> dict[str, o
         "stalled": np.array(stalled),
         "arrivals": env.ep_arrivals.copy(),
         "top": env.render(0, "top"),
+        "names": env.action_names[0],
     }
 
 
@@ -59,10 +61,10 @@ def main() -> None:
     ap.add_argument("--png", type=Path, help="save the top view as PREFIX_epsE.png")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    names = make_env(load_run_config(args.run), 0).action_names[0]
     for eps in args.eps:
         out = stalls(args.run, eps, args.steps)
-        shares = ", ".join(f"{n} {s:.0%}" for n, s in zip(names, out["actions"], strict=True))
+        pairs = zip(out["names"], out["actions"], strict=True)
+        shares = ", ".join(f"{n} {s:.0%}" for n, s in pairs)
         print(f"epsilon {eps:g}: greedy actions {shares}")
         print(f"  stalled share every 100 steps: {np.round(out['stalled'], 2).tolist()}")
         print(f"  mean {out['stalled'].mean():.2f}; arrivals so far {out['arrivals'].tolist()}")

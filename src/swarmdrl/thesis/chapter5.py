@@ -181,20 +181,21 @@ def _lambda_report(
         n = min(len(a) for a in arr)
         per_episode[lam] = np.array([a[:n] for a in arr], float)  # [seeds, episodes]
         curve = per_episode[lam].mean(0)
+        seed_max = per_episode[lam].max(1).mean()  # the other reading of Fig. 5.6's max
         last = np.array([a[n - 1] for a in arr])
         rows.append(
             {
                 "lambda": lam,
                 "seeds": len(runs),
                 "max_arrivals": float(curve.max()),
-                "seed_max_mean": float(per_episode[lam].max(1).mean()),
+                "seed_max_mean": float(seed_max),
                 "last_mean": float(last.mean()),
                 "last_std": float(last.std()),
             }
         )
         lines.append(
             f"| {lam:g} | {len(runs)} | {curve.max():.1f} | {THESIS_MAX_ARRIVALS[lam]} "
-            f"| {per_episode[lam].max(1).mean():.1f} | {last.mean():.1f} ± {last.std():.1f} | {test} |"
+            f"| {seed_max:.1f} | {last.mean():.1f} ± {last.std():.1f} | {test} |"
         )
         # the first seed that saved snapshots (a run placed in the study may have none)
         snaps = next((s for r in runs if (s := sorted(r.glob("snapshots/episode_*.png")))), [])

@@ -312,7 +312,7 @@ class RoundTripEnv(BatchedEnv):
                 self.near,
                 progress,
             )
-        else:  # potential-based: Phi = share of the image in view; r_p once per contact
+        else:  # potential-based: Phi = share of the image in view; r_p as proximity_charge
             g, px = p.shaping_gamma, float(p.image_size**2)
             charged = {"contact": contact, "blocked": self.blocked, "near": self.near}
             terms = (
@@ -328,7 +328,7 @@ class RoundTripEnv(BatchedEnv):
         self.ep_near += self.near.sum(1)
         self.ep_return += reward
         self.ep_arrivals += arrived.sum(1)
-        self.ep_collisions += (self.blocked & ~self.was_blocked).sum(1)  # contact onsets
+        self.ep_collisions += contact.sum(1)  # contact onsets
         self.was_blocked[:] = self.blocked
         self.t += 1
         done = self.t >= p.max_steps

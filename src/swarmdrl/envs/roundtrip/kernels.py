@@ -125,9 +125,11 @@ def _contact(sc, pos, e, i, x, y, n):
                 return True, 0.0, 0.0
             return True, (x - qx) / d, (y - qy) / d
     for j in range(n):
+        if j == i:
+            continue
         dx, dy = x - pos[e, j, 0], y - pos[e, j, 1]
         d2 = dx * dx + dy * dy
-        if j != i and d2 < 4.0 * r * r:
+        if d2 < 4.0 * r * r:
             d = math.sqrt(d2)
             if d == 0.0:
                 return True, 0.0, 0.0
