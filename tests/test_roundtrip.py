@@ -109,7 +109,7 @@ def test_ir_distances_match_the_geometry():
     assert ir[2] == pytest.approx(1.0) and ir[6] == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize("contact", ["stop", "slide"])
+@pytest.mark.parametrize("contact", ["stop", "slide", "push"])
 def test_robots_never_overlap_leave_the_field_or_enter_obstacles(contact):
     env = make("roundtrip", num_envs=2, seed=3, image_size=8, max_steps=100_000, contact=contact)
     env.reset(seed=3)
@@ -254,6 +254,21 @@ def test_a_robot_slides_round_another_along_the_tangent_and_head_on_stays():
     env, _ = scene([[0.0, 0.0], [1.05, 0.0]], heading=0.0, contact="slide")
     step(env, [FORWARD, IDLE])
     assert env.pos[0, 0] == pytest.approx([0.0, 0.0])  # no tangent to slide along
+
+
+def test_a_robot_pushes_another_by_half_its_step_and_head_on_pushes_cancel():
+    env, _ = scene([[0.0, 0.0], [1.05, 0.0]], heading=0.0, contact="push")
+    step(env, [FORWARD, IDLE])  # 0.1 m ahead, into robot 1: both move 0.05 m, a pair
+    assert env.pos[0, 0] == pytest.approx([0.05, 0.0])  # of equal masses at half speed
+    assert env.pos[0, 1] == pytest.approx([1.1, 0.0])
+    assert env.blocked[0, 0] and not env.blocked[0, 1]
+    env, _ = scene([[0.0, 0.0], [1.0, 0.0]], heading=[0.0, math.pi], contact="push")
+    for _ in range(5):
+        step(env, [FORWARD, FORWARD])  # equal and opposite: neither gains ground
+    assert abs(env.pos[0, 0, 0]) < 0.06 and abs(env.pos[0, 1, 0] - 1.0) < 0.06
+    env, _ = scene([[20.0 - 0.55, 0.0]], heading=0.0, contact="push")
+    step(env, [FORWARD])  # a wall does not yield
+    assert env.pos[0, 0] == pytest.approx([20.0 - 0.55, 0.0])
 
 
 @pytest.mark.parametrize(

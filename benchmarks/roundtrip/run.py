@@ -33,7 +33,7 @@ def physics_only(E: int) -> float:
     env = make("roundtrip", num_envs=E, seed=0, image_size=8, threads=1)
     rng = np.random.default_rng(0)
     acts = env.sample_actions(rng)[..., 0]
-    args = (env.scene, env.pos, env.heading, WHEELS, acts, 1.0, 1.0, 0.1, env.blocked, False)
+    args = (env.scene, env.pos, env.heading, WHEELS, acts, 1.0, 1.0, 0.1, env.blocked, 0)
     K.physics_step(*args)
     n = 2000
     t0 = time.perf_counter()

@@ -47,6 +47,7 @@ REWARD_SETTINGS: dict[str, tuple[float, float, float, float]] = {
 }
 #: (v_left, v_right) per action, thesis Eq. 5.1, in units of ``max_speed``
 WHEELS = np.array([[0, 0], [1, 1], [0, 1], [1, 0], [0, 0.5], [0.5, 0]], np.float64)
+CONTACTS = ("stop", "slide", "push")  # the kernel's contact codes, in order
 COLOURS = np.array(
     [
         [205, 225, 245],  # sky
@@ -106,10 +107,11 @@ class RoundTripParams:
     proximity: float = param(0.5, ge=0, doc="r_p applies when an IR distance is below this, m")
     max_speed: float = param(1.0, gt=0, doc="wheel speed of action value 1, m/s")
     dt: float = param(0.1, gt=0, doc="decision period, s")
-    contact: Literal["stop", "slide"] = param(
+    contact: Literal["stop", "slide", "push"] = param(
         "stop",
-        doc="a blocked move: stop (stay put) or slide (move along what it touches, as "
-        "the rigid bodies of the thesis' Unity would)",
+        doc="a blocked move: stop (stay put), slide (move along what it touches) or push "
+        "(also push a robot it touches by half the step's normal part), as the rigid "
+        "bodies of the thesis' Unity would",
     )
     max_steps: int = param(3000, ge=1, doc="decision steps per episode")
     start_spacing: float = param(1.5, gt=0, doc="grid spacing of the start positions, m")
@@ -290,7 +292,7 @@ class RoundTripEnv(BatchedEnv):
             p.robot_diameter,
             p.dt,
             self.blocked,
-            p.contact == "slide",
+            CONTACTS.index(p.contact),
         )
         centre_x = np.where(self.dest == 0, -sc.hx, sc.hx)
         arrived = (self.pos[..., 0] - centre_x) ** 2 + self.pos[..., 1] ** 2 < sc.land_r**2

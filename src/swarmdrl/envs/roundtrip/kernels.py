@@ -107,13 +107,14 @@ def landmark_hit(sc, side, ox, oy, dx, dy):
 @njit(cache=True, inline="always")
 def _contact(sc, pos, e, i, x, y, n):
     """Whether robot ``i`` of env ``e`` would overlap something at (x, y) (a wall, an
-    obstacle or another robot), and the unit normal of the first such contact, towards
-    the robot ((0, 0) where it fits or the normal is undefined)."""
+    obstacle or another robot), the unit normal of the first such contact, towards the
+    robot ((0, 0) where it fits or the normal is undefined), and the index of the robot
+    touched (-1: none, or a wall or an obstacle)."""
     r = sc.radius
     if x > sc.hx - r or x < r - sc.hx:
-        return True, (-1.0 if x > 0 else 1.0), 0.0
+        return True, (-1.0 if x > 0 else 1.0), 0.0, -1
     if y > sc.hy - r or y < r - sc.hy:
-        return True, 0.0, (-1.0 if y > 0 else 1.0)
+        return True, 0.0, (-1.0 if y > 0 else 1.0), -1
     obs = sc.obstacles
     for k in range(obs.shape[0]):
         qx = min(max(x, obs[k, 0]), obs[k, 1])
@@ -122,8 +123,8 @@ def _contact(sc, pos, e, i, x, y, n):
         if d2 < r * r:
             d = math.sqrt(d2)
             if d == 0.0:  # the centre on the box: no normal
-                return True, 0.0, 0.0
-            return True, (x - qx) / d, (y - qy) / d
+                return True, 0.0, 0.0, -1
+            return True, (x - qx) / d, (y - qy) / d, -1
     for j in range(n):
         if j == i:
             continue
@@ -132,9 +133,9 @@ def _contact(sc, pos, e, i, x, y, n):
         if d2 < 4.0 * r * r:
             d = math.sqrt(d2)
             if d == 0.0:
-                return True, 0.0, 0.0
-            return True, dx / d, dy / d
-    return False, 0.0, 0.0
+                return True, 0.0, 0.0, j
+            return True, dx / d, dy / d, j
+    return False, 0.0, 0.0, -1
 
 
 @njit(cache=True, inline="always")
@@ -145,15 +146,18 @@ def _disc_free(sc, pos, e, i, x, y, n):
 
 
 @njit(cache=True, parallel=True)
-def physics_step(sc, pos, heading, wheels, actions, speed, wheelbase, dt, blocked, slide):
+def physics_step(sc, pos, heading, wheels, actions, speed, wheelbase, dt, blocked, contact):
     """Move every robot one decision step (in place).
 
     ``wheels``: float64 [A, 2] target (v_left, v_right) per action, in units of ``speed``
     (m/s); ``actions``: int64 [E, N]. Robots turn freely; a robot moves forward only if its
     new position is free (robots move in index order, so no two ever overlap), else
-    ``blocked[e, i]`` is set (a collision) and it stays, or, with ``slide``, moves by the
-    part of its step along what it touched (the tangent of the first contact) where that
-    is free, as a rigid body pressed on a frictionless surface.
+    ``blocked[e, i]`` is set (a collision) and, by ``contact``: 0 (stop) it stays; 1
+    (slide) it moves by the part of its step along what it touched (the tangent of the
+    first contact) where that is free, as a rigid body pressed on a frictionless surface;
+    2 (push) a robot it touched is pushed by half the normal part of the step (equal
+    masses) where that robot fits, and it follows by the tangent and that half, or else
+    slides.
     """
     E, N = actions.shape
     for e in prange(E):
@@ -168,16 +172,25 @@ def physics_step(sc, pos, heading, wheels, actions, speed, wheelbase, dt, blocke
             if v > 0.0:
                 dx, dy = v * math.cos(th), v * math.sin(th)
                 x, y = pos[e, i, 0] + dx, pos[e, i, 1] + dy
-                hit, nx, ny = _contact(sc, pos, e, i, x, y, N)
+                hit, nx, ny, j = _contact(sc, pos, e, i, x, y, N)
                 if not hit:
                     pos[e, i, 0], pos[e, i, 1] = x, y
                     continue
                 blocked[e, i] = True
                 into = dx * nx + dy * ny  # < 0: the step presses on the contact
-                if slide and into < 0.0:
-                    x, y = pos[e, i, 0] + dx - into * nx, pos[e, i, 1] + dy - into * ny
-                    if _disc_free(sc, pos, e, i, x, y, N):
-                        pos[e, i, 0], pos[e, i, 1] = x, y
+                if contact == 0 or into >= 0.0:
+                    continue
+                if contact == 2 and j >= 0:
+                    jx, jy = pos[e, j, 0] + 0.5 * into * nx, pos[e, j, 1] + 0.5 * into * ny
+                    if _disc_free(sc, pos, e, j, jx, jy, N):
+                        pos[e, j, 0], pos[e, j, 1] = jx, jy
+                        x, y = x - 0.5 * into * nx, y - 0.5 * into * ny
+                        if _disc_free(sc, pos, e, i, x, y, N):
+                            pos[e, i, 0], pos[e, i, 1] = x, y
+                            continue
+                x, y = pos[e, i, 0] + dx - into * nx, pos[e, i, 1] + dy - into * ny
+                if _disc_free(sc, pos, e, i, x, y, N):
+                    pos[e, i, 0], pos[e, i, 1] = x, y
 
 
 @njit(cache=True, inline="always")
