@@ -141,7 +141,12 @@ def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path
     import pytest
 
     from swarmdrl.algos.dqn import epsilon
-    from swarmdrl.thesis.chapter5_trials import PRESETS, learner_text, trial_config
+    from swarmdrl.thesis.chapter5_trials import (
+        PRESETS,
+        learner_text,
+        reward_text,
+        trial_config,
+    )
 
     long = trial_config("long", 0.5, "A", tmp_path, [])
     thesis = trial_config("thesis", 0.5, "A", tmp_path, [])  # one environment, 3000 steps
@@ -165,6 +170,11 @@ def test_the_long_preset_keeps_the_thesis_schedule_per_environment_step(tmp_path
     n3 = trial_config("thesis32-nstep3", 0.5, "A", tmp_path, [])
     assert (n3.dqn.n_step, n3.dqn.target_update, n3.dqn.double) == (3, 100, True)
     assert t100.dqn.n_step == 1
+    push = trial_config("thesis32-nstep3-push", 0.5, "A", tmp_path, [])
+    assert push.env.typed_params().contact == "push" and push.dqn.n_step == 3
+    assert n3.env.typed_params().contact == "stop"
+    assert reward_text(push).endswith('`contact = "push"` (a reading)')
+    assert "contact" not in reward_text(n3)
     # every report's caption names the readings and what is ours
     assert learner_text(n3) == (
         "readings: a replay of 108,000 transitions (thesis: 3000, no unit), the target "

@@ -123,6 +123,14 @@ PRESETS["thesis32-nstep3"] = {
     **PRESETS["thesis32-target100"],
     "overrides": [*PRESETS["thesis32-target100"]["overrides"], "dqn.n_step=3"],
 }
+# thesis32-nstep3 with robots that push each other (`contact = "push"`: a reading of the
+# thesis' Unity rigid bodies, which our default, a refused move staying put, is not): in
+# 20-episode probes the frozen swarm's knots come undone and its frozen test makes its
+# training's arrivals (benchmarks/chapter5/probes/readings, seventh table)
+PRESETS["thesis32-nstep3-push"] = {
+    **PRESETS["thesis32-nstep3"],
+    "overrides": [*PRESETS["thesis32-nstep3"]["overrides"], 'env.params.contact="push"'],
+}
 
 
 def trial_config(
@@ -214,12 +222,14 @@ def learner_text(cfg: ExperimentConfig) -> str:
 
 
 def reward_text(cfg: ExperimentConfig) -> str:
-    """The reward a trial trains on, as a report's header states it: the mode, and r_g
-    where the progress term is on (e.g. ``the thesis reward as written``)."""
+    """The reward a trial trains on, as a report's header states it: the mode, r_g
+    where the progress term is on, and the contact model where robots do not stop (e.g.
+    ``the thesis reward as written``)."""
     params = cfg.env.typed_params()
     mode = {"thesis": "the thesis reward as written", "shaped": "the shaped reward"}
     progress = f" with r_g = {params.progress_reward:g} per metre" if params.progress_reward else ""
-    return f'{mode[params.reward_mode]} (`reward_mode = "{params.reward_mode}"`){progress}'
+    contact = "" if params.contact == "stop" else f'; `contact = "{params.contact}"` (a reading)'
+    return f'{mode[params.reward_mode]} (`reward_mode = "{params.reward_mode}"`){progress}{contact}'
 
 
 def best_of(runs: list[Path]) -> Path:
