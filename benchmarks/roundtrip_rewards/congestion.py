@@ -1,8 +1,9 @@
 """How many arrivals does the round trip allow? The privileged waypoint follower, with and
 without lanes, and the reactive policy (compass + IR, one avoidance side), for several
-swarm sizes: arrivals per 3000-step episode, in total and per robot. Their motion ignores
-the camera, so the image is 16 px (cheap) and the numbers hold for every image size and
-reward setting.
+swarm sizes and contact models (``contact``: robots that stop at a contact, slide along
+it or push each other): arrivals per 3000-step episode, in total and per robot. Their
+motion ignores the camera, so the image is 16 px (cheap) and the numbers hold for every
+image size and reward setting.
 
     taskset -c 0 python benchmarks/roundtrip_rewards/congestion.py   # writes congestion.md
 """
@@ -17,13 +18,16 @@ import numpy as np
 
 from swarmdrl.envs import make
 from swarmdrl.envs.core import finished_episodes
+from swarmdrl.envs.roundtrip.env import CONTACTS
 from swarmdrl.envs.roundtrip.scripted import POLICIES
 from swarmdrl.io import write_text
 
 NAMES = ("waypoint (privileged)", "waypoint, keep right (privileged)", "reactive, turn right")
 
 
-def arrivals(num_agents: int, name: str, steps: int, episodes: int) -> dict[str, float]:
+def arrivals(
+    num_agents: int, name: str, steps: int, episodes: int, contact: str
+) -> dict[str, float]:
     """Mean arrivals and contact onsets of ``episodes`` episodes (one environment each)."""
     env = make(
         "roundtrip",
@@ -32,6 +36,7 @@ def arrivals(num_agents: int, name: str, steps: int, episodes: int) -> dict[str,
         image_size=16,
         max_steps=steps,
         num_agents=num_agents,
+        contact=contact,
         threads=1,
     )
     obs, _ = env.reset(seed=0)
@@ -49,6 +54,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=2)
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 4, 12, 36])
+    ap.add_argument("--contacts", nargs="+", choices=CONTACTS, default=list(CONTACTS))
     args = ap.parse_args()
     lines = [
         f"Scripted policies on roundtrip-v0, {args.steps}-step episodes, mean of "
@@ -57,18 +63,19 @@ def main() -> None:
         "right of the gaps' centres); the reactive policy only its own compass, "
         "destination and IR.",
         "",
-        "| robots | policy | arrivals per episode | per robot | contact onsets |",
-        "|---|---|---|---|---|",
+        "| robots | policy | contact | arrivals per episode | per robot | contact onsets |",
+        "|---|---|---|---|---|---|",
     ]
     t0 = time.perf_counter()
     for n in args.sizes:
         for name in NAMES:
-            r = arrivals(n, name, args.steps, args.episodes)
-            lines.append(
-                f"| {n} | {name} | {r['arrivals']:.1f} | {r['arrivals'] / n:.2f} | "
-                f"{r['collisions']:.0f} |"
-            )
-            print(f"{time.perf_counter() - t0:6.0f}s", lines[-1], flush=True)
+            for contact in args.contacts:
+                r = arrivals(n, name, args.steps, args.episodes, contact)
+                lines.append(
+                    f"| {n} | {name} | {contact} | {r['arrivals']:.1f} | "
+                    f"{r['arrivals'] / n:.2f} | {r['collisions']:.0f} |"
+                )
+                print(f"{time.perf_counter() - t0:6.0f}s", lines[-1], flush=True)
     write_text(Path(__file__).parent / "congestion.md", "\n".join(lines) + "\n")
 
 

@@ -113,6 +113,13 @@ STALL_PROBES = {
     "5-step returns (nstep5; preset: 3)": HERE / "nstep5",
     "5-step returns, seed 1": HERE / "nstep5_seed1",
 }
+# thesis32-nstep3, 20 episodes, lambda 1.0: robots that push each other, as the thesis'
+# Unity rigid bodies would (the thesis32-nstep3-push preset), beside the preset's two seeds
+PUSH_PROBES = {
+    **{k: v for k, v in STALL_PROBES.items() if "3-step" in k},
+    "robots push each other (push_nstep3; preset: a refused robot stays)": HERE / "push_nstep3",
+    "robots push each other, seed 1": HERE / "push_nstep3_seed1",
+}
 EPISODES = 20
 EPISODE_STEPS = 36 * 3000  # agent-steps of one episode of one environment (36 robots)
 _ARRIVALS = re.compile(r"\| 0\.05 \| frozen \| \[([0-9, ]+)\] \| ([0-9.]+) \|")
@@ -162,6 +169,8 @@ def main() -> None:
     table(NSTEP3_PROBES)
     print()
     table(STALL_PROBES)
+    print()
+    table(PUSH_PROBES)
 
 
 if __name__ == "__main__":
