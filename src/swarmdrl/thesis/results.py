@@ -116,6 +116,15 @@ STUDIES = (
     ),
     Study(
         "roundtrip",
+        "rewards",
+        "chapter5-thesis32-nstep3",
+        "thesis32-nstep3",
+        1,
+        SHAPED,
+        "thesis32-nstep3's reward settings, lambda 0.5 (3-step returns: ours); in parts",
+    ),
+    Study(
+        "roundtrip",
         "occlusion",
         "chapter5-thesis32-nstep3",
         "thesis32-nstep3",
