@@ -75,6 +75,7 @@ CHAPTERS: dict[str, Chapter] = {
             "thesis32",
             "thesis32-target100",
             "thesis32-nstep3",
+            "thesis32-nstep3-push",
         ),
         "swarmdrl.thesis.chapter5",
         "chapter5",
