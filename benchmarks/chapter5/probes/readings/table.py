@@ -94,9 +94,13 @@ TARGET100_PROBES = {
 # thesis32-nstep3, 20 episodes: the replay as the thesis' window of 3000 time steps of
 # every environment (4 x 3000 x 36 transitions), beside the preset's own first episodes
 NSTEP3 = RESULTS / "chapter5-thesis32-nstep3"
-NSTEP3_PROBES = {
+# the thesis32-nstep3 preset's two 20-episode seeds, the baseline of the tables below
+NSTEP3_SEEDS = {
     "3-step returns (nstep3_target100; the thesis32-nstep3 preset)": HERE / "nstep3_target100",
     "3-step returns, seed 1": HERE / "nstep3_target100_seed1",
+}
+NSTEP3_PROBES = {
+    **NSTEP3_SEEDS,
     "replay 432,000 transitions (buf432k_nstep3; preset: 108,000)": HERE / "buf432k_nstep3",
     "replay 432,000, seed 1": HERE / "buf432k_nstep3_seed1",
     **study_seeds(NSTEP3 / "ch5-thesis32-nstep3-lambda0.5-A", "lambda 0.5, thesis32-nstep3 study"),
@@ -106,8 +110,7 @@ NSTEP3_PROBES = {
 # (results/chapter5-thesis32-nstep3/stalls/): sliding contacts, r_p on every refused move,
 # 5-step returns, beside the preset's two seeds
 STALL_PROBES = {
-    "3-step returns (nstep3_target100; the thesis32-nstep3 preset)": HERE / "nstep3_target100",
-    "3-step returns, seed 1": HERE / "nstep3_target100_seed1",
+    **NSTEP3_SEEDS,
     "contacts slide (slide_nstep3; preset: a refused robot stays)": HERE / "slide_nstep3",
     "contacts slide, seed 1": HERE / "slide_nstep3_seed1",
     "5-step returns (nstep5; preset: 3)": HERE / "nstep5",
@@ -116,7 +119,7 @@ STALL_PROBES = {
 # thesis32-nstep3, 20 episodes, lambda 1.0: robots that push each other, as the thesis'
 # Unity rigid bodies would (the thesis32-nstep3-push preset), beside the preset's two seeds
 PUSH_PROBES = {
-    **{k: v for k, v in STALL_PROBES.items() if "3-step" in k},
+    **NSTEP3_SEEDS,
     "robots push each other (push_nstep3; preset: a refused robot stays)": HERE / "push_nstep3",
     "robots push each other, seed 1": HERE / "push_nstep3_seed1",
 }
