@@ -1,5 +1,6 @@
 """Throughput of roundtrip-v0 on one core, with the camera at 128 and 64 pixels, against
-the same scene in VMAS (no camera) and our physics kernel alone.
+the same scene in VMAS (no camera) and our physics kernel alone (under each contact model:
+stop, slide, push).
 
     taskset -c 0 python benchmarks/roundtrip/run.py     # writes results.json, results.md
 """
@@ -15,7 +16,7 @@ import torch
 
 from swarmdrl.envs import make
 from swarmdrl.envs.roundtrip import kernels as K
-from swarmdrl.envs.roundtrip.env import WHEELS
+from swarmdrl.envs.roundtrip.env import CONTACTS, WHEELS
 from swarmdrl.experiments.bench import bench_env
 from swarmdrl.io import write_json, write_text
 
@@ -28,12 +29,14 @@ def ours(size: int, E: int) -> dict:
     return bench_env("roundtrip", E, steps, image_size=size, threads=1)
 
 
-def physics_only(E: int) -> float:
-    """Agent-steps/s of the differential-drive + collision kernel alone."""
+def physics_only(E: int, contact: str) -> float:
+    """Agent-steps/s of the differential-drive + collision kernel alone, ``contact`` one of
+    ``CONTACTS``."""
     env = make("roundtrip", num_envs=E, seed=0, image_size=8, threads=1)
     rng = np.random.default_rng(0)
     acts = env.sample_actions(rng)[..., 0]
-    args = (env.scene, env.pos, env.heading, WHEELS, acts, 1.0, 1.0, 0.1, env.blocked, 0)
+    code = CONTACTS.index(contact)
+    args = (env.scene, env.pos, env.heading, WHEELS, acts, 1.0, 1.0, 0.1, env.blocked, code)
     K.physics_step(*args)
     n = 2000
     t0 = time.perf_counter()
@@ -73,10 +76,15 @@ def main() -> None:
             )
             print(rows[-1], flush=True)
     for E in ENVS:
-        rows.append(
-            {"engine": "swarmdrl physics kernel only", "E": E, "agent_steps_per_s": physics_only(E)}
-        )
-        print(rows[-1], flush=True)
+        for contact in CONTACTS:
+            rows.append(
+                {
+                    "engine": f"swarmdrl physics kernel only, contact {contact}",
+                    "E": E,
+                    "agent_steps_per_s": physics_only(E, contact),
+                }
+            )
+            print(rows[-1], flush=True)
         rows.append(
             {
                 "engine": "VMAS 1.5.2, same scene, LiDAR, no camera",
@@ -97,7 +105,7 @@ def main() -> None:
     write_text(
         HERE / "results.md",
         "Agent-steps/s, 36 robots per environment, one core "
-        "(`taskset -c 0`, numba and torch 1 thread), random actions.\n\n"
+        "(pinned with `taskset`, numba and torch 1 thread), random actions.\n\n"
         f"{table}\n",
     )
     print(table)
