@@ -12,7 +12,8 @@ thing of the ``thesis32`` study's lambda-0.5 trial (its first 20 episodes, from
 the third's, the target network and the learning rate, one thing of its lambda-1.0 trial;
 the fourth's one thing of the ``thesis32-target100`` preset's lambda-1.0 trial; the
 fifth's the replay's size of the ``thesis32-nstep3`` preset; the sixth's one thing of
-that preset against the frozen swarm's knots.
+that preset against the frozen swarm's knots; the seventh's pushing robots; the eighth's the
+thesis reward as written under pushing.
 """
 
 from __future__ import annotations
@@ -123,6 +124,14 @@ PUSH_PROBES = {
     "robots push each other (push_nstep3; preset: a refused robot stays)": HERE / "push_nstep3",
     "robots push each other, seed 1": HERE / "push_nstep3_seed1",
 }
+# the thesis32-nstep3-push preset under the thesis reward as written (reward_mode "thesis",
+# no progress term), beside the push probes under the shaped reward
+THESIS_REWARD_PROBES = {
+    "push, the shaped reward with r_g = 5 (push_nstep3)": HERE / "push_nstep3",
+    "push, shaped, seed 1": HERE / "push_nstep3_seed1",
+    "push, the thesis reward as written (push_thesisreward)": HERE / "push_thesisreward",
+    "push, the thesis reward, seed 1": HERE / "push_thesisreward_seed1",
+}
 EPISODES = 20
 EPISODE_STEPS = 36 * 3000  # agent-steps of one episode of one environment (36 robots)
 _ARRIVALS = re.compile(r"\| 0\.05 \| frozen \| \[([0-9, ]+)\] \| ([0-9.]+) \|")
@@ -174,6 +183,8 @@ def main() -> None:
     table(STALL_PROBES)
     print()
     table(PUSH_PROBES)
+    print()
+    table(THESIS_REWARD_PROBES)
 
 
 if __name__ == "__main__":
