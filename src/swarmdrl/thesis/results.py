@@ -141,6 +141,15 @@ STUDIES = (
         SHAPED,
         "thesis32-nstep3 where robots push each other (a reading of the thesis' physics); in parts",
     ),
+    Study(
+        "roundtrip",
+        "occlusion",
+        "chapter5-thesis32-nstep3-push",
+        "thesis32-nstep3-push",
+        3,
+        SHAPED,
+        "thesis32-nstep3-push's best lambda-0.5 model (pushing: a reading; 3-step returns: ours)",
+    ),
 )
 #: Committed reports that need the trained checkpoints (not committed) to rebuild.
 FROM_CHECKPOINTS = {
