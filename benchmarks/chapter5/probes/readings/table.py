@@ -119,16 +119,15 @@ STALL_PROBES = {
 }
 # thesis32-nstep3, 20 episodes, lambda 1.0: robots that push each other, as the thesis'
 # Unity rigid bodies would (the thesis32-nstep3-push preset), beside the preset's two seeds
-PUSH_PROBES = {
-    **NSTEP3_SEEDS,
+PUSH_SEEDS = {
     "robots push each other (push_nstep3; preset: a refused robot stays)": HERE / "push_nstep3",
     "robots push each other, seed 1": HERE / "push_nstep3_seed1",
 }
+PUSH_PROBES = {**NSTEP3_SEEDS, **PUSH_SEEDS}
 # the thesis32-nstep3-push preset under the thesis reward as written (reward_mode "thesis",
 # no progress term), beside the push probes under the shaped reward
 THESIS_REWARD_PROBES = {
-    "push, the shaped reward with r_g = 5 (push_nstep3)": HERE / "push_nstep3",
-    "push, shaped, seed 1": HERE / "push_nstep3_seed1",
+    **PUSH_SEEDS,
     "push, the thesis reward as written (push_thesisreward)": HERE / "push_thesisreward",
     "push, the thesis reward, seed 1": HERE / "push_thesisreward_seed1",
 }
