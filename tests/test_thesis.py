@@ -4,6 +4,7 @@ progress view over a group of trials."""
 import json
 import sys
 import types
+from dataclasses import replace
 
 import pytest
 
@@ -14,6 +15,7 @@ from swarmdrl.experiments.seeds import TrialsView, train_trials
 from swarmdrl.thesis import registry
 from swarmdrl.thesis.base import Outcome, Request, claim, compare
 from swarmdrl.thesis.registry import Chapter
+from swarmdrl.validation import ConfigError
 
 PNG = bytes.fromhex(
     "89504e470d0a1a0a0000000d4948445200000001000000010806000000"
@@ -159,3 +161,25 @@ def test_the_registry_names_each_chapters_own_presets():
 
     for chapter in registry.CHAPTERS.values():
         assert tuple(importlib.import_module(chapter.module).PRESETS) == chapter.presets
+
+
+def test_only_trains_the_trials_it_names_and_lists_them_when_it_names_none(tmp_path):
+    cfg = load_config(
+        "reach_ppo",
+        [
+            "env.num_envs=2",
+            "env.params.num_agents=3",
+            "ppo.num_steps=16",
+            "run.total_agent_steps=256",
+            "run.tensorboard=false",
+            f'run.out_dir="{tmp_path}"',
+        ],
+    )
+    req = Request(out=tmp_path, progress=False, executor=SerialExecutor(), only=("*/seed_1",))
+    req.train([(cfg, 0), (cfg, 1), (cfg, 2)])
+    assert sorted(p.name for p in (tmp_path / "reach-ppo").iterdir()) == ["seed_1"]
+    assert (tmp_path / "reach-ppo" / "seed_1" / "summary.json").exists()
+    with pytest.raises(ConfigError, match=r"only: \*seed_9 matches none of: reach-ppo/seed_0"):
+        replace(req, only=("*seed_9",)).train([(cfg, 0)])
+    # the CLI passes it on: a pattern matching no trial of the part is refused by name
+    assert main(["reproduce", "roundtrip", "--out", str(tmp_path), "--only", "x"]) == 2

@@ -5,7 +5,7 @@ swarmdrl eval RUN_DIR [--episodes N] [--checkpoint final|latest] [--stochastic]
 swarmdrl report DIR [DIR ...] [--out FOLDER]
 swarmdrl bench ENV --envs E --steps S [--set param=value ...] [--json]
 swarmdrl reproduce walljump|merge|roundtrip|all [--part P] [--preset quick|full] [--seeds K]
-                   [--report-only] [EXECUTOR]
+                   [--report-only] [--only GLOB ...] [EXECUTOR]
 swarmdrl sweep CONFIG --grid key=[v1,v2] [--grid ...] [--seeds K] [--set ...] [EXECUTOR]
 swarmdrl results [--root results] [--check]
 swarmdrl envs | configs
@@ -203,6 +203,7 @@ def _reproduce(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         report_only=args.report_only,
         executor=executor,
+        only=tuple(args.only),
     )
     if args.experiment == "all":
         out = Path(args.out or f"runs/thesis-{args.preset}")
@@ -396,6 +397,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--report-only",
         action="store_true",
         help="train nothing; report the finished runs (a study run in parts)",
+    )
+    x.add_argument(
+        "--only",
+        action="append",
+        default=[],
+        metavar="GLOB",
+        help="train only the trials whose NAME/seed_K matches (repeatable), e.g. "
+        "'*lambda1-A/seed_2': one trial per core of a study run in parts; the report "
+        "covers the finished trials",
     )
     add_executor_args(x)
     x.set_defaults(fn=_reproduce)

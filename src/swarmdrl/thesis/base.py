@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from fnmatch import fnmatch
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -31,6 +32,8 @@ class Request:
         preset's). out: the folder of the runs and reports. workers: local processes for
         trials (without ``executor``) and for evaluations. extra: ``key=value`` config
         overrides for every trial. report_only: train nothing, report the finished runs.
+        only: glob patterns over the trials' ``NAME/seed_K`` folders (``fnmatch``): train
+        just the trials that match one, e.g. one trial per core of a study run in parts.
     """
 
     preset: str = "quick"
@@ -41,6 +44,7 @@ class Request:
     progress: bool = True
     report_only: bool = False
     executor: Executor | None = None
+    only: tuple[str, ...] = ()
 
     def train(
         self,
@@ -48,12 +52,27 @@ class Request:
         callback: Callable[..., None] | None = None,
     ) -> None:
         """Train ``(config, seed offset)`` trials on the executor, resuming unfinished and
-        reusing finished runs; nothing with ``report_only``."""
+        reusing finished runs; nothing with ``report_only``; with ``only``, the trials it
+        matches (none matched is an error that lists the trials' names)."""
         from swarmdrl.experiments.seeds import train_trials  # torch: not at CLI start-up
 
+        if self.only:
+            trials = self.matching(trials)
         if not self.report_only:
             executor = self.executor or ProcessExecutor(self.workers)
             train_trials(trials, executor, self.progress, callback)
+
+    def matching(
+        self, trials: list[tuple[ExperimentConfig, int]]
+    ) -> list[tuple[ExperimentConfig, int]]:
+        """The trials whose ``NAME/seed_K`` matches a pattern of ``only``."""
+        names = [f"{c.run.name}/seed_{c.run.seed + s}" for c, s in trials]
+        chosen = [
+            t for t, n in zip(trials, names, strict=True) if any(fnmatch(n, p) for p in self.only)
+        ]
+        if not chosen:
+            raise ConfigError(f"only: {', '.join(self.only)} matches none of: {', '.join(names)}")
+        return chosen
 
 
 @dataclass(frozen=True)
