@@ -65,6 +65,28 @@ def chapter4_studies(suffix: str, extra: tuple[str, ...], reading: str) -> tuple
     )
 
 
+def chapter5_studies(
+    preset: str,
+    reading: str,
+    note: str = "",
+    parts: tuple[str, ...] = ("lambda", "rewards", "occlusion"),
+) -> tuple[Study, ...]:
+    """Chapter 5's ``parts`` at ``preset`` under the shaped reward, in
+    ``chapter5-<preset>``: 3 seeds per lambda, the settings on seed 0, the occlusion test
+    of the best lambda-0.5 model; ``reading`` says what the preset reads into the thesis,
+    ``note`` which of it is a reading and which is ours."""
+    seeds = {"lambda": 3, "rewards": 1, "occlusion": 3}
+    readings = {
+        "lambda": f"{reading}; in parts",
+        "rewards": f"{preset}'s reward settings, lambda 0.5 ({note}); in parts",
+        "occlusion": f"{preset}'s best lambda-0.5 model ({note})",
+    }
+    return tuple(
+        Study("roundtrip", p, f"chapter5-{preset}", preset, seeds[p], SHAPED, readings[p])
+        for p in parts
+    )
+
+
 #: The studies at the thesis' budget (chapter 5: the longest a CPU affords, ``long32``);
 #: chapter 4's chosen readings first, then the studies that chose them.
 STUDIES = (
@@ -87,68 +109,25 @@ STUDIES = (
     ),
     *chapter4_studies("-traffic30", TRAFFIC30, "the traffic30 reading: traffic at 29-31.5 m/s"),
     Study("roundtrip", "lambda", "chapter5", "long32", 2),
-    Study(
-        "roundtrip",
-        "lambda",
-        "chapter5-thesis32",
+    *chapter5_studies(
         "thesis32",
-        3,
-        SHAPED,
-        "the thesis' 100 episodes at 32 px, the shaped reward (ours); in parts",
+        "the thesis' 100 episodes at 32 px, the shaped reward (ours)",
+        parts=("lambda",),
     ),
-    Study(
-        "roundtrip",
-        "lambda",
-        "chapter5-thesis32-target100",
+    *chapter5_studies(
         "thesis32-target100",
-        3,
-        SHAPED,
-        "thesis32 with the target network copied every 100 gradient steps (a reading); in parts",
+        "thesis32 with the target network copied every 100 gradient steps (a reading)",
+        parts=("lambda",),
     ),
-    Study(
-        "roundtrip",
-        "lambda",
-        "chapter5-thesis32-nstep3",
+    *chapter5_studies(
         "thesis32-nstep3",
-        3,
-        SHAPED,
-        "thesis32-target100 with 3-step returns (ours, not the thesis'); in parts",
+        "thesis32-target100 with 3-step returns (ours, not the thesis')",
+        "3-step returns: ours",
     ),
-    Study(
-        "roundtrip",
-        "rewards",
-        "chapter5-thesis32-nstep3",
-        "thesis32-nstep3",
-        1,
-        SHAPED,
-        "thesis32-nstep3's reward settings, lambda 0.5 (3-step returns: ours); in parts",
-    ),
-    Study(
-        "roundtrip",
-        "occlusion",
-        "chapter5-thesis32-nstep3",
-        "thesis32-nstep3",
-        3,
-        SHAPED,
-        "thesis32-nstep3's best lambda-0.5 model (3-step returns: ours)",
-    ),
-    Study(
-        "roundtrip",
-        "lambda",
-        "chapter5-thesis32-nstep3-push",
+    *chapter5_studies(
         "thesis32-nstep3-push",
-        3,
-        SHAPED,
-        "thesis32-nstep3 where robots push each other (a reading of the thesis' physics); in parts",
-    ),
-    Study(
-        "roundtrip",
-        "occlusion",
-        "chapter5-thesis32-nstep3-push",
-        "thesis32-nstep3-push",
-        3,
-        SHAPED,
-        "thesis32-nstep3-push's best lambda-0.5 model (pushing: a reading; 3-step returns: ours)",
+        "thesis32-nstep3 where robots push each other (a reading of the thesis' physics)",
+        "pushing: a reading; 3-step returns: ours",
     ),
 )
 #: Committed reports that need the trained checkpoints (not committed) to rebuild.
