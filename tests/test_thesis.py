@@ -123,9 +123,9 @@ def test_progress_view_counts_done_running_and_queued_trials(tmp_path):
     )
 
 
-@pytest.mark.parametrize("again", [False, True])
-def test_a_group_of_trials_shows_one_view_that_ends_with_all_done(tmp_path, capsys, again):
-    cfg = load_config(
+def tiny_reach(out):
+    """A reach-PPO trial of 256 agent-steps writing into ``out``."""
+    return load_config(
         "reach_ppo",
         [
             "env.num_envs=2",
@@ -133,9 +133,14 @@ def test_a_group_of_trials_shows_one_view_that_ends_with_all_done(tmp_path, caps
             "ppo.num_steps=16",
             "run.total_agent_steps=256",
             "run.tensorboard=false",
-            f'run.out_dir="{tmp_path}"',
+            f'run.out_dir="{out}"',
         ],
     )
+
+
+@pytest.mark.parametrize("again", [False, True])
+def test_a_group_of_trials_shows_one_view_that_ends_with_all_done(tmp_path, capsys, again):
+    cfg = tiny_reach(tmp_path)
     trials = [(cfg, 0), (cfg, 1)]
     train_trials(trials, SerialExecutor(), progress=True)
     if again:  # a second call reuses both
@@ -164,17 +169,7 @@ def test_the_registry_names_each_chapters_own_presets():
 
 
 def test_only_trains_the_trials_it_names_and_lists_them_when_it_names_none(tmp_path):
-    cfg = load_config(
-        "reach_ppo",
-        [
-            "env.num_envs=2",
-            "env.params.num_agents=3",
-            "ppo.num_steps=16",
-            "run.total_agent_steps=256",
-            "run.tensorboard=false",
-            f'run.out_dir="{tmp_path}"',
-        ],
-    )
+    cfg = tiny_reach(tmp_path)
     req = Request(out=tmp_path, progress=False, executor=SerialExecutor(), only=("*/seed_1",))
     req.train([(cfg, 0), (cfg, 1), (cfg, 2)])
     assert sorted(p.name for p in (tmp_path / "reach-ppo").iterdir()) == ["seed_1"]
