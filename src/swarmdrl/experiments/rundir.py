@@ -60,6 +60,11 @@ class RunExistsError(FileExistsError):
     """The run folder already holds results and neither resume nor overwrite was asked."""
 
 
+def trial_name(cfg: ExperimentConfig) -> str:
+    """``name/seed_K``: a trial as its progress bar and ``reproduce --only`` name it."""
+    return f"{cfg.run.name}/seed_{cfg.run.seed}"
+
+
 def run_dir_for(cfg: ExperimentConfig, seed: int | None = None) -> Path:
     """``out_dir/name/seed_K``, resolved (no ``..`` or symbolic link left in it)."""
     seed = cfg.run.seed if seed is None else seed

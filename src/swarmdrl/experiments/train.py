@@ -33,6 +33,7 @@ from swarmdrl.experiments.rundir import (
     read_summary,
     run_dir_for,
     run_finished,
+    trial_name,
 )
 from swarmdrl.io import write_json, write_text
 from swarmdrl.validation import ConfigError
@@ -192,7 +193,7 @@ def train(
             ``checkpoints/latest.pt`` after its current iteration (resume continues it).
     """
     if stop.requested():  # a stop of the whole group: this trial does not start
-        raise stop.Interrupted(f"{cfg.run.name}/seed_{cfg.run.seed}: not started")
+        raise stop.Interrupted(f"{trial_name(cfg)}: not started")
     check_device(cfg.run.device)
     given = Path(run_dir) if run_dir is not None else run_dir_for(cfg)
     run_dir, resuming = prepare_run_dir(cfg, given, resume, overwrite)
@@ -254,7 +255,7 @@ def _loop(
         initial=min(learner.agent_steps, total),
         unit="step",
         unit_scale=True,
-        desc=f"{cfg.run.name}/seed_{cfg.run.seed}",
+        desc=trial_name(cfg),
         position=position,
         disable=not progress,
         dynamic_ncols=True,

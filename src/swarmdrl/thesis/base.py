@@ -66,7 +66,9 @@ class Request:
         self, trials: list[tuple[ExperimentConfig, int]]
     ) -> list[tuple[ExperimentConfig, int]]:
         """The trials whose ``NAME/seed_K`` matches a pattern of ``only``."""
-        names = [f"{c.run.name}/seed_{c.run.seed + s}" for c, s in trials]
+        from swarmdrl.experiments.rundir import trial_name, with_seed
+
+        names = [trial_name(with_seed(c, c.run.seed + s)) for c, s in trials]
         chosen = [
             t for t, n in zip(trials, names, strict=True) if any(fnmatch(n, p) for p in self.only)
         ]
