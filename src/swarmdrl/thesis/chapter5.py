@@ -144,9 +144,9 @@ def _lambda_report(
         "(n/a: a seed's model is gone and its test was not saved).",
         "",
         "| lambda | seeds | max arrivals (ours) | max arrivals (thesis) | "
-        "mean of the seeds' maxima (ours) | "
+        "mean of the seeds' maxima (ours) | each seed's max (episode) (ours) | "
         "last-episode arrivals (ours) | frozen test arrivals (ours) |",
-        "|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|",
     ]
     rows, per_episode = [], {}
     jobs = [(str(r), p["test_episodes"]) for runs in found.values() for r in runs]
@@ -170,7 +170,7 @@ def _lambda_report(
                     "last_std": nan,
                 }
             )
-            lines.append(f"| {lam:g} | 0 | - | {THESIS_MAX_ARRIVALS[lam]} | - | - | - |")
+            lines.append(f"| {lam:g} | 0 | - | {THESIS_MAX_ARRIVALS[lam]} | - | - | - | - |")
             continue
         frozen = [tested[str(r)] for r in runs]
         test = "n/a"
@@ -182,6 +182,7 @@ def _lambda_report(
         per_episode[lam] = np.array([a[:n] for a in arr], float)  # [seeds, episodes]
         curve = per_episode[lam].mean(0)
         seed_max = per_episode[lam].max(1).mean()  # the other reading of Fig. 5.6's max
+        each = " / ".join(f"{a.max():.0f} ({a.argmax() + 1})" for a in per_episode[lam])
         last = np.array([a[n - 1] for a in arr])
         rows.append(
             {
@@ -195,7 +196,7 @@ def _lambda_report(
         )
         lines.append(
             f"| {lam:g} | {len(runs)} | {curve.max():.1f} | {THESIS_MAX_ARRIVALS[lam]} "
-            f"| {seed_max:.1f} | {last.mean():.1f} ± {last.std():.1f} | {test} |"
+            f"| {seed_max:.1f} | {each} | {last.mean():.1f} ± {last.std():.1f} | {test} |"
         )
         # the first seed that saved snapshots (a run placed in the study may have none)
         snaps = next((s for r in runs if (s := sorted(r.glob("snapshots/episode_*.png")))), [])
