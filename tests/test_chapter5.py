@@ -57,7 +57,8 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
 
     outcome = reproduce("roundtrip", "rewards", req)
     rewards = outcome.report
-    assert [r.thesis for r in outcome.rows] == ["A", "B", "C"]
+    assert [r.thesis for r in outcome.rows] == ["A", "B", "C", "C"]
+    assert "r_p's count" in outcome.rows[3].quantity  # the thesis' count beside ours
     for s in "ABC":
         for name in (f"gradcam_{s}.png", f"swarm_{s}.png"):
             assert (rewards / name).stat().st_size > 0, name

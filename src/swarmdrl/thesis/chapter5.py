@@ -336,7 +336,8 @@ def _rewards_report(
     ]
     write_text(report / "chapter5_rewards.md", "\n".join(lines) + "\n")
     mean = {
-        k: {s: np.mean([r[k] for r in tests[s]]) for s in tests} for k in ("arrivals", "collisions")
+        k: {s: np.mean([r[k] for r in tests[s]]) for s in tests}
+        for k in ("arrivals", "collisions", "near_steps")
     }
     ours = {k: ", ".join(f"{s} {x:.1f}" for s, x in v.items()) for k, v in mean.items()}
     arrivals, collisions = mean["arrivals"], mean["collisions"]
@@ -381,6 +382,14 @@ def _rewards_report(
             "C",
             ours["collisions"],
             bool(tests) and strict_best(collisions, highest=False) == "C",
+            why,
+        ),
+        claim(  # the thesis' r_p counts a neighbour within 0.5 m, not a contact
+            "Fig. 5.12",
+            "setting with the fewest collisions on r_p's count (IR < 0.5 m)",
+            "C",
+            ours["near_steps"],
+            bool(tests) and strict_best(mean["near_steps"], highest=False) == "C",
             why,
         ),
     ]
