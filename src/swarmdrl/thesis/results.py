@@ -70,11 +70,13 @@ def chapter5_studies(
     reading: str,
     note: str = "",
     parts: tuple[str, ...] = ("lambda", "rewards", "occlusion"),
+    suffix: str = "",
+    extra: tuple[str, ...] = SHAPED,
 ) -> tuple[Study, ...]:
-    """Chapter 5's ``parts`` at ``preset`` under the shaped reward, in
-    ``chapter5-<preset>``: 3 seeds per lambda, the settings on seed 0, the occlusion test
-    of the best lambda-0.5 model; ``reading`` says what the preset reads into the thesis,
-    ``note`` which of it is a reading and which is ours."""
+    """Chapter 5's ``parts`` at ``preset`` with ``extra`` (default: the shaped reward), in
+    ``chapter5-<preset><suffix>``: 3 seeds per lambda, the settings on seed 0, the
+    occlusion test of the best lambda-0.5 model; ``reading`` says what the preset reads
+    into the thesis, ``note`` which of it is a reading and which is ours."""
     seeds = {"lambda": 3, "rewards": 1, "occlusion": 3}
     readings = {
         "lambda": f"{reading}; in parts",
@@ -82,7 +84,7 @@ def chapter5_studies(
         "occlusion": f"{preset}'s best lambda-0.5 model ({note})",
     }
     return tuple(
-        Study("roundtrip", p, f"chapter5-{preset}", preset, seeds[p], SHAPED, readings[p])
+        Study("roundtrip", p, f"chapter5-{preset}{suffix}", preset, seeds[p], extra, readings[p])
         for p in parts
     )
 
@@ -128,6 +130,13 @@ STUDIES = (
         "thesis32-nstep3-push",
         "thesis32-nstep3 where robots push each other (a reading of the thesis' physics)",
         "pushing: a reading; 3-step returns: ours",
+    ),
+    *chapter5_studies(
+        "thesis32-nstep3-push",
+        "thesis32-nstep3-push under the thesis reward as written (Tables 5.3-5.5)",
+        parts=("lambda",),
+        suffix="-thesisreward",
+        extra=(),
     ),
 )
 #: Committed reports that need the trained checkpoints (not committed) to rebuild.
