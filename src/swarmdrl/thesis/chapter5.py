@@ -335,10 +335,7 @@ def _rewards_report(
         "(Figs. 5.16-5.18).",
     ]
     write_text(report / "chapter5_rewards.md", "\n".join(lines) + "\n")
-    mean = {
-        k: {s: np.mean([r[k] for r in tests[s]]) for s in tests}
-        for k in ("arrivals", "collisions", "near_steps")
-    }
+    mean = {k: {s: np.mean([r[k] for r in tests[s]]) for s in tests} for k in keys}
     ours = {k: ", ".join(f"{s} {x:.1f}" for s, x in v.items()) for k, v in mean.items()}
     arrivals, collisions = mean["arrivals"], mean["collisions"]
     twins = [
