@@ -133,7 +133,8 @@ STUDIES = (
     ),
     *chapter5_studies(
         "thesis32-nstep3-push",
-        "thesis32-nstep3-push under the thesis reward as written (Tables 5.3-5.5)",
+        "thesis32-nstep3-push under the thesis reward as written (Tables 5.3-5.5); "
+        "pushing: a reading; 3-step returns: ours",
         parts=("lambda",),
         suffix="-thesisreward",
         extra=(),
