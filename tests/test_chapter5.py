@@ -54,6 +54,12 @@ def test_reproduce_roundtrip_writes_every_figure_and_table(tmp_path):
     assert saved["episodes"] == 2 and len(saved["arrivals"]) == 2 and saved["epsilon"] == 0.05
     assert saved["model_sha256"] == model_digest(trained_model(run))
     assert "reward setting A under the thesis reward as written" in md
+    # each trial's row: its max, its frozen test, its share of robot-steps near something
+    trial = next(line for line in md.splitlines() if line.startswith("| 0.5, 0 |"))
+    e, frozen = read_episodes(run), saved["arrivals"]
+    near = e["near_steps"][-10:].sum() / (e["length"][-10:].sum() * 9)  # TINY's 9 robots
+    assert trial.startswith(f"| 0.5, 0 | {arrivals.max():.0f} ({arrivals.argmax() + 1}) |")
+    assert f"| {sum(frozen) / 2:.1f} ± " in trial and trial.endswith(f"| {100 * near:.1f}% |")
 
     outcome = reproduce("roundtrip", "rewards", req)
     rewards = outcome.report

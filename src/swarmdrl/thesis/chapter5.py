@@ -49,6 +49,7 @@ from swarmdrl.thesis.chapter5_trials import (
     trained_agent,
     trained_model,
     trial_config,
+    trial_table,
 )
 
 THESIS_MAX_ARRIVALS = {1.0: 74, 0.5: 81, 0.1: 69}  # Fig. 5.6, mean of 5 trials
@@ -204,6 +205,8 @@ def _lambda_report(
             shutil.copyfile(snap, report / f"reconstruction_lambda{lam:g}_{snap.name}")
     write_csv(report / "lambda.csv", rows, list(rows[0]))
     _fig_arrivals(per_episode, report / "arrivals.png")
+    lines += ["", "Each trial, while learning and frozen:", ""]
+    lines += trial_table(found, tested, p["episodes"])
     lines += [
         "",
         "Figures: `arrivals.png` (arrivals per episode, the seed mean whose highest "

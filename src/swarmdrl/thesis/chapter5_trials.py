@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from swarmdrl.algos.dqn import DQN
@@ -230,6 +231,52 @@ def reward_text(cfg: ExperimentConfig) -> str:
     progress = f" with r_g = {params.progress_reward:g} per metre" if params.progress_reward else ""
     contact = "" if params.contact == "stop" else f'; `contact = "{params.contact}"` (a reading)'
     return f'{mode[params.reward_mode]} (`reward_mode = "{params.reward_mode}"`){progress}{contact}'
+
+
+def trial_table(
+    found: dict[float, list[Path]], tested: dict[str, dict[str, Any] | None], episodes: int
+) -> list[str]:
+    """Markdown lines of the lambda report's table of each finished trial (``found``: runs by
+    lambda; ``tested``: each run's :func:`frozen_test`): its max arrivals, the mean arrivals
+    and return per robot over the first fifth, the middle two fifths and the last two
+    fifths of ``episodes``, its last episode with an arrival, its frozen test, the parts of
+    the return and the share of robot-steps near something (an IR distance below
+    ``proximity``) over its last 10 episodes."""
+    a, b = round(0.2 * episodes), round(0.6 * episodes)
+    spans = f"episodes 1-{a} / {a + 1}-{b} / {b + 1}-{episodes}"
+    lines = [
+        f"| lambda, seed | max arrivals (episode) | mean arrivals, {spans} | last episode "
+        f"with an arrival | frozen test arrivals | return per robot, {spans} | last 10 "
+        "episodes' return per robot: r_d / r_l / r_f / r_p / r_g | last 10 episodes: "
+        "robot-steps near something (an IR distance below `proximity`) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    robots = env_class("roundtrip").default_num_agents
+
+    def spread(x: np.ndarray, digits: int) -> str:
+        return " / ".join(
+            f"{x[s].mean():,.{digits}f}" for s in (slice(a), slice(a, b), slice(b, None))
+        )
+
+    for lam, runs in found.items():
+        for run in runs:
+            e, t, last = read_episodes(run), tested[str(run)], slice(-10, None)
+            hits = np.flatnonzero(e["arrivals"] > 0)
+            n = load_run_config(run).env.params.get("num_agents", robots)
+            near = e["near_steps"][last].sum() / (e["length"][last].sum() * n)
+            terms = " / ".join(f"{e[f'return_{k}'][last].mean():,.1f}" for k in "dlfpg")
+            test = (
+                "n/a"
+                if t is None
+                else f"{np.mean(t['arrivals']):.1f} ± {np.std(t['arrivals']):.1f}"
+            )
+            lines.append(
+                f"| {lam:g}, {run.name.removeprefix('seed_')} | {e['arrivals'].max():.0f} "
+                f"({e['arrivals'].argmax() + 1}) | {spread(e['arrivals'], 2)} | "
+                f"{hits[-1] + 1 if len(hits) else '-'} | {test} | {spread(e['reward'], 0)} | "
+                f"{terms} | {100 * near:.1f}% |"
+            )
+    return lines
 
 
 def best_of(runs: list[Path]) -> Path:
