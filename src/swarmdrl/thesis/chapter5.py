@@ -3,7 +3,8 @@
 ``swarmdrl reproduce roundtrip --experiment lambda|rewards|occlusion [--preset P]``:
 
 * ``lambda``: DQN with the deconvnet loss weight lambda = 1.0, 0.5, 0.1 (reward A), K seeds
-  each: arrivals over training (Fig. 5.6) and reconstruction snapshots (Figs. 5.7-5.10).
+  each: arrivals over training (Fig. 5.6), each seed's frozen test, a table of each trial
+  (:func:`.chapter5_trials.trial_table`) and reconstruction snapshots (Figs. 5.7-5.10).
 * ``rewards``: reward settings A, B, C (lambda 0.5), each best model tested: arrivals and
   collisions (Fig. 5.12), Grad-CAM galleries (Figs. 5.13-5.15), swarm snapshots
   (Figs. 5.16-5.18).
