@@ -135,7 +135,8 @@ STUDIES = (
         "thesis32-nstep3-push",
         "thesis32-nstep3-push under the thesis reward as written (Tables 5.3-5.5); "
         "pushing: a reading; 3-step returns: ours",
-        parts=("lambda",),
+        "the thesis reward as written; pushing: a reading; 3-step returns: ours",
+        parts=("lambda", "occlusion"),
         suffix="-thesisreward",
         extra=(),
     ),
