@@ -21,18 +21,18 @@ def test_check_names_a_file_that_differs(tmp_path, capsys):
     root = tmp_path / "results"
     (root / study.folder).parent.mkdir(parents=True)
     shutil.copytree(ROOT / study.folder, root / study.folder)
-    results.build(root, (study,))
+    results.build(root, (study,), off_page=())
     table = next((root / study.folder).glob("report-lambda/*.md"))
     table.write_text(table.read_text() + "edited\n")
-    assert results.check(root, (study,)) == [str(table.relative_to(root))]
+    assert results.check(root, (study,), off_page=()) == [str(table.relative_to(root))]
     assert main(["results", "--root", str(tmp_path / "missing")]) == 2
     assert "--root:" in capsys.readouterr().err
 
 
 def test_the_shaped_reward_study_rebuilds_byte_for_byte(tmp_path):
     """``results/chapter5-shaped`` (ours: the same trials under the shaped reward) is not
-    on the page; its lambda report still is what today's code writes."""
-    study = results.Study("roundtrip", "lambda", "chapter5-shaped", "long32", 2, results.SHAPED)
+    on the page; ``swarmdrl results`` rebuilds its lambda report, what today's code writes."""
+    (study,) = results.OFF_PAGE
     copy = tmp_path / "chapter5-shaped"
     shutil.copytree(ROOT / study.folder, copy)
     reproduce(study.key, study.part, results.request_for(study, tmp_path))

@@ -141,6 +141,9 @@ STUDIES = (
         extra=(),
     ),
 )
+#: Studies kept off the page whose reports ``swarmdrl results`` still rebuilds: ``long32``'s
+#: trials under the shaped reward (ours), the page's ``chapter5`` study's other reward.
+OFF_PAGE = (Study("roundtrip", "lambda", "chapter5-shaped", "long32", 2, SHAPED),)
 #: Committed reports that need the trained checkpoints (not committed) to rebuild.
 FROM_CHECKPOINTS = {
     "chapter 5, reward settings A, B, C": "chapter5/report-rewards/chapter5_rewards.md",
@@ -161,11 +164,16 @@ def request_for(study: Study, root: Path) -> Request:
     )
 
 
-def build(root: Path = ROOT, studies: tuple[Study, ...] = STUDIES) -> Path:
+def build(
+    root: Path = ROOT, studies: tuple[Study, ...] = STUDIES, off_page: tuple[Study, ...] = OFF_PAGE
+) -> Path:
     """Report every study under ``root`` and write ``root/thesis.md`` and
-    ``root/thesis.html``; returns the Markdown's path."""
+    ``root/thesis.html`` (the ``off_page`` studies are reported, not on the page); returns
+    the Markdown's path."""
     root = Path(root)
     outcomes = {st: reproduce(st.key, st.part, request_for(st, root)) for st in studies}
+    for st in off_page:
+        reproduce(st.key, st.part, request_for(st, root))
     md = page(outcomes, root)
     write_text(root / "thesis.md", md)
     write_text(root / "thesis.html", to_html(md, root))
@@ -216,14 +224,16 @@ def page(outcomes: dict[Study, Outcome], root: Path) -> str:
     return "\n".join(lines + chapter_sections(sections, root, wall_times=False))
 
 
-def check(root: Path = ROOT, studies: tuple[Study, ...] = STUDIES) -> list[str]:
+def check(
+    root: Path = ROOT, studies: tuple[Study, ...] = STUDIES, off_page: tuple[Study, ...] = OFF_PAGE
+) -> list[str]:
     """Rebuild a copy of ``root`` and compare it with ``root``; returns the files that
     differ or are missing on either side (empty: rebuilt byte for byte)."""
     root = Path(root)
     with tempfile.TemporaryDirectory() as tmp:
         copy = Path(tmp) / root.name
         shutil.copytree(root, copy)
-        build(copy, studies)
+        build(copy, studies, off_page)
         return _differences(root, copy)
 
 
