@@ -251,7 +251,6 @@ def trial_table(
         "robot-steps near something (an IR distance below `proximity`) |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    robots = env_class("roundtrip").default_num_agents
 
     def spread(x: np.ndarray, digits: int) -> str:
         return " / ".join(
@@ -262,7 +261,7 @@ def trial_table(
         for run in runs:
             e, t, last = read_episodes(run), tested[str(run)], slice(-10, None)
             hits = np.flatnonzero(e["arrivals"] > 0)
-            n = load_run_config(run).env.params.get("num_agents", robots)
+            n = load_run_config(run).env.typed.num_agents
             near = e["near_steps"][last].sum() / (e["length"][last].sum() * n)
             terms = " / ".join(f"{e[f'return_{k}'][last].mean():,.1f}" for k in "dlfpg")
             test = (
