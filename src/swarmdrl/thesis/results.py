@@ -136,7 +136,7 @@ STUDIES = (
         "thesis32-nstep3-push under the thesis reward as written (Tables 5.3-5.5); "
         "pushing: a reading; 3-step returns: ours",
         "the thesis reward as written; pushing: a reading; 3-step returns: ours",
-        parts=("lambda", "occlusion"),
+        parts=("lambda", "occlusion", "rewards"),
         suffix="-thesisreward",
         extra=(),
     ),
